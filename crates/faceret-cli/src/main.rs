@@ -1,0 +1,61 @@
+//! `faceret`: the command line of the faceret retargeting toolkit.
+
+mod inspect;
+mod tables;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "faceret",
+    version,
+    about = "Facial animation retargeting between characters"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Show what a mesh, rig, animation, Live Link Face CSV or OBJ-sequence folder holds.
+    Inspect {
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Frame rate for sampling glTF animations.
+        #[arg(long, default_value_t = faceret::io::DEFAULT_FPS)]
+        fps: f32,
+    },
+    /// Compute the 88 landmarks and the landmark pooling tables of a rest mesh.
+    Tables(tables::TablesArgs),
+}
+
+/// Writes to stdout; a closed pipe (`faceret inspect x --json | head`) is not an error.
+pub fn emit(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect { file, json, fps } => inspect::run(&file, json, fps),
+        Command::Tables(args) => tables::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,16 @@
+//! faceret: facial animation retargeting between characters of different shape and topology.
+//!
+//! Data flows one way: files ([`io`]) → meshes and animations ([`mesh`], [`animation`]) →
+//! landmarks and pooling tables ([`landmarks`], [`tables`]) → network → animations → files.
+
+pub mod animation;
+pub mod error;
+pub mod io;
+pub mod landmarks;
+pub mod mesh;
+pub mod names;
+pub mod tables;
+
+pub use animation::{Animation, AnimationData};
+pub use error::{Error, Result};
+pub use mesh::{Mesh, MorphTarget, Part};

@@ -1,0 +1,1 @@
+"""faceret trainer: meshes, landmarks, pooling tables and (later) the GCN retargeting model."""

@@ -1,0 +1,156 @@
+"""Live Link Face CSV: the shared recordings and small inline files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from faceret_train.errors import FaceretError
+from faceret_train.livelink import load_livelink_csv, parse_livelink_csv, parse_timecode
+
+SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
+LIVELINK = SHARED / "data" / "livelinkface"
+ROTATIONS = [f"{p}{a}" for p in ("Head", "LeftEye", "RightEye") for a in ("Yaw", "Pitch", "Roll")]
+
+
+def need_shared() -> None:
+    if not LIVELINK.is_dir():
+        pytest.skip("shared data (../shared) is absent")
+
+
+HEADER = "Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen,TongueOut," + ",".join(ROTATIONS)
+
+
+def row(tc: str, count: int, *values: float) -> str:
+    return ",".join([tc, str(count), *(f"{v}" for v in values)])
+
+
+def test_inline_csv() -> None:
+    text = "\n".join(
+        [
+            HEADER,
+            row("01:00:00:00.000", 61, 0.5, 1.02, -0.01, *[0.3] * 9),
+            "01:00:00:02.000,0",  # tracking lost: skipped
+            row("01:00:00:04.000", 61, 0.0, 0.25, 0.75, *[0.1] * 9),
+            row("01:00:00:06.000", 61, 1.0, 0.5, 0.0, *[0.1] * 9),
+            row("01:00:00:08.000", 61, 0.2, 0.2, 0.2, *[0.0] * 9),
+            "",
+        ]
+    )
+    anim = parse_livelink_csv(text, "take.csv")
+    assert anim.name == "take"
+    assert anim.curve_names == ["EyeBlinkLeft", "JawOpen", "TongueOut"]
+    assert anim.weights is not None and anim.weights.dtype == np.float32
+    np.testing.assert_allclose(
+        anim.weights, [[0.5, 1, 0], [0, 0.25, 0.75], [1, 0.5, 0], [0.2, 0.2, 0.2]]
+    )
+    # steps of 4, 2, 2 frames on a 60-frame base: median dt = 1/30 s
+    assert anim.fps == 30.0
+
+
+def test_timecode() -> None:
+    assert parse_timecode("00:00:01:30.000") == pytest.approx(1.5)
+    assert parse_timecode("12:24:24:19.960") == pytest.approx(12 * 3600 + 24 * 60 + 24 + 19.96 / 60)
+    assert parse_timecode("00:00:00:07") == pytest.approx(7 / 60)
+    assert parse_timecode("00:00:01;30.0") == pytest.approx(1.5)  # drop-frame separator
+    for bad in ("00:00:01", "aa:00:00:00.0", "00:00:00:-1", "-1:00:00:00", "00:00:00:1_0"):
+        with pytest.raises(ValueError):
+            parse_timecode(bad)
+
+
+def test_fps_rule() -> None:
+    def fps(*frames: float) -> float:
+        rows = [row(f"00:00:00:{f:06.3f}", 61, 0, 0, 0, *[0] * 9) for f in frames]
+        return parse_livelink_csv("\n".join([HEADER, *rows]), "r.csv").fps
+
+    assert fps(0, 2, 6) == 15.0  # intervals 2 and 4 frames: the upper median, 4/60 s
+    assert fps(0, 1, 1, 2) == 60.0  # a repeated timecode is not an interval
+    assert fps(0, 0) == 30.0  # no interval at all: 30
+    assert fps(0, 59) == 1.0  # 60/59 rounds to 1
+    assert fps(0, 0.05) == 1000.0  # clamped
+
+
+def test_fps_across_midnight_and_single_frame() -> None:
+    lines = [HEADER] + [
+        row(tc, 61, 0, 0, 0, *[0] * 9)
+        for tc in ("23:59:59:58.000", "23:59:59:59.000", "00:00:00:00.000")
+    ]
+    assert parse_livelink_csv("\n".join(lines), "m.csv").fps == 60.0
+    assert parse_livelink_csv("\n".join(lines[:2]), "one.csv").fps == 30.0
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "words"),
+    [
+        ("", 1, "empty"),
+        ("a,b,c\n1,2,3\n", 1, "Timecode"),
+        ("Timecode,BlendShapeCount," + ",".join(ROTATIONS) + "\n", 1, "no blendshape columns"),
+        (HEADER + "\n" + row("00:00:00:00.0", 61, 0.1, 0.2) + "\n", 2, "fields"),
+        (HEADER + "\nxx:00:00:00.0,61," + ",".join(["0"] * 12) + "\n", 2, "bad Timecode"),
+        (HEADER + "\n00:00:00:00.0,many," + ",".join(["0"] * 12) + "\n", 2, "BlendShapeCount"),
+        (
+            HEADER + "\n" + row("00:00:00:00.0", 61, *[0.0] * 12) + "\n"
+            "00:00:00:01.0,61,0.1,zero," + ",".join(["0"] * 10) + "\n",
+            3,
+            "bad JawOpen value 'zero'",
+        ),
+        (HEADER + "\n00:00:00:00.0,61,0.1,nan," + ",".join(["0"] * 10) + "\n", 2, "NaN"),
+        (HEADER + "\n00:00:00:00.0,61,0.1,0,1e39," + ",".join(["0"] * 9) + "\n", 2, "TongueOut"),
+        (HEADER + "\n00:00:00:00.0\n", 2, "fields"),
+    ],
+)
+def test_bad_input_names_file_and_line(text: str, line: int, words: str) -> None:
+    with pytest.raises(FaceretError) as err:
+        parse_livelink_csv(text, "bad.csv")
+    assert str(err.value).startswith(f"bad.csv:{line}: ")
+    assert words in str(err.value)
+
+
+def test_only_tracking_losses() -> None:
+    with pytest.raises(FaceretError, match="lost.csv: no tracked frames"):
+        parse_livelink_csv(HEADER + "\n00:00:00:00.000,0\n", "lost.csv")
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(FaceretError, match="gone.csv"):
+        load_livelink_csv(tmp_path / "gone.csv")
+
+
+ARKIT_FIRST = "EyeBlinkLeft"
+ARKIT_LAST = "TongueOut"
+
+
+@pytest.mark.parametrize(
+    ("rel", "frames", "fps"),
+    [
+        ("alexdjulin/facial.csv", 1913, 30.0),
+        ("alexdjulin/S88-001.csv", 1939 - 277, 30.0),
+        ("alexdjulin/apfel.csv", 1926 - 35, 30.0),
+        ("jmtechart/MySlate_3_Jason_Millers_iPhone.csv", 328, 60.0),
+    ],
+)
+def test_shared_recordings(rel: str, frames: int, fps: float) -> None:
+    need_shared()
+    anim = load_livelink_csv(LIVELINK / rel)
+    assert anim.fps == fps
+    assert anim.frame_count == frames
+    names = anim.curve_names
+    assert names is not None and len(names) == 52
+    assert names[0] == ARKIT_FIRST and names[-1] == ARKIT_LAST
+    assert not set(names) & set(ROTATIONS)
+    assert all(n[0].isupper() for n in names)
+    w = anim.weights
+    assert w is not None and w.shape == (frames, 52)
+    assert w.min() >= 0.0 and w.max() <= 1.0
+
+
+def test_shared_total_frames_and_clamping() -> None:
+    need_shared()
+    files = sorted((LIVELINK / "alexdjulin").glob("*.csv"))
+    anims = [load_livelink_csv(f) for f in files]
+    assert sum(a.frame_count for a in anims) == 15333
+    assert {a.fps for a in anims} == {30.0}
+    # some raw values exceed 1.0 slightly; after clamping some sit exactly at 1
+    assert any(a.weights is not None and (a.weights == 1.0).any() for a in anims)
