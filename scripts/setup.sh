@@ -20,7 +20,9 @@ else
     echo "npm not found: the glTF validator tests will be skipped" >&2
 fi
 
-echo "== building the faceret CLI (release)"
-cargo build --release --quiet -p faceret-cli
-echo "setup done: the CLI is $(cargo metadata --format-version 1 --no-deps \
-    | "$VENV/bin/python" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')/release/faceret"
+if [ "${FACERET_SETUP_BUILD:-1}" = "1" ]; then
+    echo "== building the faceret CLI (release)"
+    cargo build --release --quiet -p faceret-cli
+    echo "setup done: the CLI is $(cargo metadata --format-version 1 --no-deps \
+        | "$VENV/bin/python" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')/release/faceret"
+fi
