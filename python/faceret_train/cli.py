@@ -69,6 +69,38 @@ def cmd_landmark_figure(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}")
 
 
+def cmd_make_ict(args: argparse.Namespace) -> None:
+    from .characters import make_ict_command
+
+    make_ict_command(args)
+
+
+_ANIMS = "Live Link Face .csv, glTF weight animations or OBJ-sequence folders"
+
+
+def cmd_fit(args: argparse.Namespace) -> None:
+    import os
+
+    # OpenMP workers that sleep instead of spinning: on a busy machine spinning threads
+    # slow training several times (read when torch loads, so set before importing it)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from .train import fit_command
+
+    fit_command(args)
+
+
+def cmd_eval(args: argparse.Namespace) -> None:
+    from .evaluate import eval_command
+
+    eval_command(args)
+
+
+def cmd_export(args: argparse.Namespace) -> None:
+    from .export import export_command
+
+    export_command(args.checkpoint, args.out)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="faceret-train", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -96,6 +128,53 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("npz", type=Path, help="ict_face.npz")
     f.add_argument("--out", type=Path, default=Path("docs/landmarks88.png"))
     f.set_defaults(run=cmd_landmark_figure)
+
+    from .characters import AREAS, DEFAULT_NPZ, PAIRS
+
+    mi = sub.add_parser(
+        "make-ict", help="build an ICT-FaceKit character (GLB rig + landmarks) or a named pair"
+    )
+    mi.add_argument("--npz", type=Path, default=DEFAULT_NPZ, help="ict_face.npz")
+    mi.add_argument("--identity-seed", type=int, help="identity coefficients ~ N(0, 1) from it")
+    mi.add_argument("--identity", help="explicit identity coefficients c0,c1,... (rest 0)")
+    mi.add_argument("--area", choices=AREAS, default="narrow")
+    mi.add_argument("--stylise", help="presets: wide-mouth,big-eyes,long-chin[=amount]")
+    mi.add_argument("--vertices", type=int, help="re-mesh (decimate) to this vertex count")
+    mi.add_argument("--seed", type=int, help="re-mesh seed (another topology)")
+    mi.add_argument("--pair", choices=sorted(PAIRS), help="write a named pair into --out DIR")
+    mi.add_argument("--figure", type=Path, help="also write a PNG of the rig")
+    mi.add_argument("--quiet", action="store_true", help="no progress bar")
+    mi.add_argument("--out", type=Path, required=True, help="DIR/NAME (with --pair: DIR)")
+    mi.set_defaults(run=cmd_make_ict)
+
+    ft = sub.add_parser("fit", help="train a retargeting model (paper §III), export its bundle")
+    ft.add_argument("--source", type=Path, required=True, help="character A's rig (.glb/.obj)")
+    ft.add_argument("--source-landmarks", type=Path, required=True)
+    ft.add_argument("--source-anim", type=Path, nargs="+", required=True, help=_ANIMS)
+    ft.add_argument("--target", type=Path, required=True, help="character B's rig")
+    ft.add_argument("--target-landmarks", type=Path, required=True)
+    ft.add_argument("--target-anim", type=Path, nargs="+", required=True, help=_ANIMS)
+    ft.add_argument("--out", type=Path, required=True, help="the bundle folder, models/NAME")
+    ft.add_argument("--config", default="paper", help="named configuration (default: paper)")
+    ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")
+    ft.add_argument("--frames", type=int, help="frames per character, largest deformation")
+    ft.add_argument("--seed", type=int, help="random seed (default: the config's)")
+    ft.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    ft.add_argument("--threads", type=int, help="CPU threads per process")
+    ft.add_argument("--resume", action="store_true", help="continue OUT/checkpoint.pt")
+    ft.add_argument("--no-export", action="store_true", help="train only, no bundle")
+    ft.add_argument("--quiet", action="store_true", help="no progress bar")
+    ft.set_defaults(run=cmd_fit)
+
+    from .evaluate import add_eval_arguments
+
+    add_eval_arguments(sub.add_parser("eval", help="evaluate a bundle against ground truth"))
+    sub.choices["eval"].set_defaults(run=cmd_eval)
+
+    ex = sub.add_parser("export", help="write the model bundle of a training checkpoint")
+    ex.add_argument("checkpoint", type=Path)
+    ex.add_argument("--out", type=Path, required=True, help="bundle folder")
+    ex.set_defaults(run=cmd_export)
     return p
 
 

@@ -1,7 +1,11 @@
 //! `faceret`: the command line of the faceret retargeting toolkit.
 
+mod bench;
 mod inspect;
+mod run;
 mod tables;
+#[cfg(feature = "viewer")]
+mod view;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,6 +37,13 @@ enum Command {
     },
     /// Compute the 88 landmarks and the landmark pooling tables of a rest mesh.
     Tables(tables::TablesArgs),
+    /// Retarget an animation of a bundle's source character onto its target character.
+    Run(run::RunArgs),
+    /// Time a model bundle: latency at batch 1, throughput at batch 64, 1 and 2 threads.
+    Bench(bench::BenchArgs),
+    /// Open the previewer: the source animation and its retargeted target side by side.
+    #[cfg(feature = "viewer")]
+    View(view::ViewCommand),
 }
 
 /// Writes to stdout; a closed pipe (`faceret inspect x --json | head`) is not an error.
@@ -50,6 +61,10 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect { file, json, fps } => inspect::run(&file, json, fps),
         Command::Tables(args) => tables::run(&args),
+        Command::Run(args) => run::run(&args),
+        Command::Bench(args) => bench::run(&args),
+        #[cfg(feature = "viewer")]
+        Command::View(args) => view::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,135 @@
+//! Inference backends for a bundle's `model.onnx`.
+//!
+//! - [`Backend::Ort`] (default): ONNX Runtime through the `ort` crate, the shared library
+//!   loaded at run time (see [`library`] for where it is looked for).
+//! - [`Backend::Native`]: faceret's own pure-Rust executor (`runtime/native/`), which compiles a
+//!   bundle graph with its tables into fused sparse products; always built.
+//! - [`Backend::Tract`]: the pure-Rust `tract-onnx`, when faceret is built with the cargo
+//!   feature `tract`.
+//!
+//! Each runs one direction of the graph (A→B or B→A): the chosen character's vertices in, the
+//! other's out, with the pooling tables fed as inputs (ort: the other direction's vertices as
+//! zero frames, docs/bundle.md; native and tract prune that direction away).
+
+pub mod library;
+pub(crate) mod native;
+mod ort_backend;
+#[cfg(feature = "tract")]
+mod tract_backend;
+
+use std::fmt;
+use std::path::Path;
+use std::str::FromStr;
+
+use crate::bundle::{Side, TableFeeds};
+use crate::error::{Error, Result};
+
+/// Which inference engine runs the graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// ONNX Runtime (the shared library of the `onnxruntime` 1.31 Python wheel).
+    #[default]
+    Ort,
+    /// faceret's own executor: the graph compiled with its tables into fused sparse products.
+    Native,
+    /// tract-onnx, pure Rust (cargo feature `tract`).
+    Tract,
+}
+
+impl Backend {
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Ort => "ort",
+            Backend::Native => "native",
+            Backend::Tract => "tract",
+        }
+    }
+
+    /// Whether this build of faceret has the backend.
+    pub fn is_available(self) -> bool {
+        match self {
+            Backend::Ort | Backend::Native => true,
+            Backend::Tract => cfg!(feature = "tract"),
+        }
+    }
+}
+
+impl fmt::Display for Backend {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Backend {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Backend> {
+        match s.to_ascii_lowercase().as_str() {
+            "ort" | "onnxruntime" => Ok(Backend::Ort),
+            "native" => Ok(Backend::Native),
+            "tract" => Ok(Backend::Tract),
+            _ => Err(Error::invalid(
+                "backend",
+                format!("unknown backend '{s}' (expected 'ort', 'native' or 'tract')"),
+            )),
+        }
+    }
+}
+
+/// What a backend needs to open a graph for one direction.
+pub(crate) struct GraphSpec<'a> {
+    pub model: &'a Path,
+    /// The tables of character a, then b.
+    pub feeds: [&'a TableFeeds; 2],
+    /// The character whose vertices go in (`a` for `b_from_a`).
+    pub input: Side,
+    pub threads: usize,
+}
+
+impl GraphSpec<'_> {
+    pub fn vertices(&self, side: Side) -> usize {
+        match side {
+            Side::A => self.feeds[0].vertex_count,
+            Side::B => self.feeds[1].vertex_count,
+        }
+    }
+
+    pub fn input_name(&self) -> String {
+        format!("{}_vertices", self.input.key())
+    }
+
+    pub fn output_name(&self) -> String {
+        let (i, o) = (self.input.key(), self.input.other().key());
+        format!("{o}_from_{i}")
+    }
+}
+
+/// One opened graph, one direction.
+pub(crate) trait Engine: Send {
+    /// `frames` frames of the input character (`frames × V_in × 3` floats) → the output
+    /// character's (`frames × V_out × 3`), written into `output`.
+    fn run_batch(&mut self, frames: usize, input: &[f32], output: &mut [f32]) -> Result<()>;
+    /// One frame through buffers made at load time: the ort backend allocates nothing here.
+    fn run_frame(&mut self, input: &[f32], output: &mut [f32]) -> Result<()>;
+    /// Backend, library and settings, for logs and benchmarks.
+    fn describe(&self) -> String;
+}
+
+pub(crate) fn open(backend: Backend, spec: &GraphSpec<'_>) -> Result<Box<dyn Engine>> {
+    match backend {
+        Backend::Ort => Ok(Box::new(ort_backend::OrtEngine::open(spec)?)),
+        Backend::Native => Ok(Box::new(native::NativeEngine::open(spec)?)),
+        #[cfg(feature = "tract")]
+        Backend::Tract => Ok(Box::new(tract_backend::TractEngine::open(spec)?)),
+        #[cfg(not(feature = "tract"))]
+        Backend::Tract => Err(Error::invalid(
+            "backend tract",
+            "this faceret was built without the pure-Rust backend: rebuild with \
+             `cargo build --release -p faceret-cli --features tract`",
+        )),
+    }
+}
+
+/// An error from a backend, tagged with the model file.
+pub(crate) fn model_error(model: &Path, what: &str, e: impl fmt::Display) -> Error {
+    Error::format(model, format!("{what}: {e}"))
+}

@@ -1,0 +1,334 @@
+//! Small single-precision matrix products without allocation.
+//!
+//! The products of a bundle graph are skinny (one side is a channel count, 3 to a few hundred),
+//! so two simple kernels cover them: C in 4 × 16 register blocks accumulated as
+//! `a[i, p] · B[p, :]` (for C at least 8 wide), and dot products against a transposed copy of B kept on the stack (narrow
+//! C, like the final 3-channel layer). Both are compiled twice, plain and with AVX2 + FMA, the
+//! latter chosen at run time when the CPU has it. Other layouts, and products of over 2^21
+//! multiply-adds (batches of frames), go to `matrixmultiply` (which allocates its packing
+//! buffers).
+
+/// Largest `k · n` for the narrow kernel's on-stack transpose of B.
+const NARROW_MAX: usize = 2048;
+/// Products of more multiply-adds than this go to `matrixmultiply`.
+const LARGE: usize = 1 << 21;
+
+/// C rows as sums of B rows, in 4 × 16 register blocks (edges one element at a time).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn rows_body(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    (rsa, csa): (usize, usize),
+    b: &[f32],
+    rsb: usize,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    const R: usize = 4;
+    const W: usize = 16;
+    let mut i0 = 0;
+    while i0 < m {
+        let rows = R.min(m - i0);
+        let mut j0 = 0;
+        while j0 < n {
+            let cols = W.min(n - j0);
+            let mut acc = [[0.0f32; W]; R];
+            if rows == R && cols == W {
+                let (mut c0, mut c1, mut c2, mut c3) =
+                    ([0.0f32; W], [0.0f32; W], [0.0f32; W], [0.0f32; W]);
+                for p in 0..k {
+                    let Some(brow) = b.get(p * rsb + j0..p * rsb + j0 + W) else {
+                        break;
+                    };
+                    let x0 = a[i0 * rsa + p * csa];
+                    let x1 = a[(i0 + 1) * rsa + p * csa];
+                    let x2 = a[(i0 + 2) * rsa + p * csa];
+                    let x3 = a[(i0 + 3) * rsa + p * csa];
+                    for j in 0..W {
+                        let y = brow[j];
+                        c0[j] += x0 * y;
+                        c1[j] += x1 * y;
+                        c2[j] += x2 * y;
+                        c3[j] += x3 * y;
+                    }
+                }
+                acc = [c0, c1, c2, c3];
+            } else {
+                for p in 0..k {
+                    let brow = &b[p * rsb + j0..p * rsb + j0 + cols];
+                    for (r, accr) in acc.iter_mut().enumerate().take(rows) {
+                        let av = a[(i0 + r) * rsa + p * csa];
+                        for (x, &y) in accr.iter_mut().zip(brow) {
+                            *x += av * y;
+                        }
+                    }
+                }
+            }
+            for (r, accr) in acc.iter().enumerate().take(rows) {
+                let crow = &mut c[(i0 + r) * rsc + j0..(i0 + r) * rsc + j0 + cols];
+                if beta == 0.0 {
+                    for (o, &v) in crow.iter_mut().zip(accr) {
+                        *o = alpha * v;
+                    }
+                } else {
+                    for (o, &v) in crow.iter_mut().zip(accr) {
+                        *o = alpha * v + beta * *o;
+                    }
+                }
+            }
+            j0 += W;
+        }
+        i0 += R;
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn narrow_body(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    rsa: usize,
+    bt: &[f32],
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    for i in 0..m {
+        let arow = &a[i * rsa..i * rsa + k];
+        for j in 0..n {
+            let bcol = &bt[j * k..(j + 1) * k];
+            // eight partial sums, so the loop vectorises
+            let mut acc = [0.0f32; 8];
+            let mut ca = arow.chunks_exact(8);
+            let mut cb = bcol.chunks_exact(8);
+            for (x, y) in (&mut ca).zip(&mut cb) {
+                for l in 0..8 {
+                    acc[l] += x[l] * y[l];
+                }
+            }
+            let mut s = 0.0f32;
+            for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+                s += x * y;
+            }
+            let dot = acc.iter().sum::<f32>() + s;
+            let o = &mut c[i * rsc + j];
+            *o = alpha * dot + if beta == 0.0 { 0.0 } else { beta * *o };
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn rows_avx2(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    sa: (usize, usize),
+    b: &[f32],
+    rsb: usize,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    rows_body(m, k, n, alpha, a, sa, b, rsb, beta, c, rsc)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn narrow_avx2(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    rsa: usize,
+    bt: &[f32],
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    narrow_body(m, k, n, alpha, a, rsa, bt, beta, c, rsc)
+}
+
+pub(crate) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// C (m×n) = alpha · A (m×k) · B (k×n) + beta · C, with arbitrary (non-negative) strides; the
+/// slices hold every element the strides address.
+#[allow(clippy::too_many_arguments)]
+pub fn sgemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    (rsa, csa): (isize, isize),
+    b: &[f32],
+    (rsb, csb): (isize, isize),
+    beta: f32,
+    c: &mut [f32],
+    (rsc, csc): (isize, isize),
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let nonneg = [rsa, csa, rsb, csb, rsc, csc].iter().all(|&s| s >= 0);
+    // Big products (batches of frames) are faster with matrixmultiply's packed kernels;
+    // per-frame ones stay here, allocation-free.
+    let big = m.saturating_mul(k).saturating_mul(n) > LARGE;
+    if nonneg && csc == 1 && csb == 1 && n >= 8 && !big {
+        let (sa, rsb, rsc) = ((rsa as usize, csa as usize), rsb as usize, rsc as usize);
+        if has_avx2() {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            unsafe {
+                rows_avx2(m, k, n, alpha, a, sa, b, rsb, beta, c, rsc)
+            };
+            #[cfg(target_arch = "x86_64")]
+            return;
+        }
+        rows_body(m, k, n, alpha, a, sa, b, rsb, beta, c, rsc);
+        return;
+    }
+    if nonneg && csc == 1 && csa == 1 && k * n <= NARROW_MAX && !big {
+        let mut bt = [0.0f32; NARROW_MAX];
+        for p in 0..k {
+            for j in 0..n {
+                bt[j * k + p] = b[p * rsb as usize + j * csb as usize];
+            }
+        }
+        let (rsa, rsc) = (rsa as usize, rsc as usize);
+        if has_avx2() {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            unsafe {
+                narrow_avx2(m, k, n, alpha, a, rsa, &bt[..k * n], beta, c, rsc)
+            };
+            #[cfg(target_arch = "x86_64")]
+            return;
+        }
+        narrow_body(m, k, n, alpha, a, rsa, &bt[..k * n], beta, c, rsc);
+        return;
+    }
+    if k == 0 {
+        for i in 0..m {
+            for j in 0..n {
+                let o = &mut c[(i as isize * rsc + j as isize * csc) as usize];
+                *o = if beta == 0.0 { 0.0 } else { beta * *o };
+            }
+        }
+        return;
+    }
+    // SAFETY: the callers pass slices that hold every element the strides address.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.as_ptr(),
+            rsa,
+            csa,
+            b.as_ptr(),
+            rsb,
+            csb,
+            beta,
+            c.as_mut_ptr(),
+            rsc,
+            csc,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(m: usize, k: usize, n: usize, a: &[f32], b: &[f32]) -> Vec<f32> {
+        let mut c = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                for p in 0..k {
+                    c[i * n + j] += a[i * k + p] * b[p * n + j];
+                }
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn every_kernel_matches_the_naive_product() {
+        for &(m, k, n) in &[
+            (5, 3, 16),
+            (7, 16, 3),
+            (4, 64, 64),
+            (3, 1, 1),
+            (9, 70, 40),
+            (2, 3, 9),
+        ] {
+            let a: Vec<f32> = (0..m * k)
+                .map(|i| ((i * 7 % 11) as f32 - 5.0) * 0.1)
+                .collect();
+            let b: Vec<f32> = (0..k * n)
+                .map(|i| ((i * 5 % 13) as f32 - 6.0) * 0.1)
+                .collect();
+            let want = naive(m, k, n, &a, &b);
+            let mut c = vec![1.0; m * n];
+            sgemm(
+                m,
+                k,
+                n,
+                1.0,
+                &a,
+                (k as isize, 1),
+                &b,
+                (n as isize, 1),
+                0.0,
+                &mut c,
+                (n as isize, 1),
+            );
+            for (x, y) in c.iter().zip(&want) {
+                assert!((x - y).abs() < 1e-4, "{m}×{k}×{n}: {x} vs {y}");
+            }
+            // transposed B goes to the fallback (or the narrow kernel)
+            let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+            let mut c2 = vec![0.5; m * n];
+            sgemm(
+                m,
+                k,
+                n,
+                2.0,
+                &a,
+                (k as isize, 1),
+                &bt,
+                (1, k as isize),
+                1.0,
+                &mut c2,
+                (n as isize, 1),
+            );
+            for (x, y) in c2.iter().zip(&want) {
+                assert!((x - (2.0 * y + 0.5)).abs() < 1e-4, "{m}×{k}×{n} transposed");
+            }
+        }
+    }
+}

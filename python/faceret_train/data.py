@@ -1,0 +1,250 @@
+"""Training data: a character (rest mesh, 88 landmarks, pooling tables) and its animation
+frames, picked by deformation, split 8:2 and standardised per vertex.
+
+Animations may be Live Link Face CSV files (ARKit curves applied to the rig's morph targets by
+name, `names.rig_weights`), glTF/GLB files with morph-weight animations (every animation in the
+file, bound to the rig by target name) or folders of OBJ frames (absolute positions, the rig's
+vertex count).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import FaceretError, file_error
+from .io_gltf import load_gltf
+from .io_obj import load_obj
+from .landmarks import LandmarkFile
+from .livelink import load_livelink_csv
+from .mesh import Mesh
+from .names import rig_weights
+from .objseq import load_obj_sequence
+from .tables import PoolingTables
+
+
+@dataclass
+class Character:
+    """A rest mesh (with its morph targets when it has them), its 88 landmarks and tables."""
+
+    name: str
+    mesh: Mesh
+    landmarks: NDArray[np.int64]  # (88,)
+    tables: PoolingTables
+    rig_path: str = ""
+    landmarks_path: str = ""
+
+    @property
+    def vertex_count(self) -> int:
+        return self.mesh.vertex_count
+
+    @staticmethod
+    def from_mesh(name: str, mesh: Mesh, landmarks: NDArray[np.int64]) -> Character:
+        lm = np.asarray(landmarks, np.int64)
+        tables = PoolingTables.compute(mesh.positions, mesh.edges(), lm)
+        return Character(name=name, mesh=mesh, landmarks=lm, tables=tables)
+
+
+def load_mesh(path: str | Path) -> Mesh:
+    """A rest mesh from .glb/.gltf (with morph targets) or .obj."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix in (".glb", ".gltf"):
+        return load_gltf(p)[0]
+    if suffix == ".obj":
+        return load_obj(p)
+    raise file_error(p, "unknown mesh type (expected .glb, .gltf or .obj)")
+
+
+def load_character(name: str, rig: str | Path, landmarks: str | Path) -> Character:
+    mesh = load_mesh(rig)
+    lm = LandmarkFile.load(landmarks).landmarks88(mesh.positions, str(landmarks))
+    try:
+        ch = Character.from_mesh(name, mesh, lm)
+    except FaceretError as e:
+        raise FaceretError(f"{rig} with {landmarks}: {e}") from None
+    ch.rig_path = str(rig)
+    ch.landmarks_path = str(landmarks)
+    return ch
+
+
+def animation_frames(path: str | Path, rig: Mesh) -> NDArray[np.float32]:
+    """Absolute vertex positions (F, V, 3) of an animation file played on `rig`."""
+    p = Path(path)
+    if p.is_dir():
+        _, anim = load_obj_sequence(p)
+        assert anim.shapes is not None
+        if anim.shapes.shape[1] != rig.vertex_count:
+            raise file_error(
+                p, f"frames have {anim.shapes.shape[1]} vertices, the rig has {rig.vertex_count}"
+            )
+        return np.ascontiguousarray(anim.shapes, np.float32)
+    suffix = p.suffix.lower()
+    if suffix == ".csv":
+        anims = [load_livelink_csv(p)]
+    elif suffix in (".glb", ".gltf"):
+        anims = load_gltf(p)[1]
+        if not anims:
+            raise file_error(p, "no morph-weight animation in the file")
+    else:
+        raise file_error(p, "unknown animation type (expected .csv, .glb, .gltf or a folder)")
+    if not rig.morph_names:
+        raise file_error(p, "the rig has no morph targets to play these weights on")
+    frames = []
+    for anim in anims:
+        assert anim.curve_names is not None and anim.weights is not None
+        try:
+            w = rig_weights(anim.curve_names, anim.weights, rig.morph_names)
+        except FaceretError as e:
+            raise file_error(p, str(e)) from None
+        frames.append(rig.blend(w).astype(np.float32))
+    return np.ascontiguousarray(np.concatenate(frames), np.float32)
+
+
+def deformation(frames: NDArray[np.float32], rest: NDArray[np.float32]) -> NDArray[np.float64]:
+    """Per frame: the mean distance of the vertices from the rest shape."""
+    d = frames.astype(np.float64) - rest.astype(np.float64)[None]
+    return np.sqrt((d * d).sum(axis=2)).mean(axis=1)
+
+
+def pick_frames(
+    frames: NDArray[np.float32], rest: NDArray[np.float32], count: int | None
+) -> NDArray[np.int64]:
+    """Indices (ascending) of the `count` frames that deform most (all when None or more)."""
+    n = frames.shape[0]
+    if count is None or count >= n:
+        return np.arange(n, dtype=np.int64)
+    if count < 2:
+        raise FaceretError(f"frames: need at least 2 training frames, asked for {count}")
+    d = deformation(frames, rest)
+    order = np.argsort(-d, kind="stable")  # largest first, ties by frame order
+    return np.sort(order[:count]).astype(np.int64)
+
+
+def split_frames(
+    indices: NDArray[np.int64], test_fraction: float, seed: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """A seeded random split (train, test), both ascending; at least one frame in each."""
+    n = indices.size
+    if n < 2:
+        raise FaceretError(f"frames: {n} frame(s) cannot be split into training and test")
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(n)
+    n_test = min(max(1, int(round(n * test_fraction))), n - 1)
+    test = np.sort(indices[perm[:n_test]])
+    train = np.sort(indices[perm[n_test:]])
+    return train, test
+
+
+@dataclass
+class Standardisation:
+    """x_std = (x - mean) / std, per vertex and coordinate, from the training frames; std is
+    floored at `floor_rel` × its mean over all vertices (still vertices stay finite)."""
+
+    mean: NDArray[np.float32]  # (V, 3)
+    std: NDArray[np.float32]  # (V, 3)
+    floor_rel: float
+    floor: float
+
+    @staticmethod
+    def fit(train: NDArray[np.float32], floor_rel: float) -> Standardisation:
+        x = train.astype(np.float64)
+        mean = x.mean(axis=0)
+        std = x.std(axis=0)
+        level = float(std.mean())
+        if not level > 0:
+            raise FaceretError("training frames: the character never moves (zero variance)")
+        floor = floor_rel * level
+        return Standardisation(
+            mean=mean.astype(np.float32),
+            std=np.maximum(std, floor).astype(np.float32),
+            floor_rel=floor_rel,
+            floor=floor,
+        )
+
+    def apply(self, frames: NDArray[np.float32]) -> NDArray[np.float32]:
+        return ((frames - self.mean[None]) / self.std[None]).astype(np.float32)
+
+    def summary(self, rest: NDArray[np.float32]) -> dict[str, float]:
+        return {
+            "std_floor_relative": self.floor_rel,
+            "std_floor": self.floor,
+            "std_mean": float(self.std.mean()),
+            "std_max": float(self.std.max()),
+            "mean_offset_from_rest": float(np.linalg.norm(self.mean - rest, axis=1).mean()),
+        }
+
+
+@dataclass
+class CharacterData:
+    """A character's frames: all of them, the picked training/test split, standardised."""
+
+    character: Character
+    anim_paths: list[str]
+    frames: NDArray[np.float32]  # (F, V, 3) every frame of every animation
+    train_idx: NDArray[np.int64]
+    test_idx: NDArray[np.int64]
+    norm: Standardisation
+    anim_frame_counts: list[int] = field(default_factory=list)
+
+    @property
+    def train(self) -> NDArray[np.float32]:
+        return self.frames[self.train_idx]
+
+    @property
+    def test(self) -> NDArray[np.float32]:
+        return self.frames[self.test_idx]
+
+    def fingerprint(self) -> str:
+        """A hash of the frames and the rest mesh: resuming on other data is refused."""
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self.character.mesh.positions).tobytes())
+        h.update(np.ascontiguousarray(self.character.landmarks).tobytes())
+        h.update(np.ascontiguousarray(self.frames).tobytes())
+        return h.hexdigest()[:16]
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "rig": self.character.rig_path,
+            "landmarks": self.character.landmarks_path,
+            "animations": [
+                {"file": p, "frames": n}
+                for p, n in zip(self.anim_paths, self.anim_frame_counts, strict=True)
+            ],
+            "frames_total": int(self.frames.shape[0]),
+            "frames_train": int(self.train_idx.size),
+            "frames_test": int(self.test_idx.size),
+            "fingerprint": self.fingerprint(),
+        }
+
+
+def prepare_character(
+    character: Character,
+    anim_paths: list[str | Path],
+    *,
+    frame_count: int | None,
+    test_fraction: float,
+    std_floor_rel: float,
+    seed: int,
+) -> CharacterData:
+    """Load every animation on the character's rig, pick and split the frames, standardise."""
+    if not anim_paths:
+        raise FaceretError(f"character '{character.name}': no animation given")
+    chunks = [animation_frames(p, character.mesh) for p in anim_paths]
+    frames = np.concatenate(chunks)
+    picked = pick_frames(frames, character.mesh.positions, frame_count)
+    train, test = split_frames(picked, test_fraction, seed)
+    norm = Standardisation.fit(frames[train], std_floor_rel)
+    return CharacterData(
+        character=character,
+        anim_paths=[str(p) for p in anim_paths],
+        frames=frames,
+        train_idx=train,
+        test_idx=test,
+        norm=norm,
+        anim_frame_counts=[int(c.shape[0]) for c in chunks],
+    )

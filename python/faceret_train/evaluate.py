@@ -1,0 +1,252 @@
+"""Evaluation of a bundle against ground truth, beside the classical baselines.
+
+Ground truth: the source animation's weights played on the target rig (the same blendshape
+names on both characters make that a true pair), or an explicit `--target-gt` animation of
+the target. The model runs through onnxruntime on the bundle's model.onnx, fed with tables
+computed from the bundle's own rest meshes and landmark files (as the engine does).
+
+Metrics, per method, in millimetres (`--units`: the meshes' unit; ICT-FaceKit and the demo
+are in centimetres), over the vertices of every frame:
+
+- `mean_mm`: mean vertex error |prediction − truth|;
+- `relative`: mean_mm / the mean motion (mean |truth − rest| over the same vertices and
+  frames), so zero motion scores exactly 1.0;
+- `p95_mm`: 95th percentile of the vertex errors;
+- `regions`: mean_mm and relative on the vertices of the target's landmark regions (each
+  vertex belongs to its nearest landmark, the pooling assignment) of a landmark group:
+  mouth = ibug 48–67 (outer and inner lips), eyes = ibug 36–47 (both eye contours),
+  brows = ibug 17–26 (both brows).
+
+Each table is given for all frames and for the top half by deformation (the frames whose mean
+ground-truth motion is at least the median).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .atomic import write_text_atomic
+from .baselines import BASELINES
+from .bundle import Bundle, OrtRetargeter, load_bundle, update_metrics
+from .data import Character, animation_frames, load_mesh
+from .errors import FaceretError, file_error
+
+UNIT_SCALE = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+REGIONS: dict[str, list[int]] = {
+    "mouth": list(range(48, 68)),
+    "eyes": list(range(36, 48)),
+    "brows": list(range(17, 27)),
+}
+REGION_TEXT = {"mouth": "ibug 48-67", "eyes": "ibug 36-47", "brows": "ibug 17-26"}
+METHOD_ORDER = ["model", "zero_motion", "landmark_rbf", "nearest_point"]
+
+
+def region_masks(target: Character) -> dict[str, NDArray[np.bool_]]:
+    a = target.tables.assignment
+    return {name: np.isin(a, np.asarray(lms)) for name, lms in REGIONS.items()}
+
+
+def error_metrics(
+    pred: NDArray[np.float32],
+    truth: NDArray[np.float32],
+    rest: NDArray[np.float32],
+    scale: float,
+    masks: dict[str, NDArray[np.bool_]],
+) -> dict[str, Any]:
+    err = np.linalg.norm(pred.astype(np.float64) - truth, axis=2) * scale  # (F, V)
+    motion = np.linalg.norm(truth.astype(np.float64) - rest[None], axis=2) * scale
+    mean_motion = float(motion.mean())
+    out: dict[str, Any] = {
+        "mean_mm": float(err.mean()),
+        "relative": float(err.mean() / mean_motion) if mean_motion > 0 else float("nan"),
+        "p95_mm": float(np.percentile(err, 95)),
+        "regions": {},
+    }
+    for name, m in masks.items():
+        e, mo = float(err[:, m].mean()), float(motion[:, m].mean())
+        out["regions"][name] = {"mean_mm": e, "relative": e / mo if mo > 0 else float("nan")}
+    return out
+
+
+def _frames_on(path: Path, rig_path: Path | None, fallback: Character, what: str) -> np.ndarray:
+    rig = load_mesh(rig_path) if rig_path is not None else fallback.mesh
+    if rig.vertex_count != fallback.vertex_count:
+        raise file_error(
+            rig_path or path,
+            f"the {what} rig has {rig.vertex_count} vertices, the bundle's has "
+            f"{fallback.vertex_count}",
+        )
+    return animation_frames(path, rig)
+
+
+def pick_figure_frames(motion: NDArray[np.float64], count: int) -> list[int]:
+    order = np.argsort(-motion, kind="stable")
+    n = order.size
+    picks: list[int] = []
+    for q in (0.0, 0.08, 0.2, 0.4, 0.6):
+        f = int(order[min(int(q * n), n - 1)])
+        if f not in picks:
+            picks.append(f)
+        if len(picks) == count:
+            break
+    return sorted(picks)
+
+
+def evaluate(
+    bundle_dir: str | Path,
+    source_anim: str | Path,
+    *,
+    source_rig: str | Path | None = None,
+    target_rig: str | Path | None = None,
+    target_gt: str | Path | None = None,
+    units: str = "cm",
+    figure: str | Path | None = None,
+    figure_frames: int = 4,
+    bundle: Bundle | None = None,
+) -> dict[str, Any]:
+    """The evaluation table (a JSON-ready dict); writes `figure` (PNG) when given."""
+    if units not in UNIT_SCALE:
+        raise FaceretError(f"unknown units '{units}' ({', '.join(UNIT_SCALE)})")
+    scale = UNIT_SCALE[units]
+    b = bundle or load_bundle(bundle_dir)
+    src_path = Path(source_anim)
+    src = _frames_on(src_path, Path(source_rig) if source_rig else None, b.a, "source")
+    if target_gt is not None:
+        truth = _frames_on(Path(target_gt), Path(target_rig) if target_rig else None, b.b, "target")
+    else:
+        truth = _frames_on(src_path, Path(target_rig) if target_rig else None, b.b, "target")
+    if truth.shape[0] != src.shape[0]:
+        raise FaceretError(
+            f"{target_gt or src_path}: {truth.shape[0]} ground-truth frames for "
+            f"{src.shape[0]} source frames"
+        )
+    rest_b = b.b.mesh.positions
+    t0 = time.perf_counter()
+    preds: dict[str, NDArray[np.float32]] = {"model": OrtRetargeter(b).a_to_b(src)}
+    model_s = time.perf_counter() - t0
+    for cls in BASELINES:
+        method = cls(b.a, b.b)
+        preds[method.name] = method.predict(src)
+    masks = region_masks(b.b)
+    motion = np.linalg.norm(truth.astype(np.float64) - rest_b[None], axis=2).mean(axis=1)
+    top = np.flatnonzero(motion >= np.median(motion))
+    subsets = {"all": np.arange(src.shape[0]), "top_half": top}
+    table: dict[str, Any] = {}
+    for name in METHOD_ORDER:
+        table[name] = {
+            k: error_metrics(preds[name][idx], truth[idx], rest_b, scale, masks)
+            for k, idx in subsets.items()
+        }
+    result: dict[str, Any] = {
+        "source_anim": str(src_path),
+        "target_gt": str(target_gt) if target_gt else "the source weights on the target rig",
+        "frames": int(src.shape[0]),
+        "frames_top_half": int(top.size),
+        "units": "mm",
+        "mesh_units": units,
+        "mean_motion_mm": {k: float(motion[idx].mean() * scale) for k, idx in subsets.items()},
+        "regions": {
+            name: {"landmarks": REGION_TEXT[name], "vertices": int(m.sum())}
+            for name, m in masks.items()
+        },
+        "model_ms_per_frame": model_s / max(src.shape[0], 1) * 1e3,
+        "methods": table,
+    }
+    if figure is not None and src.shape[0]:
+        from .plots import retarget_figure_png
+
+        frames = pick_figure_frames(motion, figure_frames)
+        retarget_figure_png(
+            Path(figure),
+            frames,
+            src,
+            b.a.mesh.triangles,
+            truth,
+            preds["model"],
+            b.b.mesh.triangles,
+            scale,
+            title=f"{b.path.name}: {src_path.name}",
+        )
+        result["figure"] = str(figure)
+        result["figure_frames"] = frames
+    return result
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """A Markdown table of every method on both frame subsets."""
+    lines = [
+        f"{result['source_anim']}: {result['frames']} frames "
+        f"(top half: {result['frames_top_half']}); mean motion "
+        f"{result['mean_motion_mm']['all']:.3f} mm (top half "
+        f"{result['mean_motion_mm']['top_half']:.3f} mm)",
+        "",
+        "| method | frames | mean mm | relative | p95 mm | mouth mm (rel) | eyes mm (rel) "
+        "| brows mm (rel) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for subset in ("all", "top_half"):
+        for name in METHOD_ORDER:
+            m = result["methods"][name][subset]
+            r = m["regions"]
+            cells = [
+                name,
+                subset,
+                f"{m['mean_mm']:.3f}",
+                f"{m['relative']:.3f}",
+                f"{m['p95_mm']:.3f}",
+            ] + [f"{r[k]['mean_mm']:.3f} ({r[k]['relative']:.2f})" for k in REGIONS]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def add_eval_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bundle", type=Path, help="the bundle folder (models/NAME)")
+    p.add_argument("--source-anim", type=Path, required=True, help="the test performance of A")
+    p.add_argument("--source-rig", type=Path, help="A's rig (default: the bundle's a_rest.glb)")
+    p.add_argument("--target-rig", type=Path, help="B's rig (default: the bundle's b_rest.glb)")
+    p.add_argument(
+        "--target-gt", type=Path, help="B's ground-truth animation (default: the same weights)"
+    )
+    p.add_argument("--units", default="cm", choices=sorted(UNIT_SCALE), help="mesh units")
+    p.add_argument("--json", type=Path, help="output JSON (default: BUNDLE/eval_NAME.json)")
+    p.add_argument("--figure", type=Path, help="output PNG (default: BUNDLE/eval_NAME.png)")
+    p.add_argument("--figure-frames", type=int, default=4)
+    p.add_argument(
+        "--no-manifest", action="store_true", help="do not write the metrics into faceret.json"
+    )
+
+
+def eval_command(args: argparse.Namespace) -> None:
+    stem = args.source_anim.stem if not args.source_anim.is_dir() else args.source_anim.name
+    out_json = args.json or args.bundle / f"eval_{stem}.json"
+    out_png = args.figure or args.bundle / f"eval_{stem}.png"
+    inputs = [args.source_anim, args.source_rig, args.target_rig, args.target_gt]
+    for p in inputs:
+        if p is not None and Path(p).resolve() in (out_json.resolve(), out_png.resolve()):
+            raise FaceretError(f"{p}: an input cannot be an output of the evaluation")
+    result = evaluate(
+        args.bundle,
+        args.source_anim,
+        source_rig=args.source_rig,
+        target_rig=args.target_rig,
+        target_gt=args.target_gt,
+        units=args.units,
+        figure=out_png,
+        figure_frames=args.figure_frames,
+    )
+    write_text_atomic(out_json, json.dumps(result, indent=2) + "\n")
+    if not args.no_manifest:
+        from .bundle import read_manifest
+
+        metrics = read_manifest(args.bundle).get("metrics") or {}
+        metrics[stem] = result
+        update_metrics(args.bundle, metrics)
+    print(format_table(result))
+    print(f"wrote {out_json} and {out_png}")

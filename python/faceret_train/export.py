@@ -1,0 +1,127 @@
+"""Export a checkpoint as a model bundle (docs/bundle.md): one ONNX graph with both
+retargeting directions, the mesh tables as inputs, and the bundle's other files."""
+
+from __future__ import annotations
+
+import io
+import logging
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .bundle import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, write_bundle
+from .errors import FaceretError
+from .model import BundleGraph, Retargeter
+from .train import CharacterState, TrainConfig, load_checkpoint
+
+OPSET = 18
+
+
+def bundle_graph(state: dict[str, Any]) -> tuple[BundleGraph, CharacterState, CharacterState]:
+    """The exportable module (inference mode, CPU) of a checkpoint."""
+    config = TrainConfig.from_json(state["config"])
+    net = Retargeter(config.net_shape)
+    net.load_state_dict(state["net"])
+    net.eval()
+    a, b = CharacterState.from_json(state["a"]), CharacterState.from_json(state["b"])
+
+    def t(x: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(x, np.float32))
+
+    graph = BundleGraph(net, t(a.mean), t(a.std), t(b.mean), t(b.std)).eval()
+    return graph, a, b
+
+
+def example_inputs(a: CharacterState, b: CharacterState, frames: int = 2) -> tuple[Any, ...]:
+    rng = np.random.default_rng(0)
+    fa = a.mesh.positions[None] + rng.normal(0, 0.01, (frames, a.mesh.vertex_count, 3))
+    fb = b.mesh.positions[None] + rng.normal(0, 0.01, (frames + 1, b.mesh.vertex_count, 3))
+    feeds = graph_inputs(a.character, b.character, fa.astype(np.float32), fb.astype(np.float32))
+    return tuple(torch.from_numpy(feeds[n]) for n in INPUT_NAMES)
+
+
+def export_onnx(graph: BundleGraph, a: CharacterState, b: CharacterState) -> bytes:
+    """The graph as ONNX bytes: opset 18, one file (no external data); frame counts and
+    table widths are dynamic, vertex counts fixed (the per-vertex normalisation is inside)."""
+    from torch.export import Dim
+
+    args = example_inputs(a, b)
+    frames_a, frames_b = Dim("frames_a"), Dim("frames_b")
+    dyn: dict[str, Any] = {"a_vertices": {0: frames_a}, "b_vertices": {0: frames_b}}
+    for c in ("a", "b"):
+        dyn[f"{c}_mesh_nbr_idx"] = {1: Dim(f"{c}_mesh_width")}
+        dyn[f"{c}_mesh_nbr_w"] = {1: Dim(f"{c}_mesh_width")}
+        dyn[f"{c}_assign"] = None
+        dyn[f"{c}_pool_w"] = None
+        dyn[f"{c}_pooled_nbr_idx"] = {1: Dim(f"{c}_pooled_width")}
+        dyn[f"{c}_pooled_nbr_w"] = {1: Dim(f"{c}_pooled_width")}
+    # the exporter logs a warning per torchvision operator it cannot register
+    logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        program = torch.onnx.export(
+            graph,
+            args,
+            f=None,
+            input_names=INPUT_NAMES,
+            output_names=OUTPUT_NAMES,
+            dynamic_shapes=dyn,
+            opset_version=OPSET,
+            dynamo=True,
+            external_data=False,
+            verbose=False,
+        )
+    if program is None:
+        raise FaceretError("ONNX export produced no program")
+    proto = program.model_proto
+    import onnx
+
+    for init in proto.graph.initializer:
+        if init.data_location == onnx.TensorProto.EXTERNAL:
+            raise FaceretError("ONNX export: an initializer went to external data")
+    buf = io.BytesIO()
+    onnx.save_model(proto, buf)
+    return buf.getvalue()
+
+
+def export_bundle(
+    state: dict[str, Any],
+    out_dir: str | Path,
+    training_extra: dict[str, Any] | None = None,
+    metrics: dict[str, Any] | None = None,
+) -> Path:
+    """Write the bundle of a checkpoint (a loaded `state` dict) into `out_dir`."""
+    graph, a, b = bundle_graph(state)
+    onnx_bytes = export_onnx(graph, a, b)
+    config = state["config"]
+    training: dict[str, Any] = {
+        "config": config["name"],
+        "hyperparameters": config,
+        "iterations": int(state["iteration"]),
+        "seed": config["seed"],
+        "data": {"a": a.data, "b": b.data},
+    }
+    if training_extra:
+        training.update(training_extra)
+    normalisation = {
+        "kind": "per-vertex standardisation",
+        "a": a.norm_summary,
+        "b": b.norm_summary,
+    }
+    return write_bundle(
+        out_dir,
+        onnx_bytes,
+        {"a": (a.name, a.mesh, a.landmarks), "b": (b.name, b.mesh, b.landmarks)},
+        normalisation,
+        training,
+        metrics,
+    )
+
+
+def export_command(checkpoint: Path, out: Path) -> None:
+    state = load_checkpoint(checkpoint)
+    path = export_bundle(state, out)
+    print(f"wrote the bundle {path} (iteration {state['iteration']})")

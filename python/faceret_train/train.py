@@ -1,0 +1,822 @@
+"""Unsupervised training of the two autoencoders with a shared latent space (paper §III-C).
+
+Per iteration (a generator step): a batch of A frames x_a and of B frames x_b (standardised),
+
+    L_rec = |D_A(E_A(x_a)) − x_a|² + |D_B(E_B(x_b)) − x_b|²
+    L_cyc = |D_A(E_B(D_B(E_A(x_a)))) − x_a|² + |D_B(E_A(D_A(E_B(x_b)))) − x_b|²
+    L_adv = (C_B(D_B(E_A(x_a))) − 1)² + (C_A(D_A(E_B(x_b))) − 1)²      (least squares)
+    L_G   = w_rec L_rec + w_cyc L_cyc + w_adv L_adv
+
+and every `discriminator_every`-th iteration a discriminator step on the same batch,
+L_C = ½[(C(real) − 1)² + C(fake)²] for each character, fakes detached. Adam for both.
+
+Checkpoints hold everything a run needs to continue bit for bit (networks, optimisers, the
+batch sampler's and torch's random state, the log), written atomically; `--resume` continues
+from the last one. Under `torchrun` each process takes `batch_size / world_size` frames and the
+generator and discriminator gradients are averaged by DistributedDataParallel (gloo on CPU,
+NCCL on CUDA).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import Tensor, nn
+from torch.nn.functional import mse_loss
+
+from .atomic import write_bytes_atomic, write_text_atomic
+from .data import Character, CharacterData, prepare_character
+from .errors import FaceretError
+from .mesh import Mesh
+from .model import NetShape, Retargeter, SparseOps, node_major
+
+CHECKPOINT_FORMAT = "faceret-checkpoint"
+CHECKPOINT_VERSION = 1
+CHECKPOINT_NAME = "checkpoint.pt"
+LOG_NAME = "train_log.csv"
+CURVE_NAME = "loss_curve.png"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every hyper-parameter of a run. `paper` is the paper's configuration (§III-C)."""
+
+    name: str = "paper"
+    mesh_channels: tuple[int, ...] = (16,)
+    pooled_channels: tuple[int, ...] = (64, 64)
+    latent_channels: int = 16
+    activation: str = "elu"
+    batch_size: int = 32
+    lr_generator: float = 1e-3
+    lr_discriminator: float = 1e-4
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    discriminator_every: int = 5
+    w_rec: float = 1.0
+    w_cyc: float = 1.0
+    w_adv: float = 0.25
+    gan: str = "least-squares"
+    # training + test frames per character, those that deform most; None: every frame. Keep
+    # it large: without the mildly deformed frames the per-vertex mean (the standardisation's
+    # zero) moves away from the neutral face and near-neutral frames become outliers
+    frames: int | None = None
+    test_fraction: float = 0.2
+    std_floor: float = 0.01  # per-vertex std floor, relative to the mean std
+    # B's networks start as copies of A's (same shapes): both latent codes begin aligned
+    shared_init: bool = False
+    iterations: int = 6000
+    log_every: int = 25
+    test_every: int = 250
+    test_frames_max: int = 256
+    checkpoint_every: int = 500
+    seed: int = 0
+
+    @property
+    def net_shape(self) -> NetShape:
+        return NetShape(
+            self.mesh_channels, self.pooled_channels, self.latent_channels, self.activation
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
+        return d
+
+    @staticmethod
+    def from_json(d: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(TrainConfig)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise FaceretError(f"training configuration: unknown keys {unknown}")
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return TrainConfig(**kw)
+
+
+CONFIGS: dict[str, TrainConfig] = {"paper": TrainConfig()}
+
+
+def get_config(name: str) -> TrainConfig:
+    if name not in CONFIGS:
+        raise FaceretError(f"unknown configuration '{name}' (known: {', '.join(CONFIGS)})")
+    return CONFIGS[name]
+
+
+# --------------------------------------------------------------------------- runtime
+
+
+@dataclass
+class Runtime:
+    device: torch.device
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda":
+        if not torch.cuda.is_available():
+            raise FaceretError("--device cuda: no CUDA device is available")
+        return torch.device("cuda", local_rank % torch.cuda.device_count())
+    if name == "cpu":
+        return torch.device("cpu")
+    raise FaceretError(f"unknown device '{name}' (auto, cpu, cuda)")
+
+
+def setup_runtime(device: str, threads: int | None) -> Runtime:
+    """Single process, or one process of a `torchrun` group (WORLD_SIZE > 1)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
+    dev = resolve_device(device, local_rank)
+    if dev.type == "cpu":
+        n = threads or max(1, min(2, (os.cpu_count() or 1) // max(local_world, 1)))
+        torch.set_num_threads(n)
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if dev.type == "cuda" else "gloo")
+        if dev.type == "cuda":
+            torch.cuda.set_device(dev)
+    return Runtime(device=dev, rank=rank, world_size=world, local_rank=local_rank)
+
+
+def _tune_allocator() -> None:
+    """glibc: keep freed large blocks in the heap instead of returning them with munmap, so
+    the many equal-sized activations of a training step reuse memory without page faults."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass
+
+
+# --------------------------------------------------------------------------- modules
+
+
+class _Generators(nn.Module):
+    """E_A, D_A, E_B, D_B: one forward computes every generator output of a step (one
+    forward per backward, as DistributedDataParallel wants)."""
+
+    def __init__(self, net: Retargeter, ops_a: SparseOps, ops_b: SparseOps) -> None:
+        super().__init__()
+        self.enc_a, self.dec_a = net.enc_a, net.dec_a
+        self.enc_b, self.dec_b = net.enc_b, net.dec_b
+        self.ops_a, self.ops_b = ops_a, ops_b
+
+    def forward(self, xa: Tensor, xb: Tensor) -> tuple[Tensor, ...]:
+        oa, ob = self.ops_a, self.ops_b
+        za, zb = self.enc_a(xa, oa), self.enc_b(xb, ob)
+        rec_a, rec_b = self.dec_a(za, oa), self.dec_b(zb, ob)
+        ab, ba = self.dec_b(za, ob), self.dec_a(zb, oa)
+        cyc_a = self.dec_a(self.enc_b(ab, ob), oa)
+        cyc_b = self.dec_b(self.enc_a(ba, oa), ob)
+        return rec_a, rec_b, ab, ba, cyc_a, cyc_b
+
+
+class _Discriminators(nn.Module):
+    def __init__(self, net: Retargeter, ops_a: SparseOps, ops_b: SparseOps) -> None:
+        super().__init__()
+        self.disc_a, self.disc_b = net.disc_a, net.disc_b
+        self.ops_a, self.ops_b = ops_a, ops_b
+
+    def forward(self, real_a: Tensor, fake_a: Tensor, real_b: Tensor, fake_b: Tensor) -> Tensor:
+        oa, ob = self.ops_a, self.ops_b
+        la = _ls(self.disc_a(real_a, oa), 1.0) + _ls(self.disc_a(fake_a, oa), 0.0)
+        lb = _ls(self.disc_b(real_b, ob), 1.0) + _ls(self.disc_b(fake_b, ob), 0.0)
+        return 0.5 * (la + lb)
+
+
+def _ls(p: Tensor, target: float) -> Tensor:
+    return ((p - target) ** 2).mean()
+
+
+# --------------------------------------------------------------------------- state
+
+
+@dataclass
+class CharacterState:
+    """What export needs of a character: rest mesh, landmarks, normalisation, data info."""
+
+    name: str
+    mesh: Mesh
+    landmarks: np.ndarray  # (88,)
+    mean: np.ndarray  # (V, 3)
+    std: np.ndarray  # (V, 3)
+    norm_summary: dict[str, float]
+    data: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        m = self.mesh
+        return {
+            "name": self.name,
+            "positions": torch.from_numpy(np.ascontiguousarray(m.positions)),
+            "triangles": torch.from_numpy(np.ascontiguousarray(m.triangles)),
+            "morph_names": list(m.morph_names),
+            "morph_deltas": torch.from_numpy(np.ascontiguousarray(m.morph_deltas)),
+            "landmarks": torch.from_numpy(np.ascontiguousarray(self.landmarks)),
+            "mean": torch.from_numpy(self.mean),
+            "std": torch.from_numpy(self.std),
+            "norm_summary": self.norm_summary,
+            "data": self.data,
+        }
+
+    @staticmethod
+    def from_json(d: dict[str, Any]) -> CharacterState:
+        mesh = Mesh(
+            positions=d["positions"].numpy(),
+            triangles=d["triangles"].numpy(),
+            morph_names=list(d["morph_names"]),
+            morph_deltas=d["morph_deltas"].numpy(),
+        )
+        return CharacterState(
+            name=d["name"],
+            mesh=mesh,
+            landmarks=d["landmarks"].numpy(),
+            mean=d["mean"].numpy(),
+            std=d["std"].numpy(),
+            norm_summary=dict(d["norm_summary"]),
+            data=dict(d["data"]),
+        )
+
+    @property
+    def character(self) -> Character:
+        return Character.from_mesh(self.name, self.mesh, self.landmarks)
+
+    @staticmethod
+    def of(d: CharacterData) -> CharacterState:
+        ch = d.character
+        return CharacterState(
+            name=ch.name,
+            mesh=ch.mesh,
+            landmarks=ch.landmarks,
+            mean=d.norm.mean,
+            std=d.norm.std,
+            norm_summary=d.norm.summary(ch.mesh.positions),
+            data=d.describe(),
+        )
+
+
+@dataclass
+class TrainResult:
+    out_dir: Path
+    iterations: int
+    log: list[dict[str, float]]
+    checkpoint: Path
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+LOG_FIELDS = [
+    "iteration",
+    "elapsed_s",
+    "ms_per_iteration",
+    "loss_g",
+    "rec",
+    "cyc",
+    "adv_g",
+    "loss_d",
+    "test_rec_a",
+    "test_rec_b",
+    "test_cyc_a",
+    "test_cyc_b",
+]
+
+
+class Trainer:
+    """One training run (one process of it, under torchrun)."""
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        a: CharacterState,
+        b: CharacterState,
+        train_a: np.ndarray,
+        test_a: np.ndarray,
+        train_b: np.ndarray,
+        test_b: np.ndarray,
+        runtime: Runtime,
+    ) -> None:
+        if config.batch_size % runtime.world_size:
+            raise FaceretError(
+                f"batch size {config.batch_size} does not split over {runtime.world_size} processes"
+            )
+        self.config, self.rt = config, runtime
+        self.a, self.b = a, b
+        dev = runtime.device
+        torch.manual_seed(config.seed)
+        self.net = Retargeter(config.net_shape).to(dev)
+        if config.shared_init:
+            net = self.net
+            net.enc_b.load_state_dict(net.enc_a.state_dict())
+            net.dec_b.load_state_dict(net.dec_a.state_dict())
+            net.disc_b.load_state_dict(net.disc_a.state_dict())
+        self.ops_a = SparseOps(a.character.tables, dev)
+        self.ops_b = SparseOps(b.character.tables, dev)
+
+        def standardised(frames: np.ndarray, s: CharacterState) -> Tensor:
+            x = (frames - s.mean[None]) / s.std[None]
+            return node_major(torch.from_numpy(x.astype(np.float32))).to(dev)
+
+        self.xa, self.xb = standardised(train_a, a), standardised(train_b, b)
+        self.ta, self.tb = standardised(test_a, a), standardised(test_b, b)
+        self.gens: nn.Module = _Generators(self.net, self.ops_a, self.ops_b)
+        self.discs: nn.Module = _Discriminators(self.net, self.ops_a, self.ops_b)
+        self._disc_raw = self.discs
+        if runtime.distributed:
+            from torch.nn.parallel import DistributedDataParallel
+
+            ids = [dev.index] if dev.type == "cuda" else None
+            self.gens = DistributedDataParallel(self.gens, device_ids=ids)
+            self.discs = DistributedDataParallel(self.discs, device_ids=ids)
+        c = config
+        self.opt_g = torch.optim.Adam(
+            self.net.generator_parameters(), lr=c.lr_generator, betas=c.adam_betas, fused=True
+        )
+        self.opt_d = torch.optim.Adam(
+            self.net.discriminator_parameters(),
+            lr=c.lr_discriminator,
+            betas=c.adam_betas,
+            fused=True,
+        )
+        self.sampler = torch.Generator(device="cpu")
+        self.sampler.manual_seed(config.seed * 1_000_003 + 7919 * runtime.rank + 1)
+        self.iteration = 0
+        self.elapsed = 0.0
+        self.log: list[dict[str, float]] = []
+        self._acc: dict[str, float] = {}
+        self._acc_n = 0
+        self._acc_d_n = 0
+
+    # ------------------------------------------------------------------ one step
+
+    def _batch(self, x: Tensor) -> Tensor:
+        per_rank = self.config.batch_size // self.rt.world_size
+        idx = torch.randint(0, x.shape[1], (per_rank,), generator=self.sampler)
+        return x.index_select(1, idx.to(x.device))
+
+    def step(self) -> dict[str, float]:
+        c = self.config
+        xa, xb = self._batch(self.xa), self._batch(self.xb)
+        rec_a, rec_b, ab, ba, cyc_a, cyc_b = self.gens(xa, xb)
+        rec = mse_loss(rec_a, xa) + mse_loss(rec_b, xb)
+        cyc = mse_loss(cyc_a, xa) + mse_loss(cyc_b, xb)
+        d = self._disc_raw
+        for p in self.net.discriminator_parameters():
+            p.requires_grad_(False)
+        adv = _ls(d.disc_b(ab, self.ops_b), 1.0) + _ls(d.disc_a(ba, self.ops_a), 1.0)
+        for p in self.net.discriminator_parameters():
+            p.requires_grad_(True)
+        loss_g = c.w_rec * rec + c.w_cyc * cyc + c.w_adv * adv
+        self.opt_g.zero_grad(set_to_none=True)
+        loss_g.backward()
+        self.opt_g.step()
+        out = {
+            "loss_g": float(loss_g.detach()),
+            "rec": float(rec.detach()),
+            "cyc": float(cyc.detach()),
+            "adv_g": float(adv.detach()),
+        }
+        self.iteration += 1
+        if self.iteration % c.discriminator_every == 0:
+            loss_d = self.discs(xa, ba.detach(), xb, ab.detach())
+            self.opt_d.zero_grad(set_to_none=True)
+            loss_d.backward()
+            self.opt_d.step()
+            out["loss_d"] = float(loss_d.detach())
+        return out
+
+    @torch.no_grad()
+    def test_losses(self) -> dict[str, float]:
+        """Reconstruction and cycle error (standardised MSE) on held-out frames, eval mode."""
+        self.net.eval()
+        try:
+            out: dict[str, float] = {}
+            n = self.config.test_frames_max
+            oa, ob = self.ops_a, self.ops_b
+            net = self.net
+            ta, tb = self.ta[:, :n], self.tb[:, :n]
+            za, zb = net.enc_a(ta, oa), net.enc_b(tb, ob)
+            out["test_rec_a"] = float(mse_loss(net.dec_a(za, oa), ta))
+            out["test_rec_b"] = float(mse_loss(net.dec_b(zb, ob), tb))
+            out["test_cyc_a"] = float(mse_loss(net.dec_a(net.enc_b(net.dec_b(za, ob), ob), oa), ta))
+            out["test_cyc_b"] = float(mse_loss(net.dec_b(net.enc_a(net.dec_a(zb, oa), oa), ob), tb))
+            return out
+        finally:
+            self.net.train()
+
+    # ------------------------------------------------------------------ state
+
+    def state_dict(self) -> dict[str, Any]:
+        samplers: list[Any] = [self.sampler.get_state()]
+        if self.rt.distributed:
+            gathered: list[Any] = [None] * self.rt.world_size
+            dist.all_gather_object(gathered, self.sampler.get_state())
+            samplers = gathered
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "config": self.config.to_json(),
+            "iteration": self.iteration,
+            "elapsed_s": self.elapsed,
+            "world_size": self.rt.world_size,
+            "net": self.net.state_dict(),
+            "opt_g": self.opt_g.state_dict(),
+            "opt_d": self.opt_d.state_dict(),
+            "samplers": samplers,
+            "torch_rng": torch.get_rng_state(),
+            "log": self.log,
+            "acc": (self._acc, self._acc_n, self._acc_d_n),
+            "a": self.a.to_json(),
+            "b": self.b.to_json(),
+        }
+
+    def load_state_dict(self, s: dict[str, Any]) -> None:
+        if s["world_size"] != self.rt.world_size:
+            raise FaceretError(
+                f"the checkpoint was made by {s['world_size']} process(es), this run has "
+                f"{self.rt.world_size}: resume with the same number"
+            )
+        for key in ("a", "b"):
+            want = s[key]["data"]["fingerprint"]
+            have = getattr(self, key).data["fingerprint"]
+            if want != have:
+                raise FaceretError(
+                    f"--resume: character {key}'s data differ from the checkpoint's "
+                    f"({have} vs {want}); same rig, landmarks and animations are needed"
+                )
+        self.net.load_state_dict(s["net"])
+        self.opt_g.load_state_dict(s["opt_g"])
+        self.opt_d.load_state_dict(s["opt_d"])
+        self.sampler.set_state(s["samplers"][self.rt.rank])
+        torch.set_rng_state(s["torch_rng"])
+        self.iteration = int(s["iteration"])
+        self.elapsed = float(s["elapsed_s"])
+        self.log = list(s["log"])
+        acc, n, nd = s["acc"]
+        self._acc, self._acc_n, self._acc_d_n = dict(acc), int(n), int(nd)
+
+    # ------------------------------------------------------------------ the loop
+
+    def _accumulate(self, losses: dict[str, float]) -> None:
+        for k, v in losses.items():
+            self._acc[k] = self._acc.get(k, 0.0) + v
+        self._acc_n += 1
+        if "loss_d" in losses:
+            self._acc_d_n += 1
+
+    def _log_row(self, ms: float) -> dict[str, float]:
+        row: dict[str, float] = {
+            "iteration": float(self.iteration),
+            "elapsed_s": self.elapsed,
+            "ms_per_iteration": ms,
+        }
+        keys = ["loss_g", "rec", "cyc", "adv_g", "loss_d"]
+        vals = [
+            self._acc.get(k, math.nan) / (self._acc_d_n if k == "loss_d" else self._acc_n)
+            if (self._acc_d_n if k == "loss_d" else self._acc_n)
+            else math.nan
+            for k in keys
+        ]
+        if self.rt.distributed:
+            t = torch.tensor(vals, dtype=torch.float64, device=self.rt.device)  # NCCL: on GPU
+            dist.all_reduce(t)
+            vals = (t / self.rt.world_size).cpu().tolist()
+        row.update(dict(zip(keys, vals, strict=True)))
+        self._acc, self._acc_n, self._acc_d_n = {}, 0, 0
+        return row
+
+    def run(
+        self,
+        iterations: int,
+        out_dir: Path,
+        *,
+        progress: bool = True,
+        callback: Callable[[int], None] | None = None,
+    ) -> None:
+        c = self.config
+        bar = None
+        if progress and self.rt.main:
+            from tqdm import tqdm
+
+            bar = tqdm(total=iterations, initial=self.iteration, unit="it", dynamic_ncols=True)
+        last_t = time.perf_counter()
+        last_i = self.iteration
+        try:
+            while self.iteration < iterations:
+                t0 = time.perf_counter()
+                losses = self.step()
+                self.elapsed += time.perf_counter() - t0
+                self._accumulate(losses)
+                i = self.iteration
+                if bar is not None:
+                    bar.update(1)
+                if i % c.log_every == 0 or i == iterations:
+                    now = time.perf_counter()
+                    ms = (now - last_t) / max(i - last_i, 1) * 1e3
+                    row = self._log_row(ms)
+                    if i % c.test_every == 0 or i == iterations:
+                        row.update(self.test_losses())
+                    self.log.append(row)
+                    if bar is not None:
+                        bar.set_postfix(
+                            g=f"{row['loss_g']:.3f}", rec=f"{row['rec']:.3f}", ms=f"{ms:.0f}"
+                        )
+                    last_t, last_i = time.perf_counter(), i
+                if i % c.checkpoint_every == 0 or i == iterations:
+                    self.save(out_dir)
+                if callback is not None:
+                    callback(i)
+        except KeyboardInterrupt:
+            if bar is not None:
+                bar.close()
+                bar = None
+            self.save(out_dir)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+
+    def save(self, out_dir: Path) -> None:
+        """Checkpoint, CSV log and loss curve (rank 0), atomically."""
+        state = self.state_dict()  # every rank takes part (sampler states are gathered)
+        if not self.rt.main:
+            return
+        buf = io.BytesIO()
+        torch.save(state, buf)
+        write_bytes_atomic(out_dir / CHECKPOINT_NAME, buf.getvalue())
+        write_log_csv(out_dir / LOG_NAME, self.log)
+        from .plots import loss_curve_png
+
+        if self.log:
+            loss_curve_png(out_dir / CURVE_NAME, self.log, title=f"faceret · {self.config.name}")
+
+
+def write_log_csv(path: Path, log: list[dict[str, float]]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=LOG_FIELDS, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for row in log:
+        w.writerow({k: _fmt(row.get(k)) for k in LOG_FIELDS})
+    write_text_atomic(path, buf.getvalue())
+
+
+def _fmt(v: float | None) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return ""
+    if float(v).is_integer() and abs(v) < 1e15:
+        return str(int(v))
+    return f"{v:.6g}"
+
+
+def plateau_iteration(log: list[dict[str, float]], key: str = "loss_g", tol: float = 0.02) -> int:
+    """The first logged iteration after which the loss (smoothed over ~10% of the run) never
+    falls more than `tol` (relative) below its value there; the end when it never settles."""
+    rows = [r for r in log if not math.isnan(r.get(key, math.nan))]
+    if len(rows) < 3:
+        return int(rows[-1]["iteration"]) if rows else 0
+    v = np.array([r[key] for r in rows], np.float64)
+    win = max(1, len(v) // 10)
+    kernel = np.ones(win) / win
+    smooth = np.convolve(np.pad(v, (win - 1, 0), mode="edge"), kernel, mode="valid")
+    future_min = np.minimum.accumulate(smooth[::-1])[::-1]
+    for i in range(len(smooth)):
+        if future_min[i] >= smooth[i] * (1 - tol):
+            return int(rows[i]["iteration"])
+    return int(rows[-1]["iteration"])
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        s = torch.load(p, map_location="cpu", weights_only=False)
+    except FileNotFoundError:
+        raise FaceretError(f"{p}: no such checkpoint") from None
+    except Exception as e:
+        raise FaceretError(f"{p}: not a faceret checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(s, dict) or s.get("format") != CHECKPOINT_FORMAT:
+        raise FaceretError(f"{p}: not a faceret checkpoint")
+    if s.get("version") != CHECKPOINT_VERSION:
+        raise FaceretError(f"{p}: checkpoint version {s.get('version')} is not supported")
+    return s
+
+
+def fit(
+    *,
+    source: Character,
+    source_anims: list[str | Path],
+    target: Character,
+    target_anims: list[str | Path],
+    out_dir: str | Path,
+    config: TrainConfig,
+    device: str = "auto",
+    threads: int | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    export: bool = True,
+    callback: Callable[[int], None] | None = None,
+) -> TrainResult:
+    """Train (or continue) a run into `out_dir`; export the bundle there at the end."""
+    out = Path(out_dir)
+    rt = setup_runtime(device, threads)
+    if rt.device.type == "cpu":
+        _tune_allocator()
+    ckpt_path = out / CHECKPOINT_NAME
+    state: dict[str, Any] | None = None
+    if resume and ckpt_path.exists():
+        state = load_checkpoint(ckpt_path)
+        saved = TrainConfig.from_json(state["config"])
+        config = replace(saved, iterations=config.iterations)
+    elif ckpt_path.exists():
+        raise FaceretError(
+            f"{ckpt_path} exists: pass --resume to continue that run, or remove it to start over"
+        )
+    elif resume and rt.main:
+        print(f"{ckpt_path}: no checkpoint yet, starting a new run")
+    _check_outputs_spare_inputs(out, [Path(p) for p in [*source_anims, *target_anims]])
+    data_a = prepare_character(
+        source,
+        list(source_anims),
+        frame_count=config.frames,
+        test_fraction=config.test_fraction,
+        std_floor_rel=config.std_floor,
+        seed=config.seed,
+    )
+    data_b = prepare_character(
+        target,
+        list(target_anims),
+        frame_count=config.frames,
+        test_fraction=config.test_fraction,
+        std_floor_rel=config.std_floor,
+        seed=config.seed + 1,
+    )
+    a, b = CharacterState.of(data_a), CharacterState.of(data_b)
+    trainer = Trainer(config, a, b, data_a.train, data_a.test, data_b.train, data_b.test, rt)
+    if state is not None:
+        trainer.load_state_dict(state)
+        if rt.main:
+            print(f"resuming {ckpt_path} at iteration {trainer.iteration}")
+    if rt.main:
+        out.mkdir(parents=True, exist_ok=True)
+        print(
+            f"training '{config.name}' on {rt.device} ×{rt.world_size}: "
+            f"A {source.vertex_count} vertices, {data_a.train_idx.size} train / "
+            f"{data_a.test_idx.size} test frames; B {target.vertex_count} vertices, "
+            f"{data_b.train_idx.size} / {data_b.test_idx.size}"
+        )
+    prev = _install_sigterm()
+    try:
+        trainer.run(config.iterations, out, progress=progress, callback=callback)
+    finally:
+        signal.signal(signal.SIGTERM, prev)
+    if trainer.iteration == 0:
+        trainer.save(out)
+    if rt.distributed:
+        _check_in_sync(trainer)
+    summary = training_summary(trainer)
+    if export and rt.main:
+        from .export import export_bundle
+
+        export_bundle(load_checkpoint(ckpt_path), out, training_extra=summary)
+    if rt.distributed:
+        dist.barrier()
+    return TrainResult(out, trainer.iteration, trainer.log, ckpt_path, summary)
+
+
+def _install_sigterm() -> Any:
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        return signal.SIG_DFL
+
+
+def _check_in_sync(trainer: Trainer) -> None:
+    """Every process must end with the same parameters (DDP keeps them equal)."""
+    flat = torch.cat([p.detach().reshape(-1).double().cpu() for p in trainer.net.parameters()])
+    total = torch.tensor(
+        [flat.sum().item(), (flat * flat).sum().item()],
+        dtype=torch.float64,
+        device=trainer.rt.device,
+    )
+    mine = total.clone()
+    dist.broadcast(total, 0)
+    if not torch.allclose(mine, total, rtol=1e-9, atol=0.0):
+        raise FaceretError(f"process {trainer.rt.rank}: parameters drifted from process 0's")
+
+
+def training_summary(trainer: Trainer) -> dict[str, Any]:
+    log = trainer.log
+    last = log[-1] if log else {}
+    its = max(trainer.iteration, 1)
+    return {
+        "iterations_done": trainer.iteration,
+        "device": str(trainer.rt.device),
+        "processes": trainer.rt.world_size,
+        "threads": torch.get_num_threads() if trainer.rt.device.type == "cpu" else None,
+        "train_seconds": round(trainer.elapsed, 3),
+        "ms_per_iteration": round(trainer.elapsed / its * 1e3, 3),
+        "plateau_iteration": plateau_iteration(log),
+        "final": {k: last[k] for k in LOG_FIELDS[3:] if k in last and not math.isnan(last[k])},
+    }
+
+
+def fit_command(args: Any) -> None:
+    """`faceret-train fit ...` (see cli.py for the arguments)."""
+    from .data import load_character
+
+    config = get_config(args.config)
+    overrides: dict[str, Any] = {}
+    if args.iterations is not None:
+        if args.iterations < 0:
+            raise FaceretError("--iterations must be ≥ 0")
+        overrides["iterations"] = args.iterations
+    if args.frames is not None:
+        overrides["frames"] = args.frames
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    config = replace(config, **overrides)
+    inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
+    inputs += list(args.source_anim) + list(args.target_anim)
+    _check_outputs_spare_inputs(Path(args.out), inputs)
+    source = load_character("source", args.source, args.source_landmarks)
+    target = load_character("target", args.target, args.target_landmarks)
+    try:
+        result = fit(
+            source=source,
+            source_anims=list(args.source_anim),
+            target=target,
+            target_anims=list(args.target_anim),
+            out_dir=args.out,
+            config=config,
+            device=args.device,
+            threads=args.threads,
+            resume=args.resume,
+            progress=not args.quiet,
+            export=not args.no_export,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"\ninterrupted: {Path(args.out) / CHECKPOINT_NAME} holds the run so far; "
+            "continue it with the same command and --resume",
+            file=sys.stderr,
+        )
+        raise SystemExit(130) from None
+    if int(os.environ.get("RANK", "0")) == 0:
+        s = result.summary
+        print(
+            f"{result.out_dir}: {result.iterations} iterations, {s['ms_per_iteration']:.1f} ms "
+            f"per iteration, plateau near iteration {s['plateau_iteration']}"
+        )
+    if dist.is_initialized():
+        dist.destroy_process_group()
+
+
+OUTPUT_FILES = (
+    CHECKPOINT_NAME,
+    LOG_NAME,
+    CURVE_NAME,
+    "model.onnx",
+    "faceret.json",
+    "a_rest.glb",
+    "b_rest.glb",
+    "a_landmarks.json",
+    "b_landmarks.json",
+)
+
+
+def _check_outputs_spare_inputs(out: Path, inputs: list[Path]) -> None:
+    """No input may be one of the files the run writes."""
+    outputs = {(out / name).resolve() for name in OUTPUT_FILES}
+    for p in inputs:
+        if Path(p).resolve() in outputs:
+            raise FaceretError(f"{p}: an input cannot be one of the run's outputs in {out}")

@@ -1,0 +1,175 @@
+"""Training on the demo pair: the losses fall, a resumed run equals an uninterrupted one, a
+fixed seed repeats, torchrun with two CPU processes works."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from faceret_train.data import Character, load_character
+from faceret_train.errors import FaceretError
+from faceret_train.train import (
+    CHECKPOINT_NAME,
+    CONFIGS,
+    LOG_NAME,
+    TrainConfig,
+    fit,
+    load_checkpoint,
+    plateau_iteration,
+)
+from faceret_train.vectors import REPO_ROOT
+
+DEMO = REPO_ROOT / "models" / "demo"
+SRC_ANIM, TGT_ANIM = DEMO / "source_anim.glb", DEMO / "target_anim.glb"
+
+# The paper's networks and losses with a small batch and few frames, so a run takes seconds.
+TINY = replace(
+    CONFIGS["paper"],
+    batch_size=6,
+    frames=48,
+    log_every=4,
+    test_every=8,
+    checkpoint_every=4,
+    test_frames_max=16,
+)
+
+
+@pytest.fixture(scope="module")
+def pair() -> tuple[Character, Character]:
+    a = load_character("source", DEMO / "source_rig.glb", DEMO / "source_landmarks.json")
+    b = load_character("target", DEMO / "target_rig.glb", DEMO / "target_landmarks.json")
+    return a, b
+
+
+def _fit(pair: tuple[Character, Character], out: Path, config: TrainConfig, **kw: object):  # noqa: ANN202
+    a, b = pair
+    return fit(
+        source=a,
+        source_anims=[SRC_ANIM],
+        target=b,
+        target_anims=[TGT_ANIM],
+        out_dir=out,
+        config=config,
+        device="cpu",
+        threads=1,  # deterministic and quick on a shared machine
+        progress=False,
+        export=False,
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+def test_losses_fall(pair: tuple[Character, Character], tmp_path: Path) -> None:
+    r = _fit(pair, tmp_path / "run", replace(TINY, iterations=48, test_every=48))
+    first, last = r.log[0], r.log[-1]
+    assert last["rec"] < 0.7 * first["rec"], (first, last)
+    assert last["loss_g"] < 0.8 * first["loss_g"], (first, last)
+    assert np.isfinite(last["loss_d"])
+    assert last["test_rec_a"] < 1.0 and last["test_rec_b"] < 1.0  # better than the mean
+    # the CSV log, loss curve and checkpoint are there
+    assert (tmp_path / "run" / LOG_NAME).read_text().count("\n") == len(r.log) + 1
+    assert (tmp_path / "run" / "loss_curve.png").stat().st_size > 1000
+    state = load_checkpoint(tmp_path / "run" / CHECKPOINT_NAME)
+    assert state["iteration"] == 48
+    assert state["config"]["lr_generator"] == 1e-3 and state["config"]["w_adv"] == 0.25
+
+
+class _KilledError(Exception):
+    pass
+
+
+def test_resume_after_a_kill_equals_an_uninterrupted_run(
+    pair: tuple[Character, Character], tmp_path: Path
+) -> None:
+    cfg = replace(TINY, iterations=10)
+    whole = _fit(pair, tmp_path / "whole", cfg)
+
+    def kill_at_7(i: int) -> None:  # the last checkpoint was at 4; 5..7 are lost
+        if i == 7:
+            raise _KilledError
+
+    with pytest.raises(_KilledError):
+        _fit(pair, tmp_path / "cut", cfg, callback=kill_at_7)
+    assert load_checkpoint(tmp_path / "cut" / CHECKPOINT_NAME)["iteration"] == 4
+    with pytest.raises(FaceretError, match="--resume"):
+        _fit(pair, tmp_path / "cut", cfg)
+    resumed = _fit(pair, tmp_path / "cut", cfg, resume=True)
+    assert resumed.iterations == 10
+    a = load_checkpoint(tmp_path / "whole" / CHECKPOINT_NAME)
+    b = load_checkpoint(tmp_path / "cut" / CHECKPOINT_NAME)
+    for k, v in a["net"].items():
+        assert torch.equal(v, b["net"][k]), k
+    assert torch.equal(a["samplers"][0], b["samplers"][0])
+    keys = ["iteration", "loss_g", "rec", "cyc", "adv_g", "loss_d", "test_rec_a"]
+
+    def strip(log: list[dict[str, float]]) -> np.ndarray:
+        return np.array([[r.get(k, -1.0) for k in keys] for r in log], np.float64)
+
+    np.testing.assert_array_equal(strip(whole.log), strip(resumed.log))  # NaN == NaN here
+    # another seed gives another run
+    other = _fit(pair, tmp_path / "seed1", replace(cfg, seed=1, iterations=4))
+    assert other.log[0]["loss_g"] != whole.log[0]["loss_g"]
+
+
+def test_plateau_detection() -> None:
+    rows = [{"iteration": float(i), "loss_g": 1.0 / (1 + i) + 0.1} for i in range(0, 1000, 10)]
+    p = plateau_iteration(rows)
+    assert 100 < p < 900
+
+
+def test_torchrun_two_cpu_processes(tmp_path: Path) -> None:
+    """DDP with gloo: two processes split the batch, end in sync, write one checkpoint."""
+    torchrun = Path(sys.executable).with_name("torchrun")
+    if not torchrun.exists():
+        pytest.skip("torchrun is not installed beside this python")
+    out = tmp_path / "ddp"
+    cmd = [
+        str(torchrun),
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "-m",
+        "faceret_train",
+        "fit",
+        "--source",
+        str(DEMO / "source_rig.glb"),
+        "--source-landmarks",
+        str(DEMO / "source_landmarks.json"),
+        "--source-anim",
+        str(SRC_ANIM),
+        "--target",
+        str(DEMO / "target_rig.glb"),
+        "--target-landmarks",
+        str(DEMO / "target_landmarks.json"),
+        "--target-anim",
+        str(TGT_ANIM),
+        "--out",
+        str(out),
+        "--iterations",
+        "4",
+        "--frames",
+        "24",
+        "--device",
+        "cpu",
+        "--threads",
+        "1",
+        "--quiet",
+        "--no-export",
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, check=False)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "cpu ×2" in r.stdout
+    state = load_checkpoint(out / CHECKPOINT_NAME)
+    assert state["iteration"] == 4 and state["world_size"] == 2
+    assert len(state["samplers"]) == 2
+    assert not torch.equal(state["samplers"][0], state["samplers"][1])
+    assert np.isfinite(state["log"][-1]["loss_g"])
+    shutil.rmtree(out)
