@@ -829,10 +829,44 @@ fn concat(ins: &[Option<&Tensor>], axis: i64, out: &mut Tensor) -> OpResult {
     Ok(())
 }
 
+/// Whether transposing `shape` by `perm` (absent: reversed) leaves the data in the same order:
+/// the dimensions longer than 1 keep their relative order.
+pub fn keeps_layout(shape: &[usize], perm: Option<&[i64]>) -> bool {
+    let r = shape.len();
+    let mut last: Option<usize> = None;
+    for k in 0..r {
+        let p = match perm {
+            Some(p) => match p.get(k).and_then(|&v| usize::try_from(v).ok()) {
+                Some(v) if v < r => v,
+                _ => return false,
+            },
+            None => r - 1 - k,
+        };
+        if shape[p] > 1 {
+            if last.is_some_and(|l| p < l) {
+                return false;
+            }
+            last = Some(p);
+        }
+    }
+    true
+}
+
 fn transpose(data: &Tensor, perm: &[usize], out: &mut Tensor) -> OpResult {
     let r = data.rank();
     if perm.len() != r || r > MAX_RANK {
         return Err(format!("Transpose: perm {perm:?} for rank {r}"));
+    }
+    let mut p64 = [0i64; MAX_RANK];
+    for (d, &p) in p64.iter_mut().zip(perm) {
+        *d = p as i64;
+    }
+    if keeps_layout(&data.shape, Some(&p64[..r])) {
+        let mut shape = Dims::new();
+        for &p in perm {
+            shape.push(*data.shape.get(p).ok_or("Transpose: bad perm")?)?;
+        }
+        return copy_reshaped(data, &shape, out);
     }
     let mut shape = Dims::new();
     for &p in perm {
@@ -911,13 +945,21 @@ fn gather(data: &Tensor, indices: &Tensor, axis: i64, out: &mut Tensor) -> OpRes
     macro_rules! go {
         ($v:expr, $o:expr) => {{
             let (v, o) = ($v, $o);
-            let mut at = 0;
-            for b in 0..outer {
-                for &i in idx {
-                    let i = if i < 0 { i + dim as i64 } else { i } as usize;
-                    let s = (b * dim + i) * inner;
-                    o[at..at + inner].copy_from_slice(&v[s..s + inner]);
-                    at += inner;
+            match inner {
+                1 => gather_rows::<1, _>(v, o, idx, outer, dim),
+                2 => gather_rows::<2, _>(v, o, idx, outer, dim),
+                3 => gather_rows::<3, _>(v, o, idx, outer, dim),
+                4 => gather_rows::<4, _>(v, o, idx, outer, dim),
+                _ => {
+                    let mut at = 0;
+                    for b in 0..outer {
+                        for &i in idx {
+                            let i = if i < 0 { i + dim as i64 } else { i } as usize;
+                            let s = (b * dim + i) * inner;
+                            o[at..at + inner].copy_from_slice(&v[s..s + inner]);
+                            at += inner;
+                        }
+                    }
                 }
             }
         }};
@@ -928,6 +970,33 @@ fn gather(data: &Tensor, indices: &Tensor, axis: i64, out: &mut Tensor) -> OpRes
         Data::Bool(v) => go!(v, out.bool_mut(&shape)),
     }
     Ok(())
+}
+
+/// Gather of rows of `K` elements (small: a memcpy per row would dominate).
+fn gather_rows<const K: usize, T: Copy>(
+    v: &[T],
+    o: &mut [T],
+    idx: &[i64],
+    outer: usize,
+    dim: usize,
+) {
+    let mut at = 0;
+    for b in 0..outer {
+        for &i in idx {
+            let i = if i < 0 { i + dim as i64 } else { i } as usize;
+            let s = (b * dim + i) * K;
+            let src: &[T; K] = match v[s..s + K].try_into() {
+                Ok(r) => r,
+                Err(_) => return,
+            };
+            let dst: &mut [T; K] = match (&mut o[at..at + K]).try_into() {
+                Ok(r) => r,
+                Err(_) => return,
+            };
+            *dst = *src;
+            at += K;
+        }
+    }
 }
 
 fn slice(node: &Node, ins: &[Option<&Tensor>], out: &mut Tensor) -> OpResult {

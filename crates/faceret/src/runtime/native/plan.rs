@@ -26,7 +26,7 @@ pub struct Sparse {
     inner: usize,
     rows: usize,
     row_ptr: Vec<usize>,
-    cols: Vec<usize>,
+    cols: Vec<u32>,
     vals: Vec<f32>,
 }
 
@@ -38,7 +38,7 @@ impl Sparse {
         for row in dense_rows {
             for &(c, v) in row {
                 if v != 0.0 {
-                    cols.push(c);
+                    cols.push(c as u32);
                     vals.push(v);
                 }
             }
@@ -74,13 +74,15 @@ impl Sparse {
         for o in 0..self.outer {
             let xo = &x[o * din * K..(o + 1) * din * K];
             let yo = &mut y[o * rows * K..(o + 1) * rows * K];
-            for (i, yr) in yo.chunks_exact_mut(K).enumerate() {
+            for (yr, span) in yo.chunks_exact_mut(K).zip(self.row_ptr.windows(2)) {
+                let (cs, vs) = (&self.cols[span[0]..span[1]], &self.vals[span[0]..span[1]]);
                 let mut acc = [0.0f32; K];
-                for e in self.row_ptr[i]..self.row_ptr[i + 1] {
-                    let (c, w) = (self.cols[e], self.vals[e]);
-                    let xr = &xo[c * K..c * K + K];
-                    for k in 0..K {
-                        acc[k] += w * xr[k];
+                for (&c, &w) in cs.iter().zip(vs) {
+                    let at = c as usize * K;
+                    if let Some(xr) = xo.get(at..at + K) {
+                        for k in 0..K {
+                            acc[k] += w * xr[k];
+                        }
                     }
                 }
                 yr.copy_from_slice(&acc);
@@ -93,11 +95,12 @@ impl Sparse {
         for o in 0..self.outer {
             let xo = &x[o * din * inner..(o + 1) * din * inner];
             let yo = &mut y[o * rows * inner..(o + 1) * rows * inner];
-            for (i, yr) in yo.chunks_exact_mut(inner).enumerate() {
+            for (yr, span) in yo.chunks_exact_mut(inner).zip(self.row_ptr.windows(2)) {
                 yr.fill(0.0);
-                for e in self.row_ptr[i]..self.row_ptr[i + 1] {
-                    let (c, w) = (self.cols[e], self.vals[e]);
-                    for (a, &b) in yr.iter_mut().zip(&xo[c * inner..(c + 1) * inner]) {
+                let (cs, vs) = (&self.cols[span[0]..span[1]], &self.vals[span[0]..span[1]]);
+                for (&c, &w) in cs.iter().zip(vs) {
+                    let at = c as usize * inner;
+                    for (a, &b) in yr.iter_mut().zip(&xo[at..at + inner]) {
                         *a += w * b;
                     }
                 }
@@ -544,11 +547,22 @@ impl Plan {
         }
     }
 
-    /// Reshapes whose data input has no later reader move the buffer.
+    /// Reshapes (and transposes that only move dimensions of size 1) whose data input has no
+    /// later reader move the buffer.
     fn moves(&mut self) {
         for i in 0..self.steps.len() {
             let Some(node) = self.op_of(i) else { continue };
-            if !MOVABLE.contains(&node.op.as_str()) {
+            let movable = MOVABLE.contains(&node.op.as_str())
+                || (node.op == "Transpose"
+                    && self.steps[i]
+                        .ins
+                        .first()
+                        .copied()
+                        .flatten()
+                        .is_some_and(|s| {
+                            ops::keeps_layout(&self.slots[s].shape, node.ints("perm"))
+                        }));
+            if !movable {
                 continue;
             }
             let Some(src) = self.steps[i].ins.first().copied().flatten() else {
@@ -581,8 +595,9 @@ impl Plan {
         for (si, step) in self.steps.iter_mut().enumerate() {
             let started = profiling.then(std::time::Instant::now);
             let mut out = std::mem::take(&mut self.slots[step.out]);
-            let result = match &step.kind {
+            let result = match &mut step.kind {
                 Kind::Op(n) => {
+                    let n = *n;
                     let mut refs: [Option<&Tensor>; 16] = [None; 16];
                     if step.ins.len() > refs.len() {
                         return Err("a node with more than 16 inputs".into());
@@ -592,7 +607,7 @@ impl Plan {
                     }
                     let outs = std::slice::from_mut(&mut out);
                     ops::run(
-                        &self.nodes[*n],
+                        &self.nodes[n],
                         &refs[..step.ins.len()],
                         outs,
                         &mut step.scratch,
