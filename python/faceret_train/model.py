@@ -259,18 +259,32 @@ class NodeBatchNorm(nn.Module):
     running-statistics update). In inference mode it is a per-channel affine map, so each
     frame's result does not depend on the others in the batch."""
 
-    def __init__(self, channels: int, eps: float = 1e-5, momentum: float = 0.1) -> None:
+    def __init__(self, channels: int, eps: float = 1e-5, momentum: float | None = 0.1) -> None:
         super().__init__()
         self.eps, self.momentum = eps, momentum
+        self.track = True  # update the running statistics in training mode
+        self._batches = 0  # momentum None: the running statistics average every batch seen
         self.weight = nn.Parameter(torch.ones(channels))
         self.bias = nn.Parameter(torch.zeros(channels))
         self.register_buffer("running_mean", torch.zeros(channels))
         self.register_buffer("running_var", torch.ones(channels))
 
     def update(self, mean: Tensor, var: Tensor, count: int) -> None:
+        if not self.track:
+            return
+        if self.momentum is None:
+            self._batches += 1
+            factor = 1.0 / self._batches
+        else:
+            factor = self.momentum
         with torch.no_grad():
-            self.running_mean.lerp_(mean.detach(), self.momentum)
-            self.running_var.lerp_(var.detach() * (count / max(count - 1, 1)), self.momentum)
+            self.running_mean.lerp_(mean.detach(), factor)
+            self.running_var.lerp_(var.detach() * (count / max(count - 1, 1)), factor)
+
+    def reset_statistics(self, momentum: float | None) -> None:
+        self.running_mean.zero_()
+        self.running_var.fill_(1.0)
+        self.momentum, self._batches = momentum, 0
 
     def scale_shift(self, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
         """(scale, shift) with BN(h) = h · scale + shift."""
@@ -286,6 +300,16 @@ class NodeBatchNorm(nn.Module):
             mean, var = self.running_mean, self.running_var
         scale, shift = self.scale_shift(mean, var)
         return torch.addcmul(shift, x, scale)
+
+
+def batch_norms(module: nn.Module) -> list[NodeBatchNorm]:
+    return [m for m in module.modules() if isinstance(m, NodeBatchNorm)]
+
+
+def set_statistics_tracking(module: nn.Module, track: bool) -> None:
+    """Whether training-mode forwards of `module` update its running statistics."""
+    for m in batch_norms(module):
+        m.track = track
 
 
 class Block(nn.Module):

@@ -41,7 +41,14 @@ from .atomic import write_bytes_atomic, write_text_atomic
 from .data import Character, CharacterData, prepare_character
 from .errors import FaceretError
 from .mesh import Mesh
-from .model import NetShape, Retargeter, SparseOps, node_major
+from .model import (
+    NetShape,
+    Retargeter,
+    SparseOps,
+    batch_norms,
+    node_major,
+    set_statistics_tracking,
+)
 
 CHECKPOINT_FORMAT = "faceret-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -80,6 +87,7 @@ class TrainConfig:
     log_every: int = 25
     test_every: int = 250
     test_frames_max: int = 256
+    calibration_frames: int = 1024  # per character, for the exported batch-norm statistics
     checkpoint_every: int = 500
     seed: int = 0
 
@@ -151,10 +159,11 @@ def setup_runtime(device: str, threads: int | None) -> Runtime:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
     dev = resolve_device(device, local_rank)
     if dev.type == "cpu":
-        n = threads or max(1, min(2, (os.cpu_count() or 1) // max(local_world, 1)))
+        # measured on the shared 2-core machine (load 3-6): one thread per process was
+        # faster than two
+        n = threads or 1
         torch.set_num_threads(n)
     if world > 1 and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if dev.type == "cuda" else "gloo")
@@ -335,6 +344,9 @@ class Trainer:
             net.enc_b.load_state_dict(net.enc_a.state_dict())
             net.dec_b.load_state_dict(net.dec_a.state_dict())
             net.disc_b.load_state_dict(net.disc_a.state_dict())
+        # training never reads the running statistics (batch statistics throughout);
+        # `calibrate` computes them for inference before every checkpoint
+        set_statistics_tracking(self.net, False)
         self.ops_a = SparseOps(a.character.tables, dev)
         self.ops_b = SparseOps(b.character.tables, dev)
 
@@ -366,6 +378,7 @@ class Trainer:
         self.sampler = torch.Generator(device="cpu")
         self.sampler.manual_seed(config.seed * 1_000_003 + 7919 * runtime.rank + 1)
         self.iteration = 0
+        self.saved_at = -1
         self.elapsed = 0.0
         self.log: list[dict[str, float]] = []
         self._acc: dict[str, float] = {}
@@ -412,22 +425,50 @@ class Trainer:
 
     @torch.no_grad()
     def test_losses(self) -> dict[str, float]:
-        """Reconstruction and cycle error (standardised MSE) on held-out frames, eval mode."""
-        self.net.eval()
+        """Reconstruction and cycle error (standardised MSE) on held-out frames, computed as
+        the training losses are (batch statistics), nothing updated."""
+        out: dict[str, float] = {}
+        n = self.config.test_frames_max
+        oa, ob = self.ops_a, self.ops_b
+        net = self.net
+        ta, tb = self.ta[:, :n], self.tb[:, :n]
+        za, zb = net.enc_a(ta, oa), net.enc_b(tb, ob)
+        ab, ba = net.dec_b(za, ob), net.dec_a(zb, oa)
+        out["test_rec_a"] = float(mse_loss(net.dec_a(za, oa), ta))
+        out["test_rec_b"] = float(mse_loss(net.dec_b(zb, ob), tb))
+        out["test_cyc_a"] = float(mse_loss(net.dec_a(net.enc_b(ab, ob), oa), ta))
+        out["test_cyc_b"] = float(mse_loss(net.dec_b(net.enc_a(ba, oa), ob), tb))
+        return out
+
+    @torch.no_grad()
+    def calibrate(self) -> None:
+        """Running batch-norm statistics for inference, on the paths the bundle runs: E_A on
+        A's training frames and D_B on E_A's codes (A→B), E_B and D_A likewise (B→A). In
+        training every pass normalises with its own batch, the cross passes D_B(E_A(x_a))
+        included; these averages over fixed batches of training frames reproduce that in
+        inference mode. Deterministic; the training itself never reads them."""
+        net, c = self.net, self.config
+        gens = (net.enc_a, net.enc_b, net.dec_a, net.dec_b)
+        for m in gens:
+            for bn in batch_norms(m):
+                bn.reset_statistics(None)
+            set_statistics_tracking(m, True)
         try:
-            out: dict[str, float] = {}
-            n = self.config.test_frames_max
-            oa, ob = self.ops_a, self.ops_b
-            net = self.net
-            ta, tb = self.ta[:, :n], self.tb[:, :n]
-            za, zb = net.enc_a(ta, oa), net.enc_b(tb, ob)
-            out["test_rec_a"] = float(mse_loss(net.dec_a(za, oa), ta))
-            out["test_rec_b"] = float(mse_loss(net.dec_b(zb, ob), tb))
-            out["test_cyc_a"] = float(mse_loss(net.dec_a(net.enc_b(net.dec_b(za, ob), ob), oa), ta))
-            out["test_cyc_b"] = float(mse_loss(net.dec_b(net.enc_a(net.dec_a(zb, oa), oa), ob), tb))
-            return out
+            paths = (
+                (self.xa, net.enc_a, net.dec_b, self.ops_a, self.ops_b),
+                (self.xb, net.enc_b, net.dec_a, self.ops_b, self.ops_a),
+            )
+            for x, enc, dec, o_in, o_out in paths:
+                n = min(int(x.shape[1]), c.calibration_frames)
+                idx = torch.linspace(0, x.shape[1] - 1, n, dtype=torch.float64).round().long()
+                idx = idx.to(x.device)
+                for s in range(0, n, c.batch_size):
+                    dec(enc(x.index_select(1, idx[s : s + c.batch_size]), o_in), o_out)
         finally:
-            self.net.train()
+            for m in gens:
+                set_statistics_tracking(m, False)
+                for bn in batch_norms(m):
+                    bn.momentum = 0.1
 
     # ------------------------------------------------------------------ state
 
@@ -562,8 +603,11 @@ class Trainer:
                 bar.close()
 
     def save(self, out_dir: Path) -> None:
-        """Checkpoint, CSV log and loss curve (rank 0), atomically."""
+        """Checkpoint (with inference statistics), CSV log and loss curve (rank 0),
+        atomically."""
+        self.calibrate()
         state = self.state_dict()  # every rank takes part (sampler states are gathered)
+        self.saved_at = self.iteration
         if not self.rt.main:
             return
         buf = io.BytesIO()
@@ -696,7 +740,7 @@ def fit(
         trainer.run(config.iterations, out, progress=progress, callback=callback)
     finally:
         signal.signal(signal.SIGTERM, prev)
-    if trainer.iteration == 0:
+    if trainer.saved_at != trainer.iteration:  # e.g. resumed at the end: fresh statistics
         trainer.save(out)
     if rt.distributed:
         _check_in_sync(trainer)

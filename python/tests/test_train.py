@@ -67,7 +67,9 @@ def _fit(pair: tuple[Character, Character], out: Path, config: TrainConfig, **kw
 
 
 def test_losses_fall(pair: tuple[Character, Character], tmp_path: Path) -> None:
-    r = _fit(pair, tmp_path / "run", replace(TINY, iterations=48, test_every=48))
+    r = _fit(
+        pair, tmp_path / "run", replace(TINY, iterations=40, test_every=40, checkpoint_every=40)
+    )
     first, last = r.log[0], r.log[-1]
     assert last["rec"] < 0.7 * first["rec"], (first, last)
     assert last["loss_g"] < 0.8 * first["loss_g"], (first, last)
@@ -77,7 +79,7 @@ def test_losses_fall(pair: tuple[Character, Character], tmp_path: Path) -> None:
     assert (tmp_path / "run" / LOG_NAME).read_text().count("\n") == len(r.log) + 1
     assert (tmp_path / "run" / "loss_curve.png").stat().st_size > 1000
     state = load_checkpoint(tmp_path / "run" / CHECKPOINT_NAME)
-    assert state["iteration"] == 48
+    assert state["iteration"] == 40
     assert state["config"]["lr_generator"] == 1e-3 and state["config"]["w_adv"] == 0.25
 
 
