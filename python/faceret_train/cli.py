@@ -147,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     mi.add_argument("--out", type=Path, required=True, help="DIR/NAME (with --pair: DIR)")
     mi.set_defaults(run=cmd_make_ict)
 
-    ft = sub.add_parser("fit", help="train a retargeting model (paper §III), export its bundle")
+    ft = sub.add_parser("fit", help="train a retargeting model, export its bundle")
     ft.add_argument("--source", type=Path, required=True, help="character A's rig (.glb/.obj)")
     ft.add_argument("--source-landmarks", type=Path, required=True)
     ft.add_argument("--source-anim", type=Path, nargs="+", required=True, help=_ANIMS)
@@ -155,7 +155,12 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--target-landmarks", type=Path, required=True)
     ft.add_argument("--target-anim", type=Path, nargs="+", required=True, help=_ANIMS)
     ft.add_argument("--out", type=Path, required=True, help="the bundle folder, models/NAME")
-    ft.add_argument("--config", default="paper", help="named configuration (default: paper)")
+    ft.add_argument(
+        "--config",
+        default="anchored",
+        choices=["anchored", "paper"],
+        help="anchored (default): landmark-anchored decoders, closed form; paper: the paper's GCN",
+    )
     ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")
     ft.add_argument("--frames", type=int, help="frames per character, largest deformation")
     ft.add_argument("--seed", type=int, help="random seed (default: the config's)")

@@ -22,6 +22,11 @@ OPSET = 18
 
 def bundle_graph(state: dict[str, Any]) -> tuple[BundleGraph, CharacterState, CharacterState]:
     """The exportable module (inference mode, CPU) of a checkpoint."""
+    if state.get("kind") == "anchored":
+        from .anchored import AnchoredGraph
+
+        a, b = CharacterState.from_json(state["a"]), CharacterState.from_json(state["b"])
+        return AnchoredGraph(state).eval(), a, b  # type: ignore[return-value]
     config = TrainConfig.from_json(state["config"])
     net = Retargeter(config.net_shape)
     net.load_state_dict(state["net"])
@@ -43,7 +48,7 @@ def example_inputs(a: CharacterState, b: CharacterState, frames: int = 2) -> tup
     return tuple(torch.from_numpy(feeds[n]) for n in INPUT_NAMES)
 
 
-def export_onnx(graph: BundleGraph, a: CharacterState, b: CharacterState) -> bytes:
+def export_onnx(graph: torch.nn.Module, a: CharacterState, b: CharacterState) -> bytes:
     """The graph as ONNX bytes: opset 18, one file (no external data); frame counts and
     table widths are dynamic, vertex counts fixed (the per-vertex normalisation is inside)."""
     from torch.export import Dim
@@ -94,8 +99,34 @@ def export_bundle(
     metrics: dict[str, Any] | None = None,
 ) -> Path:
     """Write the bundle of a checkpoint (a loaded `state` dict) into `out_dir`."""
+    if state.get("kind") == "anchored":
+        from .anchored import export_anchored
+
+        return export_anchored(state, out_dir, metrics)
     graph, a, b = bundle_graph(state)
-    onnx_bytes = export_onnx(graph, a, b)
+    return write_exported(
+        out_dir,
+        export_onnx(graph, a, b),
+        state,
+        a,
+        b,
+        "per-vertex standardisation",
+        training_extra,
+        metrics,
+    )
+
+
+def write_exported(
+    out_dir: str | Path,
+    onnx_bytes: bytes,
+    state: dict[str, Any],
+    a: CharacterState,
+    b: CharacterState,
+    normalisation_kind: str,
+    training_extra: dict[str, Any] | None = None,
+    metrics: dict[str, Any] | None = None,
+) -> Path:
+    """The bundle files of an exported graph, the manifest from the checkpoint's state."""
     config = state["config"]
     training: dict[str, Any] = {
         "config": config["name"],
@@ -106,11 +137,7 @@ def export_bundle(
     }
     if training_extra:
         training.update(training_extra)
-    normalisation = {
-        "kind": "per-vertex standardisation",
-        "a": a.norm_summary,
-        "b": b.norm_summary,
-    }
+    normalisation = {"kind": normalisation_kind, "a": a.norm_summary, "b": b.norm_summary}
     return write_bundle(
         out_dir,
         onnx_bytes,

@@ -27,7 +27,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ from torch.nn.functional import mse_loss
 
 from .atomic import write_bytes_atomic, write_text_atomic
 from .data import Character, CharacterData, prepare_character
-from .errors import FaceretError
+from .errors import FaceretError, config_from_json
 from .mesh import Mesh
 from .model import (
     NetShape,
@@ -106,12 +106,7 @@ class TrainConfig:
 
     @staticmethod
     def from_json(d: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in fields(TrainConfig)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise FaceretError(f"training configuration: unknown keys {unknown}")
-        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return TrainConfig(**kw)
+        return config_from_json(TrainConfig, d, "training configuration")
 
 
 CONFIGS: dict[str, TrainConfig] = {"paper": TrainConfig()}
@@ -796,24 +791,18 @@ def training_summary(trainer: Trainer) -> dict[str, Any]:
 
 def fit_command(args: Any) -> None:
     """`faceret-train fit ...` (see cli.py for the arguments)."""
-    from .data import load_character
 
+    if args.config == "anchored":
+        _fit_anchored_command(args)
+        return
     config = get_config(args.config)
     overrides: dict[str, Any] = {}
     if args.iterations is not None:
         if args.iterations < 0:
             raise FaceretError("--iterations must be ≥ 0")
         overrides["iterations"] = args.iterations
-    if args.frames is not None:
-        overrides["frames"] = args.frames
-    if args.seed is not None:
-        overrides["seed"] = args.seed
-    config = replace(config, **overrides)
-    inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
-    inputs += list(args.source_anim) + list(args.target_anim)
-    _check_outputs_spare_inputs(Path(args.out), inputs)
-    source = load_character("source", args.source, args.source_landmarks)
-    target = load_character("target", args.target, args.target_landmarks)
+    config = replace(config, **overrides, **_data_overrides(args))
+    source, target = _characters_of(args)
     try:
         result = fit(
             source=source,
@@ -843,6 +832,56 @@ def fit_command(args: Any) -> None:
         )
     if dist.is_initialized():
         dist.destroy_process_group()
+
+
+def _data_overrides(args: Any) -> dict[str, Any]:
+    """`--frames` and `--seed`, which every configuration has."""
+    out: dict[str, Any] = {}
+    if args.frames is not None:
+        out["frames"] = args.frames
+    if args.seed is not None:
+        out["seed"] = args.seed
+    return out
+
+
+def _characters_of(args: Any) -> tuple[Character, Character]:
+    """Both characters of the command line, after checking no output would overwrite an input."""
+    from .data import load_character
+
+    inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
+    inputs += list(args.source_anim) + list(args.target_anim)
+    _check_outputs_spare_inputs(Path(args.out), inputs)
+    source = load_character("source", args.source, args.source_landmarks)
+    target = load_character("target", args.target, args.target_landmarks)
+    return source, target
+
+
+def _fit_anchored_command(args: Any) -> None:
+    """`faceret-train fit --config anchored ...`: a closed-form fit, no iterations."""
+    from .anchored import AnchoredConfig, fit_anchored
+
+    if args.resume or args.iterations:
+        raise FaceretError("--config anchored is fitted in closed form: no --iterations/--resume")
+    config = replace(AnchoredConfig(), **_data_overrides(args))
+    source, target = _characters_of(args)
+    s = fit_anchored(
+        source=source,
+        source_anims=list(args.source_anim),
+        target=target,
+        target_anims=list(args.target_anim),
+        out_dir=args.out,
+        config=config,
+        progress=not args.quiet,
+        export=not args.no_export,
+    )
+    for key in ("a", "b"):
+        r = s[key]
+        print(
+            f"{key.upper()}: ridge {r['ridge']:g}, rank {r['rank']}, test reconstruction "
+            f"{r['test_rec_relative']:.3f} of the mean motion (RBF prior alone "
+            f"{r['prior_only_test_relative']:.3f})"
+        )
+    print(f"{args.out}: fitted in {s['fit_seconds']:.1f} s")
 
 
 OUTPUT_FILES = (

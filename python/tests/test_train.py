@@ -140,6 +140,8 @@ def test_torchrun_two_cpu_processes(tmp_path: Path) -> None:
         "-m",
         "faceret_train",
         "fit",
+        "--config",
+        "paper",
         "--source",
         str(DEMO / "source_rig.glb"),
         "--source-landmarks",

@@ -1,0 +1,368 @@
+"""The `anchored` configuration: a shared latent anchored on the 88 landmarks, linear decoders
+learned from each character's own frames. Beside `paper`, measured against it.
+
+Why: the paper's latent is free, so nothing but the adversarial term ties A's codes to B's, and
+its decoders unpool region averages (blocky, jaggy). Here the shared latent *is* the landmark
+motion — the pooled graph's 88 nodes carry the displacement of their landmark from the rest
+pose — put into one frame by a similarity fitted between the two characters' rest landmarks.
+So E_A and E_B agree by construction and each decoder can be learned on its own character
+alone, with no pairs:
+
+- E_c(x) = T_c (x[landmarks] − rest[landmarks]), T_A = I, T_B = the similarity B → A;
+- D_c(z) = rest + RBF_c(T_c⁻¹ z) + W_c T_c⁻¹ z: a thin-plate-like RBF interpolation through
+  the landmarks (the classical prior: the landmark RBF baseline) plus a linear residual W_c
+  fitted by ridge regression on the character's own training frames (L_rec, closed form). The
+  RBF passes exactly through the landmarks and so does the residual's target, so
+  E_c(D_c(z)) = z: the cycle loss is zero by construction.
+- The ridge weight is picked per character on held-out blocks of its training frames
+  (consecutive frames, so a near-duplicate neighbour does not make overfitting look good).
+- The residual is truncated to its leading singular directions (`rank`, `energy_kept`): a
+  blendshape rig's residual has about as many as the rig has shapes, which keeps the bundle
+  small (the energy kept is reported).
+
+Retargeting is still D_B(E_A(x)), exported as the same ONNX bundle (docs/bundle.md).
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import Tensor, nn
+
+from .atomic import write_bytes_atomic
+from .baselines import rbf_matrix, similarity_fit
+from .data import Character, CharacterData, prepare_character
+from .errors import config_from_json
+
+NAME = "anchored"
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AnchoredConfig:
+    name: str = NAME
+    ridge: tuple[float, ...] = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)  # relative to feature power
+    rank: int = 96  # most singular directions kept of each residual map
+    energy_kept: float = 1.0 - 1e-6  # the fewest directions that keep this share of its energy
+    validation_fraction: float = 0.2
+    validation_block: int = 30  # frames per held-out block
+    frames: int | None = None
+    test_fraction: float = 0.2
+    std_floor: float = 0.01
+    chunk_frames: int = 512
+    seed: int = 0
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["ridge"] = list(self.ridge)
+        return d
+
+    @staticmethod
+    def from_json(d: dict[str, Any]) -> AnchoredConfig:
+        return config_from_json(AnchoredConfig, d, "anchored configuration")
+
+
+@dataclass
+class Decoder:
+    """D_c in the character's own frame: displacement = rbf @ z + (z_flat @ u) @ vt."""
+
+    rbf: NDArray[np.float32]  # (V, 88): the RBF through the rest landmarks
+    u: NDArray[np.float32]  # (264, r)
+    vt: NDArray[np.float32]  # (r, 3V)
+    report: dict[str, Any]
+
+    def matrix(self) -> F64:
+        """The whole map as one (264, 3V) matrix."""
+        return prior_matrix(self.rbf.astype(np.float64)) + self.u.astype(np.float64) @ self.vt
+
+
+def landmark_motion(frames: NDArray[np.float32], ch: Character) -> F64:
+    """(F, 264): landmark displacements from the rest pose, (landmark, xyz) flattened."""
+    rest = ch.mesh.positions.astype(np.float64)[ch.landmarks]
+    d = frames[:, ch.landmarks].astype(np.float64) - rest[None]
+    return d.reshape(frames.shape[0], -1)
+
+
+def rbf_weights(ch: Character) -> F64:
+    """(V, 88): the RBF through the rest landmarks, evaluated at every rest vertex."""
+    rest = ch.mesh.positions.astype(np.float64)
+    return rbf_matrix(rest[ch.landmarks], rest)
+
+
+def prior_matrix(m: F64) -> F64:
+    """(264, 3V): the RBF weights `m` (V, 88) applied to each coordinate."""
+    v, k = m.shape
+    out = np.zeros((k, 3, v, 3))
+    for c in range(3):
+        out[:, c, :, c] = m.T
+    return out.reshape(3 * k, 3 * v)
+
+
+def _blocks(n: int, cfg: AnchoredConfig) -> NDArray[np.bool_]:
+    """Held-out mask over n consecutive frames: whole blocks, seeded."""
+    blocks = np.arange(n) // max(cfg.validation_block, 1)
+    rng = np.random.default_rng(cfg.seed + 17)
+    held = rng.random(int(blocks.max()) + 1) < cfg.validation_fraction
+    mask = held[blocks]
+    if mask.all() or not mask.any():  # too few frames for blocks: every fifth frame
+        mask = np.arange(n) % 5 == 4
+    return mask
+
+
+class _Moments:
+    """XᵀX and XᵀY of the ridge problem over chunks of frames (Y: the residual motion)."""
+
+    def __init__(self, ch: Character, prior: F64) -> None:
+        self.ch, self.prior = ch, prior
+        d = prior.shape[0]
+        self.xtx = np.zeros((d, d))
+        self.xty = np.zeros((d, prior.shape[1]))
+        self.count = 0
+
+    def add(self, frames: NDArray[np.float32]) -> None:
+        x = landmark_motion(frames, self.ch)
+        y = self.residual(frames, x)
+        self.xtx += x.T @ x
+        self.xty += x.T @ y
+        self.count += x.shape[0]
+
+    def residual(self, frames: NDArray[np.float32], x: F64) -> F64:
+        rest = self.ch.mesh.positions.astype(np.float64)
+        motion = (frames.astype(np.float64) - rest[None]).reshape(frames.shape[0], -1)
+        return motion - x @ self.prior
+
+    def solve(self, ridge: float) -> F64:
+        d = self.xtx.shape[0]
+        power = max(float(np.trace(self.xtx)) / d, 1e-30)
+        return np.linalg.solve(self.xtx + ridge * power * np.eye(d), self.xty)
+
+
+def _mean_error(ch: Character, frames: NDArray[np.float32], k: F64, chunk: int) -> float:
+    """Mean vertex distance of D_c(E_c(frames)) to frames (the reconstruction error)."""
+    rest = ch.mesh.positions.astype(np.float64)
+    total, count = 0.0, 0
+    for s in range(0, frames.shape[0], chunk):
+        f = frames[s : s + chunk]
+        pred = rest[None] + (landmark_motion(f, ch) @ k).reshape(f.shape[0], -1, 3)
+        total += float(np.linalg.norm(pred - f, axis=2).sum())
+        count += f.shape[0] * f.shape[1]
+    return total / max(count, 1)
+
+
+def _mean_motion(ch: Character, frames: NDArray[np.float32]) -> float:
+    rest = ch.mesh.positions.astype(np.float64)
+    return float(np.linalg.norm(frames.astype(np.float64) - rest[None], axis=2).mean())
+
+
+def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
+    """D_c from the character's own training frames; λ on held-out blocks, reported on the
+    8:2 test split."""
+    ch, train, chunk = data.character, data.train, cfg.chunk_frames
+    rbf = rbf_weights(ch)
+    prior = prior_matrix(rbf)
+    held = _blocks(train.shape[0], cfg)
+    fit_part, held_part = train[~held], train[held]
+    moments = _Moments(ch, prior)
+    for s in range(0, fit_part.shape[0], chunk):
+        moments.add(fit_part[s : s + chunk])
+    scores = {}
+    for lam in cfg.ridge:
+        scores[lam] = _mean_error(ch, held_part, prior + moments.solve(lam), chunk)
+    best = min(scores, key=lambda k: scores[k])
+    for s in range(0, held_part.shape[0], chunk):  # refit on every training frame
+        moments.add(held_part[s : s + chunk])
+    w = moments.solve(best)
+    u, sv, vt = np.linalg.svd(w, full_matrices=False)
+    energy = np.cumsum(sv**2) / max(float((sv**2).sum()), 1e-30)
+    r = max(1, min(cfg.rank, int(np.searchsorted(energy, cfg.energy_kept)) + 1, sv.size))
+    kept = float((sv[:r] ** 2).sum() / max((sv**2).sum(), 1e-30))
+    u_r = (u[:, :r] * sv[:r]).astype(np.float32)
+    vt_r = vt[:r].astype(np.float32)
+    dec = Decoder(rbf.astype(np.float32), u_r, vt_r, {})
+    test = data.test
+    motion = max(_mean_motion(ch, test), 1e-12)
+    test_err = _mean_error(ch, test, dec.matrix(), chunk)
+    dec.report = {
+        "ridge": best,
+        "validation_error": {f"{k:g}": v for k, v in scores.items()},
+        "rank": r,
+        "energy_kept": kept,
+        "test_rec_error": test_err,
+        "test_rec_relative": test_err / motion,
+        "prior_only_test_relative": _mean_error(ch, test, prior, chunk) / motion,
+    }
+    return dec
+
+
+def frame_between(a: Character, b: Character) -> tuple[float, F64]:
+    """(s, R): s R maps displacements in A's frame to B's (similarity of the rest landmarks)."""
+    pa = a.mesh.positions.astype(np.float64)[a.landmarks]
+    pb = b.mesh.positions.astype(np.float64)[b.landmarks]
+    s, r, _ = similarity_fit(pa, pb)
+    return s, r
+
+
+class AnchoredGraph(nn.Module):
+    """The exported graph of docs/bundle.md for the anchored configuration: gather the
+    landmarks, subtract their rest positions, turn them into the other character's frame, then
+    the RBF and the low-rank residual. The table inputs are part of the bundle's interface;
+    this configuration reads none of them."""
+
+    def __init__(self, state: dict[str, Any]) -> None:
+        super().__init__()
+        for c in ("a", "b"):
+            for key in ("landmarks", "rest", "u", "vt"):
+                t = state[f"{c}_{key}"]
+                self.register_buffer(f"{c}_{key}", t.long() if key == "landmarks" else t.float())
+            self.register_buffer(f"{c}_rbf_t", state[f"{c}_rbf"].float().T.contiguous())
+        # row-vector form: z_other = z @ t
+        self.register_buffer("a_to_b", state["a_to_b"].float().T.contiguous())
+        self.register_buffer("b_to_a", state["b_to_a"].float().T.contiguous())
+
+    def _map(self, x: Tensor, src: str, dst: str, turn: Tensor) -> Tensor:
+        # only 2-D matrix products: they take any frame count, 0 included, in every runtime
+        f = x.shape[0]
+        lm: Tensor = getattr(self, f"{src}_landmarks")
+        rest_in: Tensor = getattr(self, f"{src}_rest")
+        rest: Tensor = getattr(self, f"{dst}_rest")
+        k, v = lm.shape[0], rest.shape[0]
+        z = x.index_select(1, lm) - rest_in.index_select(0, lm)  # (F, 88, 3)
+        z = (z.reshape(f * k, 3) @ turn).reshape(f, k, 3)  # into dst's frame
+        rbf_t: Tensor = getattr(self, f"{dst}_rbf_t")  # (88, V)
+        prior = (z.transpose(1, 2).reshape(f * 3, k) @ rbf_t).reshape(f, 3, v).transpose(1, 2)
+        residual = (z.reshape(f, k * 3) @ getattr(self, f"{dst}_u")) @ getattr(self, f"{dst}_vt")
+        return rest + prior + residual.reshape(f, v, 3)
+
+    def forward(
+        self,
+        a_vertices: Tensor,
+        b_vertices: Tensor,
+        a_mesh_nbr_idx: Tensor,
+        a_mesh_nbr_w: Tensor,
+        a_assign: Tensor,
+        a_pool_w: Tensor,
+        a_pooled_nbr_idx: Tensor,
+        a_pooled_nbr_w: Tensor,
+        b_mesh_nbr_idx: Tensor,
+        b_mesh_nbr_w: Tensor,
+        b_assign: Tensor,
+        b_pool_w: Tensor,
+        b_pooled_nbr_idx: Tensor,
+        b_pooled_nbr_w: Tensor,
+    ) -> tuple[Tensor, Tensor]:
+        return (
+            self._map(a_vertices, "a", "b", self.a_to_b),
+            self._map(b_vertices, "b", "a", self.b_to_a),
+        )
+
+
+def _tensor(a: NDArray[Any]) -> Tensor:
+    return torch.from_numpy(np.ascontiguousarray(a))
+
+
+def cycle_error(
+    a: Character, b: Character, dec_b: Decoder, t_ab: F64, frames: NDArray[np.float32]
+) -> float:
+    """Mean landmark distance |E_B(D_B(E_A(x))) − E_A(x)| (in B's frame) over `frames`."""
+    z = landmark_motion(frames, a).reshape(frames.shape[0], -1, 3) @ t_ab.T
+    z = z.reshape(frames.shape[0], -1)
+    disp = (z @ dec_b.matrix()).reshape(frames.shape[0], -1, 3)
+    back = disp[:, b.landmarks]
+    return float(np.linalg.norm(back - z.reshape(back.shape), axis=2).mean())
+
+
+def fit_anchored(
+    *,
+    source: Character,
+    source_anims: list[str | Path],
+    target: Character,
+    target_anims: list[str | Path],
+    out_dir: str | Path,
+    config: AnchoredConfig,
+    progress: bool = True,
+    export: bool = True,
+) -> dict[str, Any]:
+    """Fit both decoders, write OUT/checkpoint.pt and (with `export`) the bundle; returns
+    the training summary."""
+    from tqdm import tqdm
+
+    from .train import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION, CharacterState
+
+    out = Path(out_dir)
+    started = time.perf_counter()
+    bar = tqdm(total=4, desc="anchored fit", disable=not progress)
+    datas = []
+    for ch, anims, seed in ((source, source_anims, 0), (target, target_anims, 1)):
+        datas.append(
+            prepare_character(
+                ch,
+                list(anims),
+                frame_count=config.frames,
+                test_fraction=config.test_fraction,
+                std_floor_rel=config.std_floor,
+                seed=config.seed + seed,
+            )
+        )
+        bar.update()
+    decoders = []
+    for d in datas:
+        decoders.append(fit_decoder(d, config))
+        bar.update()
+    bar.close()
+    data_a, data_b = datas
+    dec_a, dec_b = decoders
+    s, r = frame_between(source, target)
+    a_to_b, b_to_a = s * r, r.T / s
+    summary = {
+        "fit_seconds": round(time.perf_counter() - started, 3),
+        "a_to_b_scale": s,
+        "a": dec_a.report,
+        "b": dec_b.report,
+        "cycle_error_a": cycle_error(source, target, dec_b, a_to_b, data_a.test),
+        "cycle_error_b": cycle_error(target, source, dec_a, b_to_a, data_b.test),
+    }
+    state: dict[str, Any] = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "kind": NAME,
+        "config": config.to_json(),
+        "iteration": 0,
+        "a": CharacterState.of(data_a).to_json(),
+        "b": CharacterState.of(data_b).to_json(),
+        "a_to_b": _tensor(a_to_b),
+        "b_to_a": _tensor(b_to_a),
+        "summary": summary,
+    }
+    for key, ch, dec in (("a", source, dec_a), ("b", target, dec_b)):
+        state[f"{key}_landmarks"] = _tensor(ch.landmarks.astype(np.int64))
+        state[f"{key}_rest"] = _tensor(ch.mesh.positions.astype(np.float32))
+        state[f"{key}_rbf"] = _tensor(dec.rbf)
+        state[f"{key}_u"] = _tensor(dec.u)
+        state[f"{key}_vt"] = _tensor(dec.vt)
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    write_bytes_atomic(out / CHECKPOINT_NAME, buf.getvalue())
+    if export:
+        export_anchored(state, out)
+    return summary
+
+
+def export_anchored(
+    state: dict[str, Any], out_dir: str | Path, metrics: dict[str, Any] | None = None
+) -> Path:
+    """The bundle of an anchored checkpoint (a loaded `state`)."""
+    from .export import export_onnx, write_exported
+    from .train import CharacterState
+
+    a, b = CharacterState.from_json(state["a"]), CharacterState.from_json(state["b"])
+    onnx_bytes = export_onnx(AnchoredGraph(state).eval(), a, b)
+    kind = "none (landmark displacements from the rest pose)"
+    return write_exported(out_dir, onnx_bytes, state, a, b, kind, state.get("summary"), metrics)
