@@ -178,14 +178,22 @@ def torch_timings(
     graph, _, _ = bundle_graph(load_checkpoint(ckpt))
     graph.eval()
     tt = {k: torch.from_numpy(v) for k, v in feeds.items()}
-    ops_a = GatherOps(*(tt[f"a_{t}"] for t in TABLES))
-    ops_b = GatherOps(*(tt[f"b_{t}"] for t in TABLES))
+    if hasattr(graph, "enc_a"):  # the paper's networks
+        ops_a = GatherOps(*(tt[f"a_{t}"] for t in TABLES))
+        ops_b = GatherOps(*(tt[f"b_{t}"] for t in TABLES))
 
-    def run(x: NDArray) -> Any:
-        # BundleGraph.forward, A→B only (its B→A half with 0 frames is not needed here).
-        xa = node_major((torch.from_numpy(x) - graph.mean_a) / graph.std_a)
-        y = frame_major(graph.dec_b(graph.enc_a(xa, ops_a), ops_b))
-        return y * graph.std_b + graph.mean_b
+        def run(x: NDArray) -> Any:
+            # BundleGraph.forward, A→B only (its B→A half with 0 frames is not needed here).
+            xa = node_major((torch.from_numpy(x) - graph.mean_a) / graph.std_a)
+            y = frame_major(graph.dec_b(graph.enc_a(xa, ops_a), ops_b))
+            return y * graph.std_b + graph.mean_b
+
+    else:  # any other configuration: its whole forward, B with 0 frames as the engine feeds
+        no_b = torch.zeros((0, int(graph.b_rest.shape[0]), 3))
+        tables = [tt[n] for n in ORDER[2:]]
+
+        def run(x: NDArray) -> Any:
+            return graph(torch.from_numpy(x), no_b, *tables)[0]
 
     out = []
     before = torch.get_num_threads()

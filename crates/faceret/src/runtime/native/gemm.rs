@@ -12,6 +12,75 @@
 const NARROW_MAX: usize = 2048;
 /// Products of more multiply-adds than this go to `matrixmultiply`.
 const LARGE: usize = 1 << 21;
+/// From this many columns a product of ≤ 4 rows streams B instead of tiling it.
+const STREAM_MIN_N: usize = 512;
+
+/// Rows i0..i0+RR, columns j0..j0+16 of A·B (the 16-wide tile of `rows_body`).
+#[inline(always)]
+fn tile<const RR: usize>(
+    k: usize,
+    a: &[f32],
+    (rsa, csa): (usize, usize),
+    i0: usize,
+    b: &[f32],
+    rsb: usize,
+    j0: usize,
+) -> [[f32; 16]; RR] {
+    let mut acc = [[0.0f32; 16]; RR];
+    for p in 0..k {
+        let Some(brow) = b.get(p * rsb + j0..p * rsb + j0 + 16) else {
+            break;
+        };
+        let brow: &[f32; 16] = match brow.try_into() {
+            Ok(r) => r,
+            Err(_) => break,
+        };
+        for (r, accr) in acc.iter_mut().enumerate() {
+            let x = a[(i0 + r) * rsa + p * csa];
+            for j in 0..16 {
+                accr[j] += x * brow[j];
+            }
+        }
+    }
+    acc
+}
+
+/// Wide products of a few rows (one frame through a decoder matrix): B is read once, row
+/// by row in memory order, each of its rows added into every C row (C stays in cache).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn stream_rows(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    (rsa, csa): (usize, usize),
+    b: &[f32],
+    rsb: usize,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    for i in 0..m {
+        let crow = &mut c[i * rsc..i * rsc + n];
+        if beta == 0.0 {
+            crow.fill(0.0);
+        } else {
+            crow.iter_mut().for_each(|o| *o *= beta);
+        }
+    }
+    for p in 0..k {
+        let brow = &b[p * rsb..p * rsb + n];
+        for i in 0..m {
+            let x = alpha * a[i * rsa + p * csa];
+            let crow = &mut c[i * rsc..i * rsc + n];
+            for (o, &y) in crow.iter_mut().zip(brow) {
+                *o += x * y;
+            }
+        }
+    }
+}
 
 /// C rows as sums of B rows, in 4 × 16 register blocks (edges one element at a time).
 #[inline(always)]
@@ -31,6 +100,10 @@ fn rows_body(
 ) {
     const R: usize = 4;
     const W: usize = 16;
+    if m <= R && n >= STREAM_MIN_N {
+        stream_rows(m, k, n, alpha, a, (rsa, csa), b, rsb, beta, c, rsc);
+        return;
+    }
     let mut i0 = 0;
     while i0 < m {
         let rows = R.min(m - i0);
@@ -38,26 +111,14 @@ fn rows_body(
         while j0 < n {
             let cols = W.min(n - j0);
             let mut acc = [[0.0f32; W]; R];
-            if rows == R && cols == W {
-                let (mut c0, mut c1, mut c2, mut c3) =
-                    ([0.0f32; W], [0.0f32; W], [0.0f32; W], [0.0f32; W]);
-                for p in 0..k {
-                    let Some(brow) = b.get(p * rsb + j0..p * rsb + j0 + W) else {
-                        break;
-                    };
-                    let x0 = a[i0 * rsa + p * csa];
-                    let x1 = a[(i0 + 1) * rsa + p * csa];
-                    let x2 = a[(i0 + 2) * rsa + p * csa];
-                    let x3 = a[(i0 + 3) * rsa + p * csa];
-                    for j in 0..W {
-                        let y = brow[j];
-                        c0[j] += x0 * y;
-                        c1[j] += x1 * y;
-                        c2[j] += x2 * y;
-                        c3[j] += x3 * y;
-                    }
+            if cols == W {
+                // full-width tiles: fixed-size accumulators, one pass over B's rows per tile
+                match rows {
+                    4 => acc = tile::<4>(k, a, (rsa, csa), i0, b, rsb, j0),
+                    3 => acc[..3].copy_from_slice(&tile::<3>(k, a, (rsa, csa), i0, b, rsb, j0)),
+                    2 => acc[..2].copy_from_slice(&tile::<2>(k, a, (rsa, csa), i0, b, rsb, j0)),
+                    _ => acc[..1].copy_from_slice(&tile::<1>(k, a, (rsa, csa), i0, b, rsb, j0)),
                 }
-                acc = [c0, c1, c2, c3];
             } else {
                 for p in 0..k {
                     let brow = &b[p * rsb + j0..p * rsb + j0 + cols];
