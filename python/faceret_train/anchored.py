@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import io
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -78,9 +79,9 @@ class Decoder:
     vt: NDArray[np.float32]  # (r, 3V)
     report: dict[str, Any]
 
-    def matrix(self) -> F64:
-        """The whole map as one (264, 3V) matrix."""
-        return prior_matrix(self.rbf.astype(np.float64)) + self.u.astype(np.float64) @ self.vt
+    def displacement(self, x: F64) -> F64:
+        """(F, 3V) decoded motion of latent codes `x` (F, 264) in the character's frame."""
+        return rbf_motion(self.rbf.astype(np.float64), x) + (x @ self.u) @ self.vt
 
 
 def landmark_motion(frames: NDArray[np.float32], ch: Character) -> F64:
@@ -96,13 +97,10 @@ def rbf_weights(ch: Character) -> F64:
     return rbf_matrix(rest[ch.landmarks], rest)
 
 
-def prior_matrix(m: F64) -> F64:
-    """(264, 3V): the RBF weights `m` (V, 88) applied to each coordinate."""
-    v, k = m.shape
-    out = np.zeros((k, 3, v, 3))
-    for c in range(3):
-        out[:, c, :, c] = m.T
-    return out.reshape(3 * k, 3 * v)
+def rbf_motion(rbf: F64, x: F64) -> F64:
+    """(F, 3V): the RBF's interpolation of landmark motions `x` (F, 264), per coordinate."""
+    f, k = x.shape[0], rbf.shape[1]
+    return np.einsum("vk,fkc->fvc", rbf, x.reshape(f, k, 3)).reshape(f, -1)
 
 
 def _blocks(n: int, cfg: AnchoredConfig) -> NDArray[np.bool_]:
@@ -117,26 +115,21 @@ def _blocks(n: int, cfg: AnchoredConfig) -> NDArray[np.bool_]:
 
 
 class _Moments:
-    """XᵀX and XᵀY of the ridge problem over chunks of frames (Y: the residual motion)."""
+    """XᵀX and XᵀY of the ridge problem over chunks of frames (Y: the motion the RBF misses);
+    memory stays at a few (264, 3V) matrices whatever the frame count."""
 
-    def __init__(self, ch: Character, prior: F64) -> None:
-        self.ch, self.prior = ch, prior
-        d = prior.shape[0]
+    def __init__(self, ch: Character, rbf: F64) -> None:
+        self.ch, self.rbf = ch, rbf
+        d = 3 * rbf.shape[1]
         self.xtx = np.zeros((d, d))
-        self.xty = np.zeros((d, prior.shape[1]))
-        self.count = 0
+        self.xty = np.zeros((d, 3 * rbf.shape[0]))
 
     def add(self, frames: NDArray[np.float32]) -> None:
         x = landmark_motion(frames, self.ch)
-        y = self.residual(frames, x)
-        self.xtx += x.T @ x
-        self.xty += x.T @ y
-        self.count += x.shape[0]
-
-    def residual(self, frames: NDArray[np.float32], x: F64) -> F64:
         rest = self.ch.mesh.positions.astype(np.float64)
         motion = (frames.astype(np.float64) - rest[None]).reshape(frames.shape[0], -1)
-        return motion - x @ self.prior
+        self.xtx += x.T @ x
+        self.xty += x.T @ (motion - rbf_motion(self.rbf, x))
 
     def solve(self, ridge: float) -> F64:
         d = self.xtx.shape[0]
@@ -144,13 +137,15 @@ class _Moments:
         return np.linalg.solve(self.xtx + ridge * power * np.eye(d), self.xty)
 
 
-def _mean_error(ch: Character, frames: NDArray[np.float32], k: F64, chunk: int) -> float:
+def _mean_error(
+    ch: Character, frames: NDArray[np.float32], decode: Callable[[F64], F64], chunk: int
+) -> float:
     """Mean vertex distance of D_c(E_c(frames)) to frames (the reconstruction error)."""
     rest = ch.mesh.positions.astype(np.float64)
     total, count = 0.0, 0
     for s in range(0, frames.shape[0], chunk):
         f = frames[s : s + chunk]
-        pred = rest[None] + (landmark_motion(f, ch) @ k).reshape(f.shape[0], -1, 3)
+        pred = rest[None] + decode(landmark_motion(f, ch)).reshape(f.shape[0], -1, 3)
         total += float(np.linalg.norm(pred - f, axis=2).sum())
         count += f.shape[0] * f.shape[1]
     return total / max(count, 1)
@@ -166,20 +161,19 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     8:2 test split."""
     ch, train, chunk = data.character, data.train, cfg.chunk_frames
     rbf = rbf_weights(ch)
-    prior = prior_matrix(rbf)
     held = _blocks(train.shape[0], cfg)
     fit_part, held_part = train[~held], train[held]
-    moments = _Moments(ch, prior)
+    moments = _Moments(ch, rbf)
     for s in range(0, fit_part.shape[0], chunk):
         moments.add(fit_part[s : s + chunk])
     scores = {}
     for lam in cfg.ridge:
-        scores[lam] = _mean_error(ch, held_part, prior + moments.solve(lam), chunk)
+        w = moments.solve(lam)
+        scores[lam] = _mean_error(ch, held_part, lambda x, w=w: rbf_motion(rbf, x) + x @ w, chunk)
     best = min(scores, key=lambda k: scores[k])
     for s in range(0, held_part.shape[0], chunk):  # refit on every training frame
         moments.add(held_part[s : s + chunk])
-    w = moments.solve(best)
-    u, sv, vt = np.linalg.svd(w, full_matrices=False)
+    u, sv, vt = np.linalg.svd(moments.solve(best), full_matrices=False)
     energy = np.cumsum(sv**2) / max(float((sv**2).sum()), 1e-30)
     r = max(1, min(cfg.rank, int(np.searchsorted(energy, cfg.energy_kept)) + 1, sv.size))
     kept = float((sv[:r] ** 2).sum() / max((sv**2).sum(), 1e-30))
@@ -188,7 +182,8 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     dec = Decoder(rbf.astype(np.float32), u_r, vt_r, {})
     test = data.test
     motion = max(_mean_motion(ch, test), 1e-12)
-    test_err = _mean_error(ch, test, dec.matrix(), chunk)
+    test_err = _mean_error(ch, test, dec.displacement, chunk)
+    prior_err = _mean_error(ch, test, lambda x: rbf_motion(rbf, x), chunk)
     dec.report = {
         "ridge": best,
         "validation_error": {f"{k:g}": v for k, v in scores.items()},
@@ -196,7 +191,7 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
         "energy_kept": kept,
         "test_rec_error": test_err,
         "test_rec_relative": test_err / motion,
-        "prior_only_test_relative": _mean_error(ch, test, prior, chunk) / motion,
+        "prior_only_test_relative": prior_err / motion,
     }
     return dec
 
@@ -273,7 +268,7 @@ def cycle_error(
     """Mean landmark distance |E_B(D_B(E_A(x))) − E_A(x)| (in B's frame) over `frames`."""
     z = landmark_motion(frames, a).reshape(frames.shape[0], -1, 3) @ t_ab.T
     z = z.reshape(frames.shape[0], -1)
-    disp = (z @ dec_b.matrix()).reshape(frames.shape[0], -1, 3)
+    disp = dec_b.displacement(z).reshape(frames.shape[0], -1, 3)
     back = disp[:, b.landmarks]
     return float(np.linalg.norm(back - z.reshape(back.shape), axis=2).mean())
 
