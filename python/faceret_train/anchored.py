@@ -166,11 +166,12 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     moments = _Moments(ch, rbf)
     for s in range(0, fit_part.shape[0], chunk):
         moments.add(fit_part[s : s + chunk])
-    scores = {}
-    for lam in cfg.ridge:
+    scores: dict[float, float] = {}
+    for lam in cfg.ridge if held_part.shape[0] else ():
         w = moments.solve(lam)
         scores[lam] = _mean_error(ch, held_part, lambda x, w=w: rbf_motion(rbf, x) + x @ w, chunk)
-    best = min(scores, key=lambda k: scores[k])
+    # too few frames to hold any out: the strongest ridge, which leans on the RBF prior
+    best = min(scores, key=lambda k: scores[k]) if held_part.shape[0] else max(cfg.ridge)
     for s in range(0, held_part.shape[0], chunk):  # refit on every training frame
         moments.add(held_part[s : s + chunk])
     u, sv, vt = np.linalg.svd(moments.solve(best), full_matrices=False)

@@ -11,10 +11,10 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from faceret_train.anchored import AnchoredConfig, AnchoredGraph, fit_anchored
+from faceret_train.anchored import AnchoredConfig, AnchoredGraph, fit_anchored, fit_decoder
 from faceret_train.baselines import LandmarkRBF, ZeroMotion
 from faceret_train.bundle import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, load_bundle
-from faceret_train.data import animation_frames, load_character
+from faceret_train.data import animation_frames, load_character, prepare_character
 from faceret_train.train import load_checkpoint
 from faceret_train.vectors import REPO_ROOT
 
@@ -131,3 +131,22 @@ def test_cli_refuses_iterations_for_the_closed_form_fit(
         )
     assert "closed form" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_handful_of_frames_leans_on_the_prior() -> None:
+    """Too few frames to hold any out: the strongest ridge, a decoder that still beats zero
+    motion on the character's own unseen frames."""
+    b = load_character("target", DEMO / "target_rig.glb", DEMO / "target_landmarks.json")
+    data = prepare_character(
+        b,
+        [DEMO / "target_anim.glb"],
+        frame_count=None,
+        test_fraction=0.2,
+        std_floor_rel=0.01,
+        seed=0,
+    )
+    data.train_idx = np.array([10, 40, 70, 100])
+    config = AnchoredConfig()
+    dec = fit_decoder(data, config)
+    assert dec.report["ridge"] == max(config.ridge) and dec.report["validation_error"] == {}
+    assert 0.0 < dec.report["test_rec_relative"] < 1.0

@@ -16,38 +16,13 @@
 //! models/demo has no bundle). `--no-sleep` runs the ticks back to back: with
 //! `--frames 10000` it shows that streaming a long animation keeps memory flat.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use faceret::{Backend, RetargetOptions, Retargeter};
 
-/// Counts heap allocations while `COUNTING` is on.
-struct Counting;
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
 
 const TICK: Duration = Duration::from_nanos(16_666_667);
 
@@ -117,8 +92,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut over_budget = 0usize;
 
     r.retarget_frame_into(&rig.positions, &mut target)?; // first call outside the count
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
+    counting_alloc::start();
     let start = Instant::now();
     let mut next_tick = start;
     for f in 0..frames {
@@ -147,8 +121,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let wall = start.elapsed().as_secs_f64();
-    COUNTING.store(false, Ordering::SeqCst);
-    let allocations = ALLOCATIONS.load(Ordering::SeqCst);
+    let allocations = counting_alloc::stop();
     latency_us.sort_by(f64::total_cmp);
     let pct = |p: f64| latency_us[((latency_us.len() - 1) as f64 * p).round() as usize];
     println!(

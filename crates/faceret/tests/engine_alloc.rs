@@ -2,37 +2,12 @@
 //! allocator sees zero allocations over 200 frames after the first. (ONNX Runtime's own C++
 //! allocations go through its arena, not through Rust's allocator; they are not counted here.)
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use faceret::{Backend, RetargetOptions, Retargeter};
 
-struct Counting;
-
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "../examples/support/counting_alloc.rs"]
+mod counting_alloc;
 
 #[test]
 fn per_frame_calls_do_not_allocate() {
@@ -65,15 +40,13 @@ fn check(backend: Backend) {
     r.retarget_frame_into(&frames[0], &mut out).unwrap(); // warm-up
     let first = out.clone();
 
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
+    counting_alloc::start();
     let mut moved = 0.0f32;
     for f in &frames[1..] {
         r.retarget_frame_into(f, &mut out).unwrap();
         moved = moved.max((out[0][1] - first[0][1]).abs());
     }
-    COUNTING.store(false, Ordering::SeqCst);
-    let n = ALLOCATIONS.load(Ordering::SeqCst);
+    let n = counting_alloc::stop();
     println!("{backend}: {n} Rust allocations in 199 frames; largest change of vertex 0: {moved}");
     assert_eq!(n, 0, "{backend}: retarget_frame_into allocated");
     assert!(moved > 0.0, "the output did not follow the input");
