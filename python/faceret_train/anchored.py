@@ -9,8 +9,8 @@ So E_A and E_B agree by construction and each decoder can be learned on its own 
 alone, with no pairs:
 
 - E_c(x) = T_c (x[landmarks] − rest[landmarks]), T_A = I, T_B = the similarity B → A;
-- D_c(z) = rest + RBF_c(T_c⁻¹ z) + W_c T_c⁻¹ z: a thin-plate-like RBF interpolation through
-  the landmarks (the classical prior: the landmark RBF baseline) plus a linear residual W_c
+- D_c(z) = rest + RBF_c(T_c⁻¹ z) + W_c T_c⁻¹ z: an RBF interpolation (φ(r) = r, affine term)
+  through the landmarks (the classical prior: the landmark RBF baseline) plus a linear residual W_c
   fitted by ridge regression on the character's own training frames (L_rec, closed form). The
   RBF passes exactly through the landmarks and so does the residual's target, so
   E_c(D_c(z)) = z: the cycle loss is zero by construction.
