@@ -99,8 +99,10 @@ def rbf_weights(ch: Character) -> F64:
 
 def rbf_motion(rbf: F64, x: F64) -> F64:
     """(F, 3V): the RBF's interpolation of landmark motions `x` (F, 264), per coordinate."""
-    f, k = x.shape[0], rbf.shape[1]
-    return np.einsum("vk,fkc->fvc", rbf, x.reshape(f, k, 3)).reshape(f, -1)
+    f, (v, k) = x.shape[0], rbf.shape
+    # one (3F, 88) @ (88, V) product (BLAS), then back to (F, V, 3)
+    zt = x.reshape(f, k, 3).transpose(0, 2, 1).reshape(f * 3, k)
+    return (zt @ rbf.T).reshape(f, 3, v).transpose(0, 2, 1).reshape(f, -1)
 
 
 def _blocks(n: int, cfg: AnchoredConfig) -> NDArray[np.bool_]:
