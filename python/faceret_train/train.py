@@ -862,6 +862,8 @@ def _fit_anchored_command(args: Any) -> None:
 
     if args.resume or args.iterations:
         raise FaceretError("--config anchored is fitted in closed form: no --iterations/--resume")
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        raise FaceretError("--config anchored is fitted in closed form: run it without torchrun")
     config = replace(AnchoredConfig(), **_data_overrides(args))
     source, target = _characters_of(args)
     s = fit_anchored(

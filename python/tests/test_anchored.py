@@ -100,19 +100,28 @@ def test_retargeting_beats_the_baselines_on_held_out_frames(
     assert model < 0.6 * rbf < zero
 
 
-def test_cli_refuses_iterations_for_the_closed_form_fit(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+@pytest.mark.parametrize(
+    ("extra", "world", "message"),
+    [(["--iterations", "10"], "1", "no --iterations"), ([], "2", "without torchrun")],
+)
+def test_cli_refuses_what_a_closed_form_fit_cannot_do(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    extra: list[str],
+    world: str,
+    message: str,
 ) -> None:
     from faceret_train.cli import main
 
+    monkeypatch.setenv("WORLD_SIZE", world)
     with pytest.raises(SystemExit):
         main(
             [
                 "fit",
                 "--config",
                 "anchored",
-                "--iterations",
-                "10",
+                *extra,
                 "--source",
                 str(DEMO / "source_rig.glb"),
                 "--source-landmarks",
@@ -129,7 +138,7 @@ def test_cli_refuses_iterations_for_the_closed_form_fit(
                 str(tmp_path / "x"),
             ]
         )
-    assert "closed form" in capsys.readouterr().err
+    assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 
