@@ -29,6 +29,7 @@ import io
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ from .data import Character, CharacterData, prepare_character
 from .errors import config_from_json
 
 NAME = "anchored"
+NORMALISATION = "none (landmark displacements from the rest pose)"
 F64 = NDArray[np.float64]
 
 
@@ -122,14 +124,14 @@ class _Moments:
 
     def __init__(self, ch: Character, rbf: F64) -> None:
         self.ch, self.rbf = ch, rbf
+        self.rest = ch.mesh.positions.astype(np.float64)
         d = 3 * rbf.shape[1]
         self.xtx = np.zeros((d, d))
         self.xty = np.zeros((d, 3 * rbf.shape[0]))
 
     def add(self, frames: NDArray[np.float32]) -> None:
         x = landmark_motion(frames, self.ch)
-        rest = self.ch.mesh.positions.astype(np.float64)
-        motion = (frames.astype(np.float64) - rest[None]).reshape(frames.shape[0], -1)
+        motion = (frames.astype(np.float64) - self.rest[None]).reshape(frames.shape[0], -1)
         self.xtx += x.T @ x
         self.xty += x.T @ (motion - rbf_motion(self.rbf, x))
 
@@ -137,6 +139,11 @@ class _Moments:
         d = self.xtx.shape[0]
         power = max(float(np.trace(self.xtx)) / d, 1e-30)
         return np.linalg.solve(self.xtx + ridge * power * np.eye(d), self.xty)
+
+
+def _decode(rbf: F64, w: F64, x: F64) -> F64:
+    """The decoded motion of `x` for RBF weights `rbf` and a full residual map `w`."""
+    return rbf_motion(rbf, x) + x @ w
 
 
 def _mean_error(
@@ -169,11 +176,13 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     for s in range(0, fit_part.shape[0], chunk):
         moments.add(fit_part[s : s + chunk])
     scores: dict[float, float] = {}
-    for lam in cfg.ridge if held_part.shape[0] else ():
-        w = moments.solve(lam)
-        scores[lam] = _mean_error(ch, held_part, lambda x, w=w: rbf_motion(rbf, x) + x @ w, chunk)
-    # too few frames to hold any out: the strongest ridge, which leans on the RBF prior
-    best = min(scores, key=lambda k: scores[k]) if held_part.shape[0] else max(cfg.ridge)
+    if held_part.shape[0]:
+        for lam in cfg.ridge:
+            w = moments.solve(lam)
+            scores[lam] = _mean_error(ch, held_part, partial(_decode, rbf, w), chunk)
+        best = min(scores, key=lambda k: scores[k])
+    else:  # too few frames to hold any out: the strongest ridge, which leans on the RBF prior
+        best = max(cfg.ridge)
     for s in range(0, held_part.shape[0], chunk):  # refit on every training frame
         moments.add(held_part[s : s + chunk])
     u, sv, vt = np.linalg.svd(moments.solve(best), full_matrices=False)
@@ -186,7 +195,7 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     test = data.test
     motion = max(_mean_motion(ch, test), 1e-12)
     test_err = _mean_error(ch, test, dec.displacement, chunk)
-    prior_err = _mean_error(ch, test, lambda x: rbf_motion(rbf, x), chunk)
+    prior_err = _mean_error(ch, test, partial(rbf_motion, rbf), chunk)
     dec.report = {
         "ridge": best,
         "validation_error": {f"{k:g}": v for k, v in scores.items()},
@@ -349,18 +358,7 @@ def fit_anchored(
     torch.save(state, buf)
     write_bytes_atomic(out / CHECKPOINT_NAME, buf.getvalue())
     if export:
-        export_anchored(state, out)
+        from .export import export_bundle
+
+        export_bundle(state, out)
     return summary
-
-
-def export_anchored(
-    state: dict[str, Any], out_dir: str | Path, metrics: dict[str, Any] | None = None
-) -> Path:
-    """The bundle of an anchored checkpoint (a loaded `state`)."""
-    from .export import export_onnx, write_exported
-    from .train import CharacterState
-
-    a, b = CharacterState.from_json(state["a"]), CharacterState.from_json(state["b"])
-    onnx_bytes = export_onnx(AnchoredGraph(state).eval(), a, b)
-    kind = "none (landmark displacements from the rest pose)"
-    return write_exported(out_dir, onnx_bytes, state, a, b, kind, state.get("summary"), metrics)

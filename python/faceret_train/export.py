@@ -99,20 +99,15 @@ def export_bundle(
     metrics: dict[str, Any] | None = None,
 ) -> Path:
     """Write the bundle of a checkpoint (a loaded `state` dict) into `out_dir`."""
-    if state.get("kind") == "anchored":
-        from .anchored import export_anchored
-
-        return export_anchored(state, out_dir, metrics)
     graph, a, b = bundle_graph(state)
+    normalisation = "per-vertex standardisation"
+    if state.get("kind") == "anchored":
+        from .anchored import NORMALISATION
+
+        normalisation = NORMALISATION
+    extra = {**state.get("summary", {}), **(training_extra or {})}
     return write_exported(
-        out_dir,
-        export_onnx(graph, a, b),
-        state,
-        a,
-        b,
-        "per-vertex standardisation",
-        training_extra,
-        metrics,
+        out_dir, export_onnx(graph, a, b), state, a, b, normalisation, extra, metrics
     )
 
 
