@@ -38,10 +38,12 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor, nn
 
+from .align import AlignConfig, fit_alignment, similarity_matrix
 from .atomic import write_bytes_atomic
-from .baselines import rbf_matrix, similarity_fit
+from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
 from .data import Character, CharacterData, prepare_character
 from .errors import config_from_json
+from .region import vertex_components
 
 NAME = "anchored"
 NORMALISATION = "none (landmark displacements from the rest pose)"
@@ -51,9 +53,13 @@ F64 = NDArray[np.float64]
 @dataclass(frozen=True)
 class AnchoredConfig:
     name: str = NAME
+    align: str = "moments"  # similarity | moments | adversarial (align.py)
     ridge: tuple[float, ...] = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)  # relative to feature power
     rank: int = 96  # most singular directions kept of each residual map
     energy_kept: float = 1.0 - 1e-6  # the fewest directions that keep this share of its energy
+    latent_floor: float = 1e-9  # code directions below this share of the largest are dropped
+    coefficient_margin: float = 0.25  # codes may leave the training range by this share of it
+    displacement_bound: float = 2.0  # × the largest training displacement, never exceeded
     validation_fraction: float = 0.2
     validation_block: int = 30  # frames per held-out block
     frames: int | None = None
@@ -74,16 +80,69 @@ class AnchoredConfig:
 
 @dataclass
 class Decoder:
-    """D_c in the character's own frame: displacement = rbf @ z + (z_flat @ u) @ vt."""
+    """D_c in the character's own frame, robust to codes it never saw:
 
-    rbf: NDArray[np.float32]  # (V, 88): the RBF through the rest landmarks
-    u: NDArray[np.float32]  # (264, r)
+    displacement(z) = clamp_V(rbf @ z + (clamp_c(z @ basis) @ u) @ vt)
+
+    - the RBF through the rest landmarks takes the code as it is (smooth, exact at the
+      landmarks);
+    - the residual reads only the code's coordinates in the span of the character's own
+      training codes (`basis`), each softly held within its training range widened by
+      `coefficient_margin` (`lo`, `hi`, `soft`): a direction the character never showed, or
+      a coordinate far past what it did, cannot be amplified;
+    - every vertex's displacement is softly held below `bound` (2× the largest displacement of
+      any vertex in the training frames): it rises linearly to 3/4 of the bound, then
+      saturates smoothly;
+    - vertices of pieces not connected to any landmark (floating brow strips, eye lines) take
+      the motion of their closest point on the connected surface (`attached`).
+    """
+
+    rbf: NDArray[np.float32]  # (V, 88)
+    basis: NDArray[np.float32]  # (264, k) the span of the training codes
+    lo: NDArray[np.float32]  # (k,)
+    hi: NDArray[np.float32]
+    soft: NDArray[np.float32]
+    u: NDArray[np.float32]  # (k, r)
     vt: NDArray[np.float32]  # (r, 3V)
+    bound: float
     report: dict[str, Any]
+
+    def coefficients(self, x: F64) -> F64:
+        c = x @ self.basis.astype(np.float64)
+        return soft_clamp_np(c, self.lo, self.hi, self.soft)
+
+    def raw_displacement(self, x: F64) -> F64:
+        """(F, 3V) before the vertex bound."""
+        prior = rbf_motion(self.rbf.astype(np.float64), x)
+        return prior + (self.coefficients(x) @ self.u) @ self.vt
 
     def displacement(self, x: F64) -> F64:
         """(F, 3V) decoded motion of latent codes `x` (F, 264) in the character's frame."""
-        return rbf_motion(self.rbf.astype(np.float64), x) + (x @ self.u) @ self.vt
+        d = self.raw_displacement(x)
+        f = d.shape[0]
+        return bound_np(d.reshape(f, -1, 3), self.bound).reshape(f, -1)
+
+
+KNEE = 0.75  # the vertex bound is linear up to this share of it
+
+
+def soft_clamp_np(x: F64, lo: NDArray[Any], hi: NDArray[Any], soft: NDArray[Any]) -> F64:
+    """x inside [lo, hi]; beyond, it saturates smoothly (C¹) towards lo − soft / hi + soft."""
+    lo, hi, soft = (np.asarray(v, np.float64) for v in (lo, hi, soft))
+    over = hi + soft * np.tanh((x - hi) / soft)
+    under = lo + soft * np.tanh((x - lo) / soft)
+    return np.where(x > hi, over, np.where(x < lo, under, x))
+
+
+def bound_np(d: F64, bound: float) -> F64:
+    """Per vertex (last axis xyz): lengths up to KNEE·bound kept, longer ones saturate below
+    `bound` (C¹), directions kept."""
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    knee = KNEE * bound
+    width = bound - knee
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(n > knee, (knee + width * np.tanh((n - knee) / width)) / n, 1.0)
+    return d * factor
 
 
 def landmark_motion(frames: NDArray[np.float32], ch: Character) -> F64:
@@ -119,8 +178,9 @@ def _blocks(n: int, cfg: AnchoredConfig) -> NDArray[np.bool_]:
 
 
 class _Moments:
-    """XᵀX and XᵀY of the ridge problem over chunks of frames (Y: the motion the RBF misses);
-    memory stays at a few (264, 3V) matrices whatever the frame count."""
+    """XᵀX and XᵀY of the ridge problem over chunks of frames (X: the codes, Y: the motion the
+    RBF misses), the codes themselves and the largest displacement; memory stays at a few
+    (264, 3V) matrices plus (F, 264) codes whatever the frame count."""
 
     def __init__(self, ch: Character, rbf: F64) -> None:
         self.ch, self.rbf = ch, rbf
@@ -128,22 +188,36 @@ class _Moments:
         d = 3 * rbf.shape[1]
         self.xtx = np.zeros((d, d))
         self.xty = np.zeros((d, 3 * rbf.shape[0]))
+        self.codes: list[F64] = []
+        self.max_motion = 0.0
 
     def add(self, frames: NDArray[np.float32]) -> None:
         x = landmark_motion(frames, self.ch)
         motion = (frames.astype(np.float64) - self.rest[None]).reshape(frames.shape[0], -1)
         self.xtx += x.T @ x
         self.xty += x.T @ (motion - rbf_motion(self.rbf, x))
+        self.codes.append(x)
+        if motion.size:
+            lengths = np.linalg.norm(motion.reshape(frames.shape[0], -1, 3), axis=2)
+            self.max_motion = max(self.max_motion, float(lengths.max()))
 
-    def solve(self, ridge: float) -> F64:
-        d = self.xtx.shape[0]
-        power = max(float(np.trace(self.xtx)) / d, 1e-30)
-        return np.linalg.solve(self.xtx + ridge * power * np.eye(d), self.xty)
+    def basis(self, floor: float) -> F64:
+        """(264, k): the directions of the codes seen so far above `floor` × the largest."""
+        w, v = np.linalg.eigh(self.xtx)
+        keep = w > floor * max(float(w.max()), 1e-300)
+        return v[:, keep][:, ::-1]
+
+    def solve(self, ridge: float, basis: F64) -> F64:
+        """(k, 3V): the residual map from the codes' coordinates in `basis`."""
+        ctc = basis.T @ self.xtx @ basis
+        k = ctc.shape[0]
+        power = max(float(np.trace(ctc)) / max(k, 1), 1e-30)
+        return np.linalg.solve(ctc + ridge * power * np.eye(k), basis.T @ self.xty)
 
 
-def _decode(rbf: F64, w: F64, x: F64) -> F64:
+def _decode(rbf: F64, basis: F64, w: F64, x: F64) -> F64:
     """The decoded motion of `x` for RBF weights `rbf` and a full residual map `w`."""
-    return rbf_motion(rbf, x) + x @ w
+    return rbf_motion(rbf, x) + (x @ basis) @ w
 
 
 def _mean_error(
@@ -165,6 +239,51 @@ def _mean_motion(ch: Character, frames: NDArray[np.float32]) -> float:
     return float(np.linalg.norm(frames.astype(np.float64) - rest[None], axis=2).mean())
 
 
+def code_ranges(
+    codes: F64, basis: F64, margin: float
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+    """(lo, hi, soft) of the soft clamp: identity over the training range widened by half the
+    margin on each side, saturating within the other half."""
+    c = codes @ basis
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    half = 0.5 * margin * (hi - lo)
+    soft = np.maximum(half, 1e-9 * max(float((hi - lo).max(initial=0.0)), 1e-30))
+    return (
+        (lo - half).astype(np.float32),
+        (hi + half).astype(np.float32),
+        soft.astype(np.float32),
+    )
+
+
+def floating_attachment(ch: Character) -> tuple[NDArray[np.int64], SurfaceMap | None]:
+    """The vertices of pieces that hold no landmark, and each one's closest point on the
+    pieces that do (vertices and barycentric weights)."""
+    labels = vertex_components(ch.mesh)
+    anchored = np.isin(labels, labels[ch.landmarks])
+    floating = np.flatnonzero(~anchored)
+    if floating.size == 0:
+        return floating, None
+    tris = ch.mesh.triangles.astype(np.int64)
+    surface = tris[anchored[tris].all(axis=1)]
+    rest = ch.mesh.positions.astype(np.float64)
+    return floating, closest_surface_points(rest[floating], rest, surface)
+
+
+def attach_floating(ch: Character, rbf: F64, vt: F64) -> tuple[F64, F64, int]:
+    """`rbf` (V, 88) and `vt` (r, 3V) with each floating vertex's rows replaced by its closest
+    surface point's blend: a piece not connected to the landmarks moves as the surface it
+    sits on (a convex blend, so never more)."""
+    floating, where = floating_attachment(ch)
+    if where is None:
+        return rbf, vt, 0
+    rbf = rbf.copy()
+    vt3 = vt.reshape(vt.shape[0], -1, 3).copy()
+    w = where.weights
+    rbf[floating] = np.einsum("nk,nkl->nl", w, rbf[where.vertices])
+    vt3[:, floating] = np.einsum("nk,rnkc->rnc", w, vt3[:, where.vertices])
+    return rbf, vt3.reshape(vt.shape), int(floating.size)
+
+
 def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     """D_c from the character's own training frames; λ on held-out blocks, reported on the
     8:2 test split."""
@@ -177,21 +296,35 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
         moments.add(fit_part[s : s + chunk])
     scores: dict[float, float] = {}
     if held_part.shape[0]:
+        basis = moments.basis(cfg.latent_floor)
         for lam in cfg.ridge:
-            w = moments.solve(lam)
-            scores[lam] = _mean_error(ch, held_part, partial(_decode, rbf, w), chunk)
+            w = moments.solve(lam, basis)
+            scores[lam] = _mean_error(ch, held_part, partial(_decode, rbf, basis, w), chunk)
         best = min(scores, key=lambda k: scores[k])
     else:  # too few frames to hold any out: the strongest ridge, which leans on the RBF prior
         best = max(cfg.ridge)
     for s in range(0, held_part.shape[0], chunk):  # refit on every training frame
         moments.add(held_part[s : s + chunk])
-    u, sv, vt = np.linalg.svd(moments.solve(best), full_matrices=False)
+    basis = moments.basis(cfg.latent_floor)
+    u, sv, vt = np.linalg.svd(moments.solve(best, basis), full_matrices=False)
     energy = np.cumsum(sv**2) / max(float((sv**2).sum()), 1e-30)
     r = max(1, min(cfg.rank, int(np.searchsorted(energy, cfg.energy_kept)) + 1, sv.size))
     kept = float((sv[:r] ** 2).sum() / max((sv**2).sum(), 1e-30))
-    u_r = (u[:, :r] * sv[:r]).astype(np.float32)
-    vt_r = vt[:r].astype(np.float32)
-    dec = Decoder(rbf.astype(np.float32), u_r, vt_r, {})
+    rbf, vt_r, floating = attach_floating(ch, rbf, vt[:r])
+    codes = np.concatenate(moments.codes) if moments.codes else np.zeros((0, basis.shape[0]))
+    lo, hi, soft = code_ranges(codes, basis, cfg.coefficient_margin)
+    bound = cfg.displacement_bound * max(moments.max_motion, 1e-12)
+    dec = Decoder(
+        rbf=rbf.astype(np.float32),
+        basis=basis.astype(np.float32),
+        lo=lo,
+        hi=hi,
+        soft=soft,
+        u=(u[:, :r] * sv[:r]).astype(np.float32),
+        vt=vt_r.astype(np.float32),
+        bound=float(bound),
+        report={},
+    )
     test = data.test
     motion = max(_mean_motion(ch, test), 1e-12)
     test_err = _mean_error(ch, test, dec.displacement, chunk)
@@ -199,8 +332,12 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     dec.report = {
         "ridge": best,
         "validation_error": {f"{k:g}": v for k, v in scores.items()},
+        "code_dims": int(basis.shape[1]),
         "rank": r,
         "energy_kept": kept,
+        "floating_vertices": floating,
+        "max_training_motion": moments.max_motion,
+        "displacement_bound": float(bound),
         "test_rec_error": test_err,
         "test_rec_relative": test_err / motion,
         "prior_only_test_relative": prior_err / motion,
@@ -216,19 +353,38 @@ def frame_between(a: Character, b: Character) -> tuple[float, F64]:
     return s, r
 
 
+def soft_clamp(x: Tensor, lo: Tensor, hi: Tensor, soft: Tensor) -> Tensor:
+    """`soft_clamp_np` in torch (exported as Where, Tanh and elementwise arithmetic)."""
+    over = hi + soft * torch.tanh((x - hi) / soft)
+    under = lo + soft * torch.tanh((x - lo) / soft)
+    return torch.where(x > hi, over, torch.where(x < lo, under, x))
+
+
+def bound_lengths(d: Tensor, bound: float) -> Tensor:
+    """`bound_np` in torch on (F, V, 3)."""
+    n = torch.sqrt((d * d).sum(dim=2, keepdim=True))
+    knee = KNEE * bound
+    width = bound - knee
+    saturated = (knee + width * torch.tanh((n - knee) / width)) / n
+    return d * torch.where(n > knee, saturated, torch.ones_like(n))
+
+
 class AnchoredGraph(nn.Module):
     """The exported graph of docs/bundle.md for the anchored configuration: gather the
-    landmarks, subtract their rest positions, turn them into the other character's frame, then
-    the RBF and the low-rank residual. The table inputs are part of the bundle's interface;
-    this configuration reads none of them."""
+    landmarks, subtract their rest positions, map the code into the other character's latent
+    (T_AB or T_BA, 264 × 264), then its decoder (the RBF, the clamped low-rank residual, the
+    vertex bound). The table inputs are part of the bundle's interface; this configuration
+    reads none of them."""
 
     def __init__(self, state: dict[str, Any]) -> None:
         super().__init__()
+        self.bounds: dict[str, float] = {}
         for c in ("a", "b"):
-            for key in ("landmarks", "rest", "u", "vt"):
+            for key in ("landmarks", "rest", "basis", "lo", "hi", "soft", "u", "vt"):
                 t = state[f"{c}_{key}"]
                 self.register_buffer(f"{c}_{key}", t.long() if key == "landmarks" else t.float())
             self.register_buffer(f"{c}_rbf_t", state[f"{c}_rbf"].float().T.contiguous())
+            self.bounds[c] = float(state[f"{c}_bound"])
         # row-vector form: z_other = z @ t
         self.register_buffer("a_to_b", state["a_to_b"].float().T.contiguous())
         self.register_buffer("b_to_a", state["b_to_a"].float().T.contiguous())
@@ -241,11 +397,19 @@ class AnchoredGraph(nn.Module):
         rest: Tensor = getattr(self, f"{dst}_rest")
         k, v = lm.shape[0], rest.shape[0]
         z = x.index_select(1, lm) - rest_in.index_select(0, lm)  # (F, 88, 3)
-        z = (z.reshape(f * k, 3) @ turn).reshape(f, k, 3)  # into dst's frame
+        z = z.reshape(f, k * 3) @ turn  # into dst's latent
         rbf_t: Tensor = getattr(self, f"{dst}_rbf_t")  # (88, V)
-        prior = (z.transpose(1, 2).reshape(f * 3, k) @ rbf_t).reshape(f, 3, v).transpose(1, 2)
-        residual = (z.reshape(f, k * 3) @ getattr(self, f"{dst}_u")) @ getattr(self, f"{dst}_vt")
-        return rest + prior + residual.reshape(f, v, 3)
+        zt = z.reshape(f, k, 3).transpose(1, 2).reshape(f * 3, k)
+        prior = (zt @ rbf_t).reshape(f, 3, v).transpose(1, 2)
+        c = soft_clamp(
+            z @ getattr(self, f"{dst}_basis"),
+            getattr(self, f"{dst}_lo"),
+            getattr(self, f"{dst}_hi"),
+            getattr(self, f"{dst}_soft"),
+        )
+        residual = (c @ getattr(self, f"{dst}_u")) @ getattr(self, f"{dst}_vt")
+        motion = bound_lengths(prior + residual.reshape(f, v, 3), self.bounds[dst])
+        return rest + motion
 
     def forward(
         self,
@@ -274,15 +438,33 @@ def _tensor(a: NDArray[Any]) -> Tensor:
     return torch.from_numpy(np.ascontiguousarray(a))
 
 
+def mapped_codes(frames: NDArray[np.float32], ch: Character, t: F64) -> F64:
+    """(F, 264): the codes of `frames` of `ch`, mapped by `t` into the other character."""
+    return landmark_motion(frames, ch) @ t.T
+
+
 def cycle_error(
     a: Character, b: Character, dec_b: Decoder, t_ab: F64, frames: NDArray[np.float32]
 ) -> float:
     """Mean landmark distance |E_B(D_B(E_A(x))) − E_A(x)| (in B's frame) over `frames`."""
-    z = landmark_motion(frames, a).reshape(frames.shape[0], -1, 3) @ t_ab.T
-    z = z.reshape(frames.shape[0], -1)
+    z = mapped_codes(frames, a, t_ab)
     disp = dec_b.displacement(z).reshape(frames.shape[0], -1, 3)
     back = disp[:, b.landmarks]
     return float(np.linalg.norm(back - z.reshape(back.shape), axis=2).mean())
+
+
+def amplification(
+    src: Character, frames: NDArray[np.float32], t: F64, dec: Decoder, chunk: int
+) -> dict[str, float]:
+    """How far `src`'s training frames, mapped and decoded before the vertex bound, move the
+    other character's vertices, relative to that character's own largest training motion."""
+    worst = 0.0
+    for s in range(0, frames.shape[0], chunk):
+        d = dec.raw_displacement(mapped_codes(frames[s : s + chunk], src, t))
+        if d.size:
+            worst = max(worst, float(np.linalg.norm(d.reshape(d.shape[0], -1, 3), axis=2).max()))
+    own = max(float(dec.report["max_training_motion"]), 1e-30)
+    return {"max_motion": worst, "ratio": worst / own}
 
 
 def fit_anchored(
@@ -295,16 +477,17 @@ def fit_anchored(
     config: AnchoredConfig,
     progress: bool = True,
     export: bool = True,
+    warn: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Fit both decoders, write OUT/checkpoint.pt and (with `export`) the bundle; returns
-    the training summary."""
+    """Fit both decoders and the latent alignment, write OUT/checkpoint.pt and (with `export`)
+    the bundle; returns the training summary. `warn` receives warnings (amplifying decoders)."""
     from tqdm import tqdm
 
-    from .train import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION, CharacterState
+    from .train import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CharacterState
 
     out = Path(out_dir)
     started = time.perf_counter()
-    bar = tqdm(total=4, desc="anchored fit", disable=not progress)
+    bar = tqdm(total=5, desc="anchored fit", disable=not progress)
     datas = []
     for ch, anims, seed in ((source, source_anims, 0), (target, target_anims, 1)):
         datas.append(
@@ -322,14 +505,38 @@ def fit_anchored(
     for d in datas:
         decoders.append(fit_decoder(d, config))
         bar.update()
-    bar.close()
     data_a, data_b = datas
     dec_a, dec_b = decoders
     s, r = frame_between(source, target)
-    a_to_b, b_to_a = s * r, r.T / s
+    k = source.landmarks.size
+    alignment = fit_alignment(
+        landmark_motion(data_a.train, source),
+        landmark_motion(data_b.train, target),
+        similarity_matrix(s, r, k),
+        similarity_matrix(1.0 / s, r.T, k),
+        AlignConfig(method=config.align, seed=config.seed),
+        progress=progress,
+    )
+    bar.update()
+    bar.close()
+    a_to_b, b_to_a = alignment.a_to_b, alignment.b_to_a
+    amp = {
+        "a_to_b": amplification(source, data_a.train, a_to_b, dec_b, config.chunk_frames),
+        "b_to_a": amplification(target, data_b.train, b_to_a, dec_a, config.chunk_frames),
+    }
+    for (src, dst), a_ in zip((("A", "B"), ("B", "A")), amp.values(), strict=True):
+        if a_["ratio"] > config.displacement_bound and warn is not None:
+            warn(
+                f"{src} → {dst}: the decoder amplifies: {src}'s training frames would move "
+                f"{dst}'s vertices up to {a_['ratio']:.1f}× {dst}'s own largest training "
+                f"motion; the bundle holds every vertex below {config.displacement_bound:g}× "
+                "(check the landmarks and the training animations)"
+            )
     summary = {
         "fit_seconds": round(time.perf_counter() - started, 3),
         "a_to_b_scale": s,
+        "alignment": alignment.report,
+        "amplification": amp,
         "a": dec_a.report,
         "b": dec_b.report,
         "cycle_error_a": cycle_error(source, target, dec_b, a_to_b, data_a.test),
@@ -350,15 +557,21 @@ def fit_anchored(
     for key, ch, dec in (("a", source, dec_a), ("b", target, dec_b)):
         state[f"{key}_landmarks"] = _tensor(ch.landmarks.astype(np.int64))
         state[f"{key}_rest"] = _tensor(ch.mesh.positions.astype(np.float32))
-        state[f"{key}_rbf"] = _tensor(dec.rbf)
-        state[f"{key}_u"] = _tensor(dec.u)
-        state[f"{key}_vt"] = _tensor(dec.vt)
+        for name in ("rbf", "basis", "lo", "hi", "soft", "u", "vt"):
+            state[f"{key}_{name}"] = _tensor(getattr(dec, name))
+        state[f"{key}_bound"] = dec.bound
     out.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    torch.save(state, buf)
-    write_bytes_atomic(out / CHECKPOINT_NAME, buf.getvalue())
+    save_checkpoint(out, state)
     if export:
         from .export import export_bundle
 
         export_bundle(state, out)
     return summary
+
+
+def save_checkpoint(out: Path, state: dict[str, Any]) -> None:
+    from .train import CHECKPOINT_NAME
+
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    write_bytes_atomic(out / CHECKPOINT_NAME, buf.getvalue())

@@ -53,9 +53,11 @@ def write_bundle(
     normalisation: dict[str, Any],
     training: dict[str, Any],
     metrics: dict[str, Any] | None = None,
+    units: dict[str, str] | None = None,
 ) -> Path:
-    """Write every bundle file; `characters` maps "a"/"b" to (name, rest mesh, 88 landmarks).
-    The manifest is written last, so a half-written bundle has none."""
+    """Write every bundle file; `characters` maps "a"/"b" to (name, rest mesh, 88 landmarks),
+    `units` each one's length unit ("m", "cm" or "mm"). The manifest is written last, so a
+    half-written bundle has none."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out / MODEL, onnx_bytes)
@@ -76,6 +78,7 @@ def write_bundle(
         "model": MODEL,
         "landmark_count": LANDMARK_COUNT,
         "characters": chars,
+        **({"units": units} if units else {}),
         "normalisation": normalisation,
         "training": training,
         "metrics": metrics or {},

@@ -22,6 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FaceretError
+from .expression_style import apply_expression_style
+from .floating_pieces import add_floating_pieces
 from .mesh import Mesh
 from .remesh import boundary_loops, decimate, edge_stretch, nearest_distinct
 
@@ -49,6 +51,10 @@ class CharacterSpec:
     stylise: tuple[tuple[str, float], ...] = ()
     vertices: int | None = None
     seed: int | None = None
+    # per-shape amplitude and mixing changes (expression_style.py), applied before the warp
+    expression_style: tuple[tuple[str, float], ...] = ()
+    # separate brow and eye-line strips inside the face mesh (floating_pieces.py)
+    floating_pieces: bool = False
 
 
 @dataclass
@@ -71,6 +77,17 @@ BENCHMARK_STYLE: tuple[tuple[str, float], ...] = (
     ("big-eyes", 0.15),
     ("long-chin", 0.2),
 )
+STRONG_STYLE: tuple[tuple[str, float], ...] = (
+    ("wide-mouth", 0.4),
+    ("big-eyes", 0.3),
+    ("long-chin", 0.35),
+)
+ALL_EXPRESSION_STYLES: tuple[tuple[str, float], ...] = (
+    ("wide-jaw", 1.0),
+    ("high-smile", 1.0),
+    ("strong-blink", 1.0),
+    ("big-brows", 1.0),
+)
 PAIRS: dict[str, tuple[tuple[str, CharacterSpec], tuple[str, CharacterSpec]]] = {
     "benchmark": (
         ("benchmark_a", CharacterSpec(identity_seed=1, area="narrow", vertices=3264)),
@@ -82,6 +99,54 @@ PAIRS: dict[str, tuple[tuple[str, CharacterSpec], tuple[str, CharacterSpec]]] = 
     "easy": (
         ("easy_a", CharacterSpec(identity_seed=1, area="narrow")),
         ("easy_b", CharacterSpec(identity_seed=2, area="narrow")),
+    ),
+    # B moves in its own way (every expression-style preset), is strongly stylised, of another
+    # identity, face area and vertex count: no warp of A's shapes reaches it
+    "style": (
+        ("style_a", CharacterSpec(identity_seed=11, area="narrow", vertices=3000, seed=3)),
+        (
+            "style_b",
+            CharacterSpec(
+                identity_seed=12,
+                area="full",
+                stylise=STRONG_STYLE,
+                expression_style=ALL_EXPRESSION_STYLES,
+                vertices=4200,
+                seed=4,
+            ),
+        ),
+    ),
+    # B's face mesh holds floating brow strips and eye lines (not connected to the landmarks)
+    "floating": (
+        ("floating_a", CharacterSpec(identity_seed=1, area="narrow", vertices=3264)),
+        (
+            "floating_b",
+            CharacterSpec(
+                identity_seed=4,
+                area="narrow",
+                stylise=(("wide-mouth", 0.15), ("big-eyes", 0.25)),
+                expression_style=(("high-smile", 0.5), ("big-brows", 1.0)),
+                vertices=2800,
+                seed=6,
+                floating_pieces=True,
+            ),
+        ),
+    ),
+    # held out: never tuned on, measured at the end (other identities, areas, amounts)
+    "heldout": (
+        ("heldout_a", CharacterSpec(identity_seed=31, area="full", vertices=5000, seed=7)),
+        (
+            "heldout_b",
+            CharacterSpec(
+                identity_seed=32,
+                area="narrow",
+                stylise=(("big-eyes", 0.4), ("long-chin", 0.2), ("wide-mouth", 0.3)),
+                expression_style=(("wide-jaw", 0.7), ("strong-blink", 1.0), ("high-smile", 0.8)),
+                vertices=3500,
+                seed=8,
+                floating_pieces=True,
+            ),
+        ),
     ),
 }
 
@@ -186,6 +251,8 @@ def build_character(
         rest = rest + np.tensordot(coefficients, modes[:, :n].astype(np.float64), axes=1)
     deltas = np.asarray(arrays["expression_modes"][:, :n], np.float64)
     names = [str(x) for x in arrays["expression_names"]]
+    if spec.expression_style:
+        deltas = apply_expression_style(deltas, names, list(spec.expression_style))
     if spec.stylise:
         rest, deltas = stylise(rest, deltas, landmarks, list(spec.stylise))
     dense = stretch_of(rest, tris, names, deltas)
@@ -206,6 +273,9 @@ def build_character(
         deltas = deltas[:, dec.kept]
         tris = dec.triangles
         landmarks = nearest_distinct(old_landmark_positions, rest)
+    if spec.floating_pieces:
+        rest, tris, deltas, copies = add_floating_pieces(rest, tris, deltas, landmarks)
+        source_vertices = np.concatenate([source_vertices, source_vertices[copies]])
     mesh = Mesh(
         positions=rest.astype(np.float32),
         triangles=tris.astype(np.int64),
@@ -360,6 +430,7 @@ def parse_identity(text: str) -> tuple[float, ...]:
 
 def make_ict_command(args: Any) -> None:
     """`faceret-train make-ict`: one character, or a named pair with `--pair`."""
+    from .expression_style import parse_expression_style
     from .ict import load_packed
     from .stylise import parse_stylise
 
@@ -382,6 +453,12 @@ def make_ict_command(args: Any) -> None:
             stylise=tuple(parse_stylise(args.stylise)) if args.stylise else (),
             vertices=args.vertices,
             seed=args.seed,
+            expression_style=(
+                tuple(parse_expression_style(args.expression_style))
+                if getattr(args, "expression_style", None)
+                else ()
+            ),
+            floating_pieces=bool(getattr(args, "floating_pieces", False)),
         )
         jobs.append((Path(args.out).name.removesuffix(".glb"), spec, Path(args.out)))
     for name, spec, out in jobs:

@@ -139,6 +139,11 @@ def build_parser() -> argparse.ArgumentParser:
     mi.add_argument("--identity", help="explicit identity coefficients c0,c1,... (rest 0)")
     mi.add_argument("--area", choices=AREAS, default="narrow")
     mi.add_argument("--stylise", help="presets: wide-mouth,big-eyes,long-chin[=amount]")
+    mi.add_argument(
+        "--expression-style",
+        help="per-shape changes: wide-jaw,high-smile,strong-blink,big-brows[=amount]",
+    )
+    mi.add_argument("--floating-pieces", action="store_true", help="add brow strips and eye lines")
     mi.add_argument("--vertices", type=int, help="re-mesh (decimate) to this vertex count")
     mi.add_argument("--seed", type=int, help="re-mesh seed (another topology)")
     mi.add_argument("--pair", choices=sorted(PAIRS), help="write a named pair into --out DIR")
@@ -160,6 +165,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="anchored",
         choices=["anchored", "paper"],
         help="anchored (default): landmark-anchored decoders, closed form; paper: the paper's GCN",
+    )
+    ft.add_argument(
+        "--align",
+        choices=["similarity", "moments", "adversarial"],
+        help="anchored: how A's latent codes are mapped to B's (default: moments)",
     )
     ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")
     ft.add_argument("--frames", type=int, help="frames per character, largest deformation")

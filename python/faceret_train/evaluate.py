@@ -5,8 +5,9 @@ names on both characters make that a true pair), or an explicit `--target-gt` an
 the target. The model runs through onnxruntime on the bundle's model.onnx, fed with tables
 computed from the bundle's own rest meshes and landmark files (as the engine does).
 
-Metrics, per method, in millimetres (`--units`: the meshes' unit; ICT-FaceKit and the demo
-are in centimetres), over the vertices of every frame:
+Metrics, per method, in millimetres (the target's unit: `--units`, else the bundle's
+"units", else read off the target face's size — `units.py`; never assumed), over the vertices
+of every frame:
 
 - `mean_mm`: mean vertex error |prediction − truth|;
 - `relative`: mean_mm / the mean motion (mean |truth − rest| over the same vertices and
@@ -15,7 +16,16 @@ are in centimetres), over the vertices of every frame:
 - `regions`: mean_mm and relative on the vertices of the target's landmark regions (each
   vertex belongs to its nearest landmark, the pooling assignment) of a landmark group:
   mouth = ibug 48–67 (outer and inner lips), eyes = ibug 36–47 (both eye contours),
-  brows = ibug 17–26 (both brows).
+  brows = ibug 17–26 (both brows);
+- `moving`: mean_mm and relative on the target vertices that move (peak ground-truth motion at
+  least 10% of the largest vertex's), so that a large still area (a neck, the back of a head)
+  does not dilute the scores;
+- `max_motion_mm`: the largest displacement of any vertex in any frame of the prediction (a
+  decoder that explodes shows here first).
+
+The per-shape table (`per_shape`, when both rigs have morph targets): each ARKit shape alone at
+1.0 on A, its ground truth the same shape at 1.0 on B (names bound as for Live Link Face
+curves), every method's relative error and largest vertex displacement.
 
 Each table is given for all frames and for the top half by deformation (the frames whose mean
 ground-truth motion is at least the median).
@@ -37,8 +47,12 @@ from .baselines import BASELINES
 from .bundle import Bundle, OrtRetargeter, load_bundle, update_metrics
 from .data import Character, animation_frames, load_mesh
 from .errors import FaceretError, file_error
+from .mesh import Mesh
+from .names import ARKIT_NAMES, rig_weights
+from .units import MM_PER_UNIT, check_units, face_height, infer_units
 
-UNIT_SCALE = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+UNIT_SCALE = MM_PER_UNIT
+MOVING_FRACTION = 0.1  # a vertex "moves" when its peak motion is ≥ this share of the largest
 REGIONS: dict[str, list[int]] = {
     "mouth": list(range(48, 68)),
     "eyes": list(range(36, 48)),
@@ -53,26 +67,104 @@ def region_masks(target: Character) -> dict[str, NDArray[np.bool_]]:
     return {name: np.isin(a, np.asarray(lms)) for name, lms in REGIONS.items()}
 
 
+def moving_vertices(truth: NDArray[np.float32], rest: NDArray[np.float32]) -> NDArray[np.bool_]:
+    """The vertices whose peak motion is at least MOVING_FRACTION of the largest peak."""
+    peak = np.linalg.norm(truth.astype(np.float64) - rest[None], axis=2).max(axis=0, initial=0)
+    return peak >= MOVING_FRACTION * float(peak.max(initial=0.0))
+
+
+def _ratio(e: float, motion: float) -> float:
+    return e / motion if motion > 0 else float("nan")
+
+
 def error_metrics(
     pred: NDArray[np.float32],
     truth: NDArray[np.float32],
     rest: NDArray[np.float32],
     scale: float,
     masks: dict[str, NDArray[np.bool_]],
+    moving: NDArray[np.bool_] | None = None,
 ) -> dict[str, Any]:
     err = np.linalg.norm(pred.astype(np.float64) - truth, axis=2) * scale  # (F, V)
     motion = np.linalg.norm(truth.astype(np.float64) - rest[None], axis=2) * scale
-    mean_motion = float(motion.mean())
+    pred_motion = np.linalg.norm(pred.astype(np.float64) - rest[None], axis=2) * scale
     out: dict[str, Any] = {
         "mean_mm": float(err.mean()),
-        "relative": float(err.mean() / mean_motion) if mean_motion > 0 else float("nan"),
+        "relative": _ratio(float(err.mean()), float(motion.mean())),
         "p95_mm": float(np.percentile(err, 95)),
+        "max_motion_mm": float(pred_motion.max(initial=0.0)),
         "regions": {},
     }
     for name, m in masks.items():
         e, mo = float(err[:, m].mean()), float(motion[:, m].mean())
-        out["regions"][name] = {"mean_mm": e, "relative": e / mo if mo > 0 else float("nan")}
+        out["regions"][name] = {"mean_mm": e, "relative": _ratio(e, mo)}
+    if moving is not None and moving.any():
+        e, mo = float(err[:, moving].mean()), float(motion[:, moving].mean())
+        out["moving"] = {"mean_mm": e, "relative": _ratio(e, mo)}
     return out
+
+
+def resolve_units(explicit: str | None, bundle: Bundle) -> tuple[str, str]:
+    """(unit of B's mesh, where it came from): --units, the bundle's manifest, or B's face."""
+    if explicit:
+        return check_units(explicit), "--units"
+    declared = bundle.manifest.get("units")
+    if isinstance(declared, dict):
+        declared = declared.get("b")
+    if isinstance(declared, str) and declared in MM_PER_UNIT:
+        return declared, "the bundle"
+    b = bundle.b
+    height = face_height(b.mesh.positions, b.landmarks)
+    return infer_units(b.mesh.positions, b.landmarks), f"the target's face ({height:.3g} tall)"
+
+
+def per_shape_frames(
+    a_rig: Mesh, b_rig: Mesh
+) -> tuple[list[str], NDArray[np.float32], NDArray[np.float32]]:
+    """(names, A frames, B frames): each ARKit shape both rigs have, alone at 1.0."""
+    if not a_rig.morph_names or not b_rig.morph_names:
+        return [], np.zeros((0, a_rig.vertex_count, 3), np.float32), np.zeros(0, np.float32)
+    names, wa, wb = [], [], []
+    for name in ARKIT_NAMES:
+        try:
+            a = rig_weights([name], np.ones((1, 1), np.float32), a_rig.morph_names)
+            b = rig_weights([name], np.ones((1, 1), np.float32), b_rig.morph_names)
+        except FaceretError:  # a rig without this shape
+            continue
+        names.append(name)
+        wa.append(a[0])
+        wb.append(b[0])
+    if not names:
+        return [], np.zeros((0, a_rig.vertex_count, 3), np.float32), np.zeros(0, np.float32)
+    return (
+        names,
+        a_rig.blend(np.stack(wa)).astype(np.float32),
+        b_rig.blend(np.stack(wb)).astype(np.float32),
+    )
+
+
+def per_shape_table(
+    names: list[str],
+    truth: NDArray[np.float32],
+    preds: dict[str, NDArray[np.float32]],
+    rest: NDArray[np.float32],
+    scale: float,
+) -> dict[str, Any]:
+    """Per shape and method: relative error, mean mm, the largest vertex displacement."""
+    table: dict[str, Any] = {}
+    for i, name in enumerate(names):
+        gt_motion = np.linalg.norm(truth[i].astype(np.float64) - rest, axis=1) * scale
+        row: dict[str, Any] = {"truth_max_motion_mm": float(gt_motion.max(initial=0.0))}
+        for method, p in preds.items():
+            err = np.linalg.norm(p[i].astype(np.float64) - truth[i], axis=1) * scale
+            motion = np.linalg.norm(p[i].astype(np.float64) - rest, axis=1) * scale
+            row[method] = {
+                "mean_mm": float(err.mean()),
+                "relative": _ratio(float(err.mean()), float(gt_motion.mean())),
+                "max_motion_mm": float(motion.max(initial=0.0)),
+            }
+        table[name] = row
+    return table
 
 
 def _frames_on(path: Path, rig_path: Path | None, fallback: Character, what: str) -> np.ndarray:
@@ -106,16 +198,15 @@ def evaluate(
     source_rig: str | Path | None = None,
     target_rig: str | Path | None = None,
     target_gt: str | Path | None = None,
-    units: str = "cm",
+    units: str | None = None,
     figure: str | Path | None = None,
     figure_frames: int = 4,
     bundle: Bundle | None = None,
 ) -> dict[str, Any]:
     """The evaluation table (a JSON-ready dict); writes `figure` (PNG) when given."""
-    if units not in UNIT_SCALE:
-        raise FaceretError(f"unknown units '{units}' ({', '.join(UNIT_SCALE)})")
-    scale = UNIT_SCALE[units]
     b = bundle or load_bundle(bundle_dir)
+    units, units_from = resolve_units(units, b)
+    scale = UNIT_SCALE[units]
     src_path = Path(source_anim)
     src = _frames_on(src_path, Path(source_rig) if source_rig else None, b.a, "source")
     if target_gt is not None:
@@ -129,19 +220,21 @@ def evaluate(
         )
     rest_b = b.b.mesh.positions
     t0 = time.perf_counter()
-    preds: dict[str, NDArray[np.float32]] = {"model": OrtRetargeter(b).a_to_b(src)}
+    runner = OrtRetargeter(b)
+    preds: dict[str, NDArray[np.float32]] = {"model": runner.a_to_b(src)}
     model_s = time.perf_counter() - t0
-    for cls in BASELINES:
-        method = cls(b.a, b.b)
+    methods = [cls(b.a, b.b) for cls in BASELINES]
+    for method in methods:
         preds[method.name] = method.predict(src)
     masks = region_masks(b.b)
+    moving = moving_vertices(truth, rest_b)
     motion = np.linalg.norm(truth.astype(np.float64) - rest_b[None], axis=2).mean(axis=1)
     top = np.flatnonzero(motion >= np.median(motion))
     subsets = {"all": np.arange(src.shape[0]), "top_half": top}
     table: dict[str, Any] = {}
     for name in METHOD_ORDER:
         table[name] = {
-            k: error_metrics(preds[name][idx], truth[idx], rest_b, scale, masks)
+            k: error_metrics(preds[name][idx], truth[idx], rest_b, scale, masks, moving)
             for k, idx in subsets.items()
         }
     result: dict[str, Any] = {
@@ -151,6 +244,8 @@ def evaluate(
         "frames_top_half": int(top.size),
         "units": "mm",
         "mesh_units": units,
+        "mesh_units_from": units_from,
+        "moving_vertices": int(moving.sum()),
         "mean_motion_mm": {k: float(motion[idx].mean() * scale) for k, idx in subsets.items()},
         "regions": {
             name: {"landmarks": REGION_TEXT[name], "vertices": int(m.sum())}
@@ -159,6 +254,14 @@ def evaluate(
         "model_ms_per_frame": model_s / max(src.shape[0], 1) * 1e3,
         "methods": table,
     }
+    a_rig = load_mesh(source_rig) if source_rig else b.a.mesh
+    b_rig = load_mesh(target_rig) if target_rig else b.b.mesh
+    names, shape_src, shape_truth = per_shape_frames(a_rig, b_rig)
+    if names:
+        shape_preds = {"model": runner.a_to_b(shape_src)}
+        for method in methods:
+            shape_preds[method.name] = method.predict(shape_src)
+        result["per_shape"] = per_shape_table(names, shape_truth, shape_preds, rest_b, scale)
     if figure is not None and src.shape[0]:
         from .plots import retarget_figure_png
 
@@ -187,9 +290,12 @@ def format_table(result: dict[str, Any]) -> str:
         f"{result['mean_motion_mm']['all']:.3f} mm (top half "
         f"{result['mean_motion_mm']['top_half']:.3f} mm)",
         "",
-        "| method | frames | mean mm | relative | p95 mm | mouth mm (rel) | eyes mm (rel) "
-        "| brows mm (rel) |",
-        "|---|---|---|---|---|---|---|---|",
+        f"units: {result['mesh_units']} (from {result['mesh_units_from']}); "
+        f"{result['moving_vertices']} moving vertices",
+        "",
+        "| method | frames | mean mm | relative | p95 mm | moving rel | max motion mm "
+        "| mouth mm (rel) | eyes mm (rel) | brows mm (rel) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for subset in ("all", "top_half"):
         for name in METHOD_ORDER:
@@ -201,8 +307,29 @@ def format_table(result: dict[str, Any]) -> str:
                 f"{m['mean_mm']:.3f}",
                 f"{m['relative']:.3f}",
                 f"{m['p95_mm']:.3f}",
+                f"{m['moving']['relative']:.3f}" if "moving" in m else "-",
+                f"{m['max_motion_mm']:.2f}",
             ] + [f"{r[k]['mean_mm']:.3f} ({r[k]['relative']:.2f})" for k in REGIONS]
             lines.append("| " + " | ".join(cells) + " |")
+    if result.get("per_shape"):
+        lines += ["", format_per_shape(result["per_shape"])]
+    return "\n".join(lines)
+
+
+def format_per_shape(table: dict[str, Any]) -> str:
+    """Each shape alone at 1.0: relative error per method, the model's largest displacement."""
+    lines = [
+        "Each ARKit shape alone at 1.0 (relative error; max motion mm: model / ground truth):",
+        "",
+        "| shape | " + " | ".join(METHOD_ORDER) + " | max motion mm |",
+        "|---|" + "---|" * (len(METHOD_ORDER) + 1),
+    ]
+    for name, row in table.items():
+        cells = [name] + [f"{row[m]['relative']:.3f}" for m in METHOD_ORDER]
+        cells.append(f"{row['model']['max_motion_mm']:.2f} / {row['truth_max_motion_mm']:.2f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    means = [np.nanmean([row[m]["relative"] for row in table.values()]) for m in METHOD_ORDER]
+    lines.append("| **mean** | " + " | ".join(f"**{v:.3f}**" for v in means) + " | |")
     return "\n".join(lines)
 
 
@@ -214,7 +341,11 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--target-gt", type=Path, help="B's ground-truth animation (default: the same weights)"
     )
-    p.add_argument("--units", default="cm", choices=sorted(UNIT_SCALE), help="mesh units")
+    p.add_argument(
+        "--units",
+        choices=sorted(UNIT_SCALE),
+        help="the target mesh's unit (default: the bundle's, else read off the face's size)",
+    )
     p.add_argument("--json", type=Path, help="output JSON (default: BUNDLE/eval_NAME.json)")
     p.add_argument("--figure", type=Path, help="output PNG (default: BUNDLE/eval_NAME.png)")
     p.add_argument("--figure-frames", type=int, default=4)

@@ -16,6 +16,7 @@ from .bundle import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, write_bundle
 from .errors import FaceretError
 from .model import BundleGraph, Retargeter
 from .train import CharacterState, TrainConfig, load_checkpoint
+from .units import infer_units
 
 OPSET = 18
 
@@ -111,6 +112,11 @@ def export_bundle(
     )
 
 
+def character_units(c: CharacterState) -> str:
+    """The unit of a character's mesh, read off its face (units.py)."""
+    return infer_units(c.mesh.positions, c.landmarks)
+
+
 def write_exported(
     out_dir: str | Path,
     onnx_bytes: bytes,
@@ -140,6 +146,7 @@ def write_exported(
         normalisation,
         training,
         metrics,
+        units={"a": character_units(a), "b": character_units(b)},
     )
 
 

@@ -864,7 +864,10 @@ def _fit_anchored_command(args: Any) -> None:
         raise FaceretError("--config anchored is fitted in closed form: no --iterations/--resume")
     if int(os.environ.get("WORLD_SIZE", "1")) > 1:
         raise FaceretError("--config anchored is fitted in closed form: run it without torchrun")
-    config = replace(AnchoredConfig(), **_data_overrides(args))
+    overrides = _data_overrides(args)
+    if getattr(args, "align", None):
+        overrides["align"] = args.align
+    config = replace(AnchoredConfig(), **overrides)
     source, target = _characters_of(args)
     s = fit_anchored(
         source=source,
@@ -875,6 +878,7 @@ def _fit_anchored_command(args: Any) -> None:
         config=config,
         progress=not args.quiet,
         export=not args.no_export,
+        warn=lambda text: print(f"warning: {text}", file=sys.stderr),
     )
     for key in ("a", "b"):
         r = s[key]
@@ -882,7 +886,9 @@ def _fit_anchored_command(args: Any) -> None:
             f"{key.upper()}: ridge {r['ridge']:g}, rank {r['rank']}, test reconstruction "
             f"{r['test_rec_relative']:.3f} of the mean motion (RBF prior alone "
             f"{r['prior_only_test_relative']:.3f})"
+            + (f", {r['floating_vertices']} floating vertices" if r["floating_vertices"] else "")
         )
+    print(f"alignment: {config.align}")
     print(f"{args.out}: fitted in {s['fit_seconds']:.1f} s")
 
 
