@@ -1,17 +1,38 @@
 //! `faceret inspect`: a summary of any file faceret reads.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use clap::Args;
+use faceret::io::region::{face_piece, pieces, Piece};
 use faceret::io::{load_scene, Scene};
-use faceret::AnimationData;
+use faceret::{AnimationData, Mesh};
 use serde_json::{json, Value};
 
-pub fn run(file: &Path, as_json: bool, fps: f32) -> Result<()> {
+#[derive(Args)]
+pub struct InspectArgs {
+    file: PathBuf,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+    /// With --json: also every position, triangle and morph-target offset as read (after
+    /// decompression and node transforms), under "geometry".
+    #[arg(long, requires = "json")]
+    full: bool,
+    /// Frame rate for sampling glTF animations.
+    #[arg(long, default_value_t = faceret::io::DEFAULT_FPS)]
+    fps: f32,
+}
+
+pub fn run(args: &InspectArgs) -> Result<()> {
+    let file = &args.file;
     let scene =
-        load_scene(file, fps).with_context(|| format!("cannot inspect {}", file.display()))?;
-    let summary = summarize(&scene);
-    if as_json {
+        load_scene(file, args.fps).with_context(|| format!("cannot inspect {}", file.display()))?;
+    let mut summary = summarize(&scene);
+    if args.json {
+        if let (true, Some(mesh)) = (args.full, &scene.mesh) {
+            summary["geometry"] = geometry(mesh);
+        }
         crate::emit(&(serde_json::to_string_pretty(&summary)? + "\n"))
     } else {
         crate::emit(&render_text(file, &summary))
@@ -19,17 +40,23 @@ pub fn run(file: &Path, as_json: bool, fps: f32) -> Result<()> {
 }
 
 fn summarize(scene: &Scene) -> Value {
-    let (vertices, triangles, parts, targets) = match &scene.mesh {
-        Some(m) => (
-            m.vertex_count(),
-            m.triangle_count(),
-            m.parts
-                .iter()
-                .map(|p| json!({"name": p.name, "material": p.material, "triangles": p.triangle_count}))
-                .collect(),
-            m.morph_targets.iter().map(|t| json!(t.name)).collect(),
-        ),
-        None => (0, 0, Vec::new(), Vec::new()),
+    let (vertices, triangles, parts, targets, meshes, default_mesh) = match &scene.mesh {
+        Some(m) => {
+            let list = pieces(m);
+            let default_mesh = face_piece(m, &list).map(|i| list[i].name.clone());
+            (
+                m.vertex_count(),
+                m.triangle_count(),
+                m.parts
+                    .iter()
+                    .map(|p| json!({"name": p.name, "material": p.material, "triangles": p.triangle_count}))
+                    .collect(),
+                m.morph_targets.iter().map(|t| json!(t.name)).collect(),
+                list.iter().map(|p| mesh_entry(m, p)).collect(),
+                default_mesh,
+            )
+        }
+        None => (0, 0, Vec::new(), Vec::new(), Vec::new(), None),
     };
     let animations: Vec<Value> = scene
         .animations
@@ -52,9 +79,55 @@ fn summarize(scene: &Scene) -> Value {
     json!({
         "vertices": vertices,
         "triangles": triangles,
+        "meshes": meshes,
+        "default_mesh": default_mesh,
         "parts": parts,
         "morph_targets": targets,
         "animations": animations,
+    })
+}
+
+/// One glTF mesh (as one node instances it) or OBJ object/group. glTF entries also say where
+/// it came from; its vertices are `first_vertex ..` of the file's, placed by `transform`
+/// (column-major; that of its first primitive: they differ only for a posed skinned mesh).
+fn mesh_entry(mesh: &Mesh, piece: &Piece) -> Value {
+    let names: Vec<&str> = piece
+        .morph_targets
+        .iter()
+        .filter_map(|&t| mesh.morph_targets.get(t))
+        .map(|t| t.name.as_str())
+        .collect();
+    let mut entry = json!({
+        "name": piece.name,
+        "vertices": piece.vertices,
+        "triangles": piece.triangles,
+        "morph_targets": names.len(),
+        "target_names": names,
+    });
+    let first = piece
+        .parts
+        .first()
+        .and_then(|&p| mesh.parts[p].gltf.as_ref());
+    if let Some(source) = first {
+        entry["node"] = json!(piece.node);
+        entry["node_index"] = json!(source.node);
+        entry["mesh_index"] = json!(source.mesh);
+        entry["skin"] = json!(source.skin);
+        entry["first_vertex"] = json!(source.first_vertex);
+        entry["transform"] = json!(source.transform);
+    }
+    entry
+}
+
+fn geometry(mesh: &Mesh) -> Value {
+    json!({
+        "positions": mesh.positions,
+        "triangles": mesh.triangles,
+        "morph_targets": mesh
+            .morph_targets
+            .iter()
+            .map(|t| json!({"name": t.name, "deltas": t.deltas}))
+            .collect::<Vec<_>>(),
     })
 }
 
@@ -64,6 +137,37 @@ fn render_text(file: &Path, s: &Value) -> String {
     let _ = writeln!(o, "{}", file.display());
     let _ = writeln!(o, "  vertices:      {}", s["vertices"]);
     let _ = writeln!(o, "  triangles:     {}", s["triangles"]);
+    let meshes = s["meshes"].as_array().map(Vec::as_slice).unwrap_or(&[]);
+    let default = match s["default_mesh"].as_str() {
+        Some(name) => format!(
+            " (fit and landmarks use '{name}' unless told otherwise with --source-part/--target-part)"
+        ),
+        None => String::new(),
+    };
+    let _ = writeln!(o, "  meshes:        {}{default}", meshes.len());
+    for m in meshes {
+        let node = match m["node"].as_str() {
+            Some(n) if Some(n) != m["name"].as_str() => format!("node '{n}'"),
+            _ => String::new(),
+        };
+        let names: Vec<&str> = m["target_names"]
+            .as_array()
+            .map(|a| a.iter().filter_map(Value::as_str).collect())
+            .unwrap_or_default();
+        let _ = writeln!(
+            o,
+            "    {:<28} {:<20} {:>7} vertices {:>7} triangles  {} morph targets {}",
+            m["name"]
+                .as_str()
+                .filter(|n| !n.is_empty() && *n != "/")
+                .unwrap_or("-"),
+            node,
+            m["vertices"],
+            m["triangles"],
+            names.len(),
+            abbreviate(&names)
+        );
+    }
     let parts = s["parts"].as_array().map(Vec::as_slice).unwrap_or(&[]);
     let _ = writeln!(o, "  parts:         {}", parts.len());
     for p in parts {

@@ -7,7 +7,6 @@ mod tables;
 #[cfg(feature = "viewer")]
 mod view;
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -26,15 +25,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Show what a mesh, rig, animation, Live Link Face CSV or OBJ-sequence folder holds.
-    Inspect {
-        file: PathBuf,
-        /// Print JSON instead of text.
-        #[arg(long)]
-        json: bool,
-        /// Frame rate for sampling glTF animations.
-        #[arg(long, default_value_t = faceret::io::DEFAULT_FPS)]
-        fps: f32,
-    },
+    Inspect(inspect::InspectArgs),
     /// Compute the 88 landmarks and the landmark pooling tables of a rest mesh.
     Tables(tables::TablesArgs),
     /// Retarget an animation of a bundle's source character onto its target character.
@@ -59,7 +50,7 @@ pub fn emit(text: &str) -> anyhow::Result<()> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Inspect { file, json, fps } => inspect::run(&file, json, fps),
+        Command::Inspect(args) => inspect::run(&args),
         Command::Tables(args) => tables::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Bench(args) => bench::run(&args),

@@ -18,7 +18,8 @@ pub struct TablesArgs {
     /// the mesh file's vertices.
     #[arg(long)]
     landmarks: PathBuf,
-    /// Use only these parts (object, group or material names) of a multi-part head.
+    /// Use only these parts of a multi-part head: glTF mesh or node names, OBJ object or
+    /// group names, or material names (as `faceret inspect` lists them).
     #[arg(long = "part")]
     parts: Vec<String>,
     /// Use only the connected component holding the first landmark.

@@ -12,6 +12,49 @@ pub struct Part {
     /// The triangles `first_triangle .. first_triangle + triangle_count` belong to this part.
     pub first_triangle: usize,
     pub triangle_count: usize,
+    /// Where a glTF primitive came from in its file (`None` for OBJ parts).
+    pub gltf: Option<GltfSource>,
+}
+
+/// The glTF node, mesh and primitive a [`Part`] was read from, and how its data was placed, so
+/// that results (retargeted positions, new morph targets) can be written back into that file.
+///
+/// The reader puts every primitive into one space: `positions = transform · POSITION` and
+/// `deltas = linear(transform) · target POSITION`. To write a world-space offset `d` back into
+/// the primitive's own morph target, store `linear(transform)⁻¹ · d` and leave the node, its
+/// parents and the skin as they are; reading the file again then gives the same positions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GltfSource {
+    /// Index (and name, if any) of the scene node that instances the mesh.
+    pub node: usize,
+    pub node_name: Option<String>,
+    /// Index (and name, if any) of the glTF mesh, and the primitive's index in it.
+    pub mesh: usize,
+    pub mesh_name: Option<String>,
+    pub primitive: usize,
+    /// The node's skin, when the mesh is skinned.
+    pub skin: Option<usize>,
+    /// The primitive's vertices are `first_vertex .. first_vertex + vertex_count` of the mesh
+    /// the file was read into (indices of the whole file, also in a [`crate::io::region::Region`]).
+    pub first_vertex: usize,
+    pub vertex_count: usize,
+    /// The 4×4 matrix, column-major as glTF writes it, that took the primitive's data into the
+    /// mesh: the node's world transform; for a skinned mesh, the bind-pose transform of the joint
+    /// that carries most of the primitive's weight (joint world × inverse bind matrix), which
+    /// is where glTF viewers draw the mesh (the spec ignores a skinned node's own transform).
+    pub transform: [f32; 16],
+    /// For each morph target of the glTF mesh, in the file's order, its index in
+    /// [`Mesh::morph_targets`] (targets are merged by name across meshes).
+    pub targets: Vec<usize>,
+}
+
+impl GltfSource {
+    /// The mesh's name as faceret shows it: its own, or `mesh{index}` when it has none.
+    pub fn mesh_label(&self) -> String {
+        self.mesh_name
+            .clone()
+            .unwrap_or_else(|| format!("mesh{}", self.mesh))
+    }
 }
 
 /// A blendshape: per-vertex offsets from the rest positions.

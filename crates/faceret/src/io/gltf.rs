@@ -1,11 +1,18 @@
 //! glTF 2.0 (`.gltf` with `.bin` files or data URIs, and `.glb`) → one [`Mesh`] with morph
 //! targets, plus morph-weight [`Animation`]s.
 //!
-//! The `gltf` crate parses the JSON and loads the buffers; we read the accessors ourselves.
-//! Its reader asserts on accessor layouts it does not expect (a `VEC2` position, a float index
-//! buffer, a count of zero) and its validation indexes accessors before checking them, so a
-//! malformed file could panic. Here every layout, count and byte range is checked first and a
-//! bad file is an [`Error`] naming it.
+//! The `gltf` crate parses the JSON; `gltf_data.rs` loads the buffers (safely: see there)
+//! and decodes `EXT_meshopt_compression`; we read the accessors ourselves. `KHR_mesh_quantization`
+//! needs nothing more: its attributes are integer accessors, decoded as the spec says, and the
+//! node transforms glTF-Transform or gltfpack add put them back in place. Extensions about looks
+//! (texture formats such as `EXT_texture_webp`, materials, lights, VRM data) are ignored even
+//! where required; Draco and `KHR_meshopt_compression` geometry is refused by name.
+//!
+//! The `gltf` crate's reader asserts on accessor layouts it does not expect (a `VEC2` position,
+//! a float index buffer, a count of zero) and its validation indexes accessors before checking
+//! them, so a malformed file could panic. Here every layout, count and byte range is checked
+//! first, every decoded value is counted against the file's budget, and a bad file is an
+//! [`Error`] naming it.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -17,13 +24,12 @@ use gltf::mesh::Mode;
 use gltf::{Accessor, Document, Semantic};
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
+use super::gltf_data::{Bytes, Fallible};
+pub use super::gltf_data::{BUDGET_FLOOR_VALUES, BUDGET_VALUES_PER_BYTE};
 use crate::animation::{Animation, AnimationData};
 use crate::error::{Error, Result};
 use crate::io::Scene;
-use crate::mesh::{Mesh, MorphTarget, Part};
-
-/// Problems found below the file level; [`load_gltf`] adds the path.
-type Fallible<T> = std::result::Result<T, String>;
+use crate::mesh::{GltfSource, Mesh, MorphTarget, Part};
 
 /// Largest accessor we allocate for without a buffer to back it (a sparse accessor with no
 /// buffer view can claim any count).
@@ -31,13 +37,28 @@ const MAX_UNBACKED_ELEMENTS: usize = 1 << 26;
 /// Largest sampled animation, in weights (frames × curves).
 const MAX_SAMPLED_VALUES: f64 = (1u64 << 28) as f64;
 
+/// Required extensions that change geometry and that faceret cannot decode, with what to do.
+const UNSUPPORTED_GEOMETRY: &[(&str, &str)] = &[
+    (
+        "KHR_draco_mesh_compression",
+        "Draco-compressed geometry is not supported: re-encode the file with meshopt \
+         (`npx @gltf-transform/cli meshopt in.glb out.glb`), which faceret reads",
+    ),
+    (
+        "KHR_meshopt_compression",
+        "KHR_meshopt_compression is not supported yet (EXT_meshopt_compression is)",
+    ),
+];
+
 /// Loads the default scene (or the first, or every root node when the file has no scene).
 ///
 /// Every node with a mesh contributes its triangle primitives (`TRIANGLES`, and strips and
-/// fans converted; points and lines are skipped), positions in world space, one [`Part`] per
-/// primitive named `meshName#primitiveIndex`. Morph targets keep position deltas only (turned
-/// by the node's linear transform), are named by `mesh.extras.targetNames` (else `target{i}`)
-/// and are merged by name across meshes, zero where a primitive lacks one.
+/// fans converted; points and lines are skipped), positions placed by the node's world
+/// transform (a skinned mesh: by its bind pose, see [`GltfSource::transform`]; skinning itself
+/// is not evaluated), one [`Part`] per primitive named `meshName#primitiveIndex` with its
+/// [`GltfSource`]. Morph targets keep position deltas only (turned by the same transform's
+/// linear part), are named by `mesh.extras.targetNames` (else `target{i}`) and are merged by
+/// name across meshes, zero where a primitive lacks one.
 ///
 /// Each glTF animation with morph `weights` channels becomes one [`Animation`] sampled at
 /// `fps` from t = 0 to its last key; translation, rotation and scale channels are ignored
@@ -49,13 +70,14 @@ pub fn load_gltf(path: &Path, fps: f32) -> Result<Scene> {
             format!("the sampling rate must be positive, not {fps}"),
         ));
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let (document, buffers) = open(&bytes, path).map_err(|m| Error::format(path, m))?;
-    let mesh = build_mesh(&document, &buffers).map_err(|m| Error::format(path, m))?;
+    let bytes = read_regular_file(path)?;
+    let (document, data) = open(&bytes, path).map_err(|m| Error::format(path, m))?;
+    drop(bytes);
+    let mesh = build_mesh(&document, &data).map_err(|m| Error::format(path, m))?;
     mesh.validate(&path.display().to_string())?;
     let animations = document
         .animations()
-        .map(|a| load_animation(&a, &buffers, fps))
+        .map(|a| load_animation(&a, &data, fps))
         .filter_map(|a| a.transpose())
         .collect::<Fallible<Vec<_>>>()
         .map_err(|m| Error::format(path, m))?;
@@ -65,20 +87,32 @@ pub fn load_gltf(path: &Path, fps: f32) -> Result<Scene> {
     })
 }
 
+/// A FIFO or device named `x.glb` would block or never end.
+fn read_regular_file(path: &Path) -> Result<Vec<u8>> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::format(path, "not a regular file"));
+    }
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
 // ---------------------------------------------------------------------------------------------
 // Document and buffers
 // ---------------------------------------------------------------------------------------------
 
-fn open(bytes: &[u8], path: &Path) -> Fallible<(Document, Vec<gltf::buffer::Data>)> {
+fn open(bytes: &[u8], path: &Path) -> Fallible<(Document, Bytes)> {
     check_glb_header(bytes)?;
-    let gltf = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| e.to_string())?;
-    check_position_indices(gltf.document.as_json())?;
-    validate(gltf.document.as_json())?;
-    check_buffer_uris(&gltf.document)?;
-    let base = path.parent().unwrap_or_else(|| Path::new("."));
-    let buffers = gltf::import_buffers(&gltf.document, Some(base), gltf.blob)
-        .map_err(|e| format!("cannot load buffers: {e}"))?;
-    Ok((gltf.document, buffers))
+    let gltf::Gltf { document, blob } =
+        gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| e.to_string())?;
+    check_position_indices(document.as_json())?;
+    validate(document.as_json())?;
+    check_required_extensions(document.as_json())?;
+    let folder = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let data = Bytes::load(&document, blob, folder, bytes.len() as u64)?;
+    Ok((document, data))
 }
 
 /// The `gltf` crate subtracts 12 from the GLB header's length without checking it.
@@ -116,8 +150,9 @@ fn check_position_indices(root: &gltf::json::Root) -> Fallible<()> {
 }
 
 /// The glTF spec's checks, plus the channel targets the `gltf` crate forgets to check (it
-/// unwraps them later), less one: POSITION `min`/`max` are required but unused here, and some
-/// exporters omit them.
+/// unwraps them later), less two: POSITION `min`/`max` are required but unused here, and some
+/// exporters omit them; and the crate's list of the extensions it implements, which says
+/// nothing about what faceret needs (see [`check_required_extensions`]).
 fn validate(root: &gltf::json::Root) -> Fallible<()> {
     use gltf::json::validation::{Error as Problem, Validate};
     use gltf::json::Path as JsonPath;
@@ -126,7 +161,8 @@ fn validate(root: &gltf::json::Root) -> Fallible<()> {
         let path = path().to_string();
         let bounds =
             path.contains("[\"POSITION\"]") && (path.ends_with(".min") || path.ends_with(".max"));
-        if !(bounds && error == Problem::Missing) {
+        let extension = path.starts_with("extensionsRequired") && error == Problem::Unsupported;
+        if !(extension || bounds && error == Problem::Missing) {
             errors.push(format!("{path}: {error}"));
         }
     };
@@ -151,53 +187,24 @@ fn validate(root: &gltf::json::Root) -> Fallible<()> {
     }
 }
 
-/// The `gltf` crate unwraps the percent-decoding of relative URIs; reject what would fail.
-fn check_buffer_uris(document: &Document) -> Fallible<()> {
-    for buffer in document.buffers() {
-        if let gltf::buffer::Source::Uri(uri) = buffer.source() {
-            if !uri.contains(':') && String::from_utf8(percent_decode(uri)).is_err() {
-                return Err(format!(
-                    "buffer {}: URI '{uri}' is not valid UTF-8",
-                    buffer.index()
-                ));
-            }
+fn check_required_extensions(root: &gltf::json::Root) -> Fallible<()> {
+    for required in &root.extensions_required {
+        if let Some((_, why)) = UNSUPPORTED_GEOMETRY.iter().find(|(n, _)| n == required) {
+            return Err(format!("requires {required}: {why}"));
         }
     }
     Ok(())
-}
-
-fn percent_decode(text: &str) -> Vec<u8> {
-    let bytes = text.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        let hex = bytes
-            .get(i + 1..i + 3)
-            .filter(|h| h.iter().all(u8::is_ascii_hexdigit))
-            .and_then(|h| std::str::from_utf8(h).ok())
-            .and_then(|h| u8::from_str_radix(h, 16).ok());
-        match (bytes[i], hex) {
-            (b'%', Some(b)) => {
-                out.push(b);
-                i += 3;
-            }
-            (b, _) => {
-                out.push(b);
-                i += 1;
-            }
-        }
-    }
-    out
 }
 
 // ---------------------------------------------------------------------------------------------
 // Accessors
 // ---------------------------------------------------------------------------------------------
 
-/// An accessor's elements flattened (`count × components`), every byte range checked.
+/// An accessor's elements flattened (`count × components`), every byte range checked and the
+/// values charged to the budget before they are allocated.
 fn read_components<T: Copy + Default>(
     accessor: &Accessor,
-    buffers: &[gltf::buffer::Data],
+    data: &Bytes,
     decode: impl Fn(&[u8]) -> T,
 ) -> Fallible<Vec<T>> {
     let name = format!("accessor {}", accessor.index());
@@ -208,10 +215,11 @@ fn read_components<T: Copy + Default>(
     if count == 0 {
         return Err(format!("{name} has no elements"));
     }
+    let values = count.saturating_mul(components);
     let mut out = Vec::new();
     match accessor.view() {
         Some(view) => {
-            let bytes = view_bytes(&view, buffers).ok_or_else(|| {
+            let bytes = data.view(&view).ok_or_else(|| {
                 format!("{name}: buffer view {} is outside its buffer", view.index())
             })?;
             let stride = view.stride().unwrap_or(element_size);
@@ -230,7 +238,9 @@ fn read_components<T: Copy + Default>(
                     view.index()
                 ));
             }
-            out.reserve(count * components);
+            data.budget
+                .charge(values, || format!("reading {name} ({count} elements)"))?;
+            out.reserve(values);
             for i in 0..count {
                 let start = accessor.offset() + i * stride;
                 let element = bytes.get(start..start + element_size).unwrap_or_default();
@@ -241,14 +251,16 @@ fn read_components<T: Copy + Default>(
             if count > MAX_UNBACKED_ELEMENTS {
                 return Err(format!("{name}: {count} elements without a buffer view"));
             }
-            out.resize(count * components, T::default());
+            data.budget
+                .charge(values, || format!("reading {name} ({count} elements)"))?;
+            out.resize(values, T::default());
         }
     }
     if let Some(sparse) = accessor.sparse() {
         apply_sparse(
             &name,
             &sparse,
-            buffers,
+            data,
             components,
             component_size,
             &mut out,
@@ -261,7 +273,7 @@ fn read_components<T: Copy + Default>(
 fn apply_sparse<T>(
     name: &str,
     sparse: &gltf::accessor::sparse::Sparse,
-    buffers: &[gltf::buffer::Data],
+    data: &Bytes,
     components: usize,
     component_size: usize,
     out: &mut [T],
@@ -276,7 +288,7 @@ fn apply_sparse<T>(
     let element_size = components * component_size;
     let range = |view: gltf::buffer::View, offset: usize, size: usize| {
         let end = n.checked_mul(size)?.checked_add(offset)?;
-        view_bytes(&view, buffers)?.get(offset..end)
+        data.view(&view)?.get(offset..end)
     };
     let indices = range(
         sparse.indices().view(),
@@ -312,14 +324,6 @@ fn apply_sparse<T>(
     Ok(())
 }
 
-fn view_bytes<'b>(
-    view: &gltf::buffer::View,
-    buffers: &'b [gltf::buffer::Data],
-) -> Option<&'b [u8]> {
-    let end = view.offset().checked_add(view.length())?;
-    buffers.get(view.buffer().index())?.get(view.offset()..end)
-}
-
 /// Little-endian unsigned integer of 1, 2 or 4 bytes.
 fn decode_unsigned(bytes: &[u8]) -> u32 {
     bytes
@@ -343,11 +347,7 @@ fn decode_float(data_type: DataType, normalized: bool, b: &[u8]) -> f32 {
     }
 }
 
-fn read_floats(
-    accessor: &Accessor,
-    buffers: &[gltf::buffer::Data],
-    dimensions: Dimensions,
-) -> Fallible<Vec<f32>> {
+fn read_floats(accessor: &Accessor, data: &Bytes, dimensions: Dimensions) -> Fallible<Vec<f32>> {
     if accessor.dimensions() != dimensions {
         return Err(format!(
             "accessor {} is {:?}, expected {dimensions:?}",
@@ -359,17 +359,15 @@ fn read_floats(
     if data_type == DataType::U32 && normalized {
         return Err(format!("accessor {} is a normalised u32", accessor.index()));
     }
-    read_components(accessor, buffers, |b| {
-        decode_float(data_type, normalized, b)
-    })
+    read_components(accessor, data, |b| decode_float(data_type, normalized, b))
 }
 
-fn read_vec3(accessor: &Accessor, buffers: &[gltf::buffer::Data]) -> Fallible<Vec<[f32; 3]>> {
-    let flat = read_floats(accessor, buffers, Dimensions::Vec3)?;
+fn read_vec3(accessor: &Accessor, data: &Bytes) -> Fallible<Vec<[f32; 3]>> {
+    let flat = read_floats(accessor, data, Dimensions::Vec3)?;
     Ok(flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
-fn read_indices(accessor: &Accessor, buffers: &[gltf::buffer::Data]) -> Fallible<Vec<u32>> {
+fn read_indices(accessor: &Accessor, data: &Bytes) -> Fallible<Vec<u32>> {
     let integer = matches!(
         accessor.data_type(),
         DataType::U8 | DataType::U16 | DataType::U32
@@ -380,21 +378,33 @@ fn read_indices(accessor: &Accessor, buffers: &[gltf::buffer::Data]) -> Fallible
             accessor.index()
         ));
     }
-    read_components(accessor, buffers, decode_unsigned)
+    read_components(accessor, data, decode_unsigned)
 }
 
 // ---------------------------------------------------------------------------------------------
 // Mesh
 // ---------------------------------------------------------------------------------------------
 
-fn build_mesh(document: &Document, buffers: &[gltf::buffer::Data]) -> Fallible<Mesh> {
+fn build_mesh(document: &Document, data: &Bytes) -> Fallible<Mesh> {
+    let nodes = scene_nodes(document);
+    let worlds = Worlds::new(document, &nodes);
     let mut builder = MeshBuilder::default();
-    for (node, world) in scene_nodes(document) {
+    for (node, world) in &nodes {
         let Some(mesh) = node.mesh() else { continue };
         let names = target_names(&mesh);
+        data.budget.charge(names.len(), || {
+            format!("naming the morph targets of mesh '{}'", mesh_name(&mesh))
+        })?;
         for primitive in mesh.primitives() {
+            let place = Placement {
+                node,
+                mesh: &mesh,
+                world,
+                names: &names,
+                worlds: &worlds,
+            };
             builder
-                .add_primitive(&mesh, &primitive, &world, &names, buffers)
+                .add_primitive(&place, &primitive, data)
                 .map_err(|m| {
                     let mesh_name = mesh_name(&mesh);
                     format!("mesh '{mesh_name}' primitive {}: {m}", primitive.index())
@@ -407,22 +417,36 @@ fn build_mesh(document: &Document, buffers: &[gltf::buffer::Data]) -> Fallible<M
     Ok(builder.finish())
 }
 
-/// Every node of the scene with its world transform, parents first. Iterative, and each node
-/// is visited once, so a deep or cyclic (invalid) hierarchy cannot overflow the stack.
-fn scene_nodes(document: &Document) -> Vec<(gltf::Node<'_>, Matrix4<f32>)> {
-    let roots: Vec<gltf::Node> = match document
+/// The roots of the default scene (or the first, or every node no node has as a child).
+fn scene_roots(document: &Document) -> Vec<gltf::Node<'_>> {
+    match document
         .default_scene()
         .or_else(|| document.scenes().next())
     {
         Some(scene) => scene.nodes().collect(),
-        None => {
-            let mut is_child = vec![false; document.nodes().len()];
-            for child in document.nodes().flat_map(|n| n.children()) {
-                is_child[child.index()] = true;
-            }
-            document.nodes().filter(|n| !is_child[n.index()]).collect()
-        }
-    };
+        None => parentless_nodes(document),
+    }
+}
+
+fn parentless_nodes(document: &Document) -> Vec<gltf::Node<'_>> {
+    let mut is_child = vec![false; document.nodes().len()];
+    for child in document.nodes().flat_map(|n| n.children()) {
+        is_child[child.index()] = true;
+    }
+    document.nodes().filter(|n| !is_child[n.index()]).collect()
+}
+
+/// Every node of the scene with its world transform, parents first.
+fn scene_nodes(document: &Document) -> Vec<(gltf::Node<'_>, Matrix4<f32>)> {
+    traverse(document, scene_roots(document))
+}
+
+/// Depth-first from `roots`, parents first, children in order. Iterative, and each node is
+/// visited once, so a deep or cyclic (invalid) hierarchy cannot overflow the stack.
+fn traverse<'a>(
+    document: &'a Document,
+    roots: Vec<gltf::Node<'a>>,
+) -> Vec<(gltf::Node<'a>, Matrix4<f32>)> {
     let mut visited = vec![false; document.nodes().len()];
     let mut stack: Vec<(gltf::Node, Matrix4<f32>)> = roots
         .into_iter()
@@ -434,12 +458,48 @@ fn scene_nodes(document: &Document) -> Vec<(gltf::Node<'_>, Matrix4<f32>)> {
         if std::mem::replace(&mut visited[node.index()], true) {
             continue;
         }
-        let world = parent * Matrix4::from(node.transform().matrix());
+        let world = parent * local_matrix(&node);
         let children: Vec<_> = node.children().collect();
         stack.extend(children.into_iter().rev().map(|c| (c, world)));
         out.push((node, world));
     }
     out
+}
+
+fn local_matrix(node: &gltf::Node) -> Matrix4<f32> {
+    Matrix4::from(node.transform().matrix())
+}
+
+/// World transforms of every node, for skin joints: as in the scene where the scene holds the
+/// node, else down from the nodes without a parent, else (a cycle) the node's own transform.
+struct Worlds {
+    scene: Vec<Option<Matrix4<f32>>>,
+    all: Vec<Option<Matrix4<f32>>>,
+    local: Vec<Matrix4<f32>>,
+}
+
+impl Worlds {
+    fn new(document: &Document, scene: &[(gltf::Node, Matrix4<f32>)]) -> Self {
+        let n = document.nodes().len();
+        let table = |list: &[(gltf::Node, Matrix4<f32>)]| {
+            let mut t = vec![None; n];
+            for (node, world) in list {
+                t[node.index()] = Some(*world);
+            }
+            t
+        };
+        Worlds {
+            scene: table(scene),
+            all: table(&traverse(document, parentless_nodes(document))),
+            local: document.nodes().map(|n| local_matrix(&n)).collect(),
+        }
+    }
+
+    fn of(&self, node: usize) -> Matrix4<f32> {
+        self.scene[node]
+            .or(self.all[node])
+            .unwrap_or(self.local[node])
+    }
 }
 
 fn mesh_name(mesh: &gltf::Mesh) -> String {
@@ -466,17 +526,28 @@ fn target_names(mesh: &gltf::Mesh) -> Vec<String> {
         .map(|n| n.as_str().filter(|s| !s.is_empty()).map(str::to_string))
         .collect();
     let mut names: Vec<String> = Vec::with_capacity(count);
+    let mut seen = std::collections::HashSet::new();
     for i in 0..count {
         let given = extras.get(i).cloned().flatten();
         let name = given.unwrap_or_else(|| format!("target{i}"));
-        let name = if names.contains(&name) {
+        let name = if seen.contains(&name) {
             format!("{name}#{i}")
         } else {
             name
         };
+        seen.insert(name.clone());
         names.push(name);
     }
     names
+}
+
+/// Where a mesh's primitives go: the node that instances it and the transforms around it.
+struct Placement<'a, 'd> {
+    node: &'a gltf::Node<'d>,
+    mesh: &'a gltf::Mesh<'d>,
+    world: &'a Matrix4<f32>,
+    names: &'a [String],
+    worlds: &'a Worlds,
 }
 
 #[derive(Default)]
@@ -489,11 +560,9 @@ struct MeshBuilder {
 impl MeshBuilder {
     fn add_primitive(
         &mut self,
-        mesh: &gltf::Mesh,
+        place: &Placement,
         primitive: &gltf::Primitive,
-        world: &Matrix4<f32>,
-        names: &[String],
-        buffers: &[gltf::buffer::Data],
+        data: &Bytes,
     ) -> Fallible<()> {
         let Some(position_accessor) = primitive.get(&Semantic::Positions) else {
             return Ok(());
@@ -504,27 +573,50 @@ impl MeshBuilder {
         ) {
             return Ok(());
         }
-        let positions = read_vec3(&position_accessor, buffers)?;
-        let triangles = primitive_triangles(primitive, positions.len(), buffers)?;
+        let positions = read_vec3(&position_accessor, data)?;
+        let triangles = primitive_triangles(primitive, positions.len(), data)?;
         if triangles.is_empty() {
             return Ok(());
         }
+        let n = positions.len();
         let base = self.mesh.positions.len();
-        let offset = u32::try_from(base + positions.len())
+        let offset = u32::try_from(base + n)
             .map(|_| base as u32)
             .map_err(|_| "more than 2^32 vertices in all")?;
-        self.add_morph_targets(primitive, positions.len(), world, names, buffers)?;
-        let linear = linear_part(world);
-        let translation = Vector3::new(world[(0, 3)], world[(1, 3)], world[(2, 3)]);
+        data.budget.charge(3 * n + 3 * triangles.len(), || {
+            format!("adding {n} vertices and {} triangles", triangles.len())
+        })?;
+        let transform = match place.node.skin() {
+            Some(skin) => bind_pose(primitive, &skin, n, place.worlds, data)?,
+            None => None,
+        }
+        .unwrap_or(*place.world);
+        let targets = self.add_morph_targets(primitive, n, &transform, place.names, data)?;
+        let linear = linear_part(&transform);
+        let translation = Vector3::new(transform[(0, 3)], transform[(1, 3)], transform[(2, 3)]);
         self.mesh.positions.extend(positions.iter().map(|p| {
             let q = linear * Vector3::from(*p) + translation;
             [q.x, q.y, q.z]
         }));
+        let mut matrix = [0.0f32; 16];
+        matrix.copy_from_slice(transform.as_slice());
         self.mesh.parts.push(Part {
-            name: format!("{}#{}", mesh_name(mesh), primitive.index()),
+            name: format!("{}#{}", mesh_name(place.mesh), primitive.index()),
             material: primitive.material().name().map(str::to_string),
             first_triangle: self.mesh.triangles.len(),
             triangle_count: triangles.len(),
+            gltf: Some(GltfSource {
+                node: place.node.index(),
+                node_name: place.node.name().map(str::to_string),
+                mesh: place.mesh.index(),
+                mesh_name: place.mesh.name().map(str::to_string),
+                primitive: primitive.index(),
+                skin: place.node.skin().map(|s| s.index()),
+                first_vertex: base,
+                vertex_count: n,
+                transform: matrix,
+                targets,
+            }),
         });
         self.mesh
             .triangles
@@ -532,34 +624,44 @@ impl MeshBuilder {
         Ok(())
     }
 
-    /// Position deltas of each target, written at this primitive's vertex range
-    /// `self.mesh.positions.len() ..` (before the positions themselves are appended).
+    /// Makes sure every target the mesh names exists, then writes this primitive's position
+    /// deltas at its vertex range `self.mesh.positions.len() ..` (before the positions
+    /// themselves are appended). Returns the merged index of each of the mesh's targets.
     fn add_morph_targets(
         &mut self,
         primitive: &gltf::Primitive,
         vertex_count: usize,
-        world: &Matrix4<f32>,
+        transform: &Matrix4<f32>,
         names: &[String],
-        buffers: &[gltf::buffer::Data],
-    ) -> Fallible<()> {
+        data: &Bytes,
+    ) -> Fallible<Vec<usize>> {
         let base = self.mesh.positions.len();
-        let linear = linear_part(world);
+        let targets = names
+            .iter()
+            .map(|name| self.target(name, base, data))
+            .collect::<Fallible<Vec<usize>>>()?;
+        // Every merged target is padded to the full vertex count in the end.
+        data.budget
+            .charge(3 * vertex_count * self.mesh.morph_targets.len(), || {
+                format!(
+                    "{} morph targets over {} more vertices",
+                    self.mesh.morph_targets.len(),
+                    vertex_count
+                )
+            })?;
+        let linear = linear_part(transform);
         for (i, target) in primitive.morph_targets().enumerate() {
             let Some(accessor) = target.positions() else {
                 continue;
             };
-            let deltas = read_vec3(&accessor, buffers)?;
+            let deltas = read_vec3(&accessor, data)?;
             if deltas.len() != vertex_count {
                 return Err(format!(
                     "morph target {i} has {} offsets for {vertex_count} vertices",
                     deltas.len()
                 ));
             }
-            let name = names
-                .get(i)
-                .cloned()
-                .unwrap_or_else(|| format!("target{i}"));
-            let t = self.target(name);
+            let Some(&t) = targets.get(i) else { continue };
             let out = &mut self.mesh.morph_targets[t].deltas;
             out.resize(base, [0.0; 3]);
             out.extend(deltas.iter().map(|d| {
@@ -567,20 +669,23 @@ impl MeshBuilder {
                 [q.x, q.y, q.z]
             }));
         }
-        Ok(())
+        Ok(targets)
     }
 
-    fn target(&mut self, name: String) -> usize {
-        if let Some(&t) = self.targets.get(&name) {
-            return t;
+    /// The merged target called `name`, made (zero over the first `base` vertices) if new.
+    fn target(&mut self, name: &str, base: usize, data: &Bytes) -> Fallible<usize> {
+        if let Some(&t) = self.targets.get(name) {
+            return Ok(t);
         }
+        data.budget
+            .charge(3 * base, || format!("a new morph target '{name}'"))?;
         let t = self.mesh.morph_targets.len();
         self.mesh.morph_targets.push(MorphTarget {
-            name: name.clone(),
+            name: name.to_string(),
             deltas: Vec::new(),
         });
-        self.targets.insert(name, t);
-        t
+        self.targets.insert(name.to_string(), t);
+        Ok(t)
     }
 
     /// Pads every morph target with zeros to the full vertex count.
@@ -597,17 +702,91 @@ fn linear_part(m: &Matrix4<f32>) -> Matrix3<f32> {
     m.fixed_view::<3, 3>(0, 0).into_owned()
 }
 
+/// Where a skinned primitive sits in its bind pose: joint world × inverse bind matrix of the
+/// joint with the largest total weight over the primitive's vertices (the first on ties). When
+/// the file is in its bind pose every joint gives the same matrix, and this is exactly where
+/// viewers draw the mesh; in a posed file it is the pose of the bone that carries it (the head,
+/// for a face). `None` without joint weights (the caller uses the node's transform).
+fn bind_pose(
+    primitive: &gltf::Primitive,
+    skin: &gltf::Skin,
+    vertex_count: usize,
+    worlds: &Worlds,
+    data: &Bytes,
+) -> Fallible<Option<Matrix4<f32>>> {
+    let joints: Vec<usize> = skin.joints().map(|j| j.index()).collect();
+    let mut totals = vec![0f64; joints.len()];
+    for set in 0.. {
+        let (Some(joint_accessor), Some(weight_accessor)) = (
+            primitive.get(&Semantic::Joints(set)),
+            primitive.get(&Semantic::Weights(set)),
+        ) else {
+            break;
+        };
+        if !matches!(joint_accessor.data_type(), DataType::U8 | DataType::U16) {
+            return Err(format!("JOINTS_{set} must hold unsigned bytes or shorts"));
+        }
+        let slots = read_floats(&joint_accessor, data, Dimensions::Vec4)?;
+        let weights = read_floats(&weight_accessor, data, Dimensions::Vec4)?;
+        if slots.len() != 4 * vertex_count || weights.len() != 4 * vertex_count {
+            return Err(format!(
+                "JOINTS_{set} / WEIGHTS_{set} hold {} / {} elements for {vertex_count} vertices",
+                slots.len() / 4,
+                weights.len() / 4
+            ));
+        }
+        for (&slot, &weight) in slots.iter().zip(&weights) {
+            // Zero, negative and NaN weights move nothing.
+            if weight.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                continue;
+            }
+            let total = totals.get_mut(slot as usize).ok_or_else(|| {
+                format!(
+                    "JOINTS_{set} refers to joint {slot} of a skin with {} joints",
+                    joints.len()
+                )
+            })?;
+            *total += f64::from(weight);
+        }
+    }
+    let mut best: Option<usize> = None;
+    for (j, &total) in totals.iter().enumerate() {
+        if total > 0.0 && best.is_none_or(|b| total > totals[b]) {
+            best = Some(j);
+        }
+    }
+    let Some(best) = best else { return Ok(None) };
+    let inverse_bind = match skin.inverse_bind_matrices() {
+        Some(accessor) => {
+            let m = read_floats(&accessor, data, Dimensions::Mat4)?;
+            let columns = m.get(16 * best..16 * best + 16).ok_or_else(|| {
+                format!(
+                    "skin {}: {} inverse bind matrices for {} joints",
+                    skin.index(),
+                    m.len() / 16,
+                    joints.len()
+                )
+            })?;
+            Matrix4::from_column_slice(columns)
+        }
+        None => Matrix4::identity(),
+    };
+    Ok(Some(worlds.of(joints[best]) * inverse_bind))
+}
+
 /// The primitive's triangles (strips and fans converted as the glTF spec defines them), each
 /// index checked against the primitive's vertex count.
 fn primitive_triangles(
     primitive: &gltf::Primitive,
     vertex_count: usize,
-    buffers: &[gltf::buffer::Data],
+    data: &Bytes,
 ) -> Fallible<Vec<[u32; 3]>> {
     let indices = match primitive.indices() {
-        Some(accessor) => read_indices(&accessor, buffers)?,
+        Some(accessor) => read_indices(&accessor, data)?,
         None => {
             let n = u32::try_from(vertex_count).map_err(|_| "too many vertices")?;
+            data.budget
+                .charge(vertex_count, || format!("listing {vertex_count} vertices"))?;
             (0..n).collect()
         }
     };
@@ -645,7 +824,7 @@ struct WeightChannel {
 
 fn load_animation(
     animation: &gltf::Animation,
-    buffers: &[gltf::buffer::Data],
+    data: &Bytes,
     fps: f32,
 ) -> Fallible<Option<Animation>> {
     let name = animation
@@ -653,6 +832,7 @@ fn load_animation(
         .map(str::to_string)
         .unwrap_or_else(|| format!("animation{}", animation.index()));
     let mut curves: Vec<String> = Vec::new();
+    let mut columns_by_name: HashMap<String, usize> = HashMap::new();
     let mut channels = Vec::new();
     for channel in animation.channels() {
         if channel.target().property() != Property::MorphTargetWeights {
@@ -661,18 +841,22 @@ fn load_animation(
         let Some(mesh) = channel.target().node().mesh() else {
             continue;
         };
-        let columns = target_names(&mesh)
+        let names = target_names(&mesh);
+        data.budget.charge(names.len(), || {
+            format!("animation '{name}' channel {}", channel.index())
+        })?;
+        let columns = names
             .into_iter()
-            .map(|n| curve_column(&mut curves, n))
+            .map(|n| curve_column(&mut curves, &mut columns_by_name, n))
             .collect();
-        let read = read_channel(&channel, columns, buffers)
+        let read = read_channel(&channel, columns, data)
             .map_err(|m| format!("animation '{name}' channel {}: {m}", channel.index()))?;
         channels.push(read);
     }
     if channels.is_empty() || curves.is_empty() {
         return Ok(None);
     }
-    let values = sample_channels(&channels, curves.len(), fps)
+    let values = sample_channels(&channels, curves.len(), fps, data)
         .map_err(|m| format!("animation '{name}': {m}"))?;
     Ok(Some(Animation {
         name,
@@ -684,27 +868,28 @@ fn load_animation(
     }))
 }
 
-fn curve_column(curves: &mut Vec<String>, name: String) -> usize {
-    match curves.iter().position(|c| *c == name) {
-        Some(i) => i,
-        None => {
-            curves.push(name);
-            curves.len() - 1
-        }
-    }
+fn curve_column(
+    curves: &mut Vec<String>,
+    columns: &mut HashMap<String, usize>,
+    name: String,
+) -> usize {
+    *columns.entry(name).or_insert_with_key(|name| {
+        curves.push(name.clone());
+        curves.len() - 1
+    })
 }
 
 fn read_channel(
     channel: &gltf::animation::Channel,
     columns: Vec<usize>,
-    buffers: &[gltf::buffer::Data],
+    data: &Bytes,
 ) -> Fallible<WeightChannel> {
     let sampler = channel.sampler();
-    let times = read_floats(&sampler.input(), buffers, Dimensions::Scalar)?;
+    let times = read_floats(&sampler.input(), data, Dimensions::Scalar)?;
     if times.iter().any(|t| !t.is_finite()) || times.windows(2).any(|w| w[1] < w[0]) {
         return Err("key times must be finite and increasing".into());
     }
-    let values = read_floats(&sampler.output(), buffers, Dimensions::Scalar)?;
+    let values = read_floats(&sampler.output(), data, Dimensions::Scalar)?;
     let interpolation = sampler.interpolation();
     let per_key = match interpolation {
         Interpolation::CubicSpline => 3 * columns.len(),
@@ -728,7 +913,13 @@ fn read_channel(
 
 /// Frame-major weights of all channels at `frame / fps`, frames `0 ..= floor(duration·fps)`.
 /// Where two channels drive the same curve name, the later channel wins.
-fn sample_channels(channels: &[WeightChannel], curves: usize, fps: f32) -> Fallible<Vec<f32>> {
+/// Every sampled value (each channel's columns at each frame) is charged to the budget.
+fn sample_channels(
+    channels: &[WeightChannel],
+    curves: usize,
+    fps: f32,
+    data: &Bytes,
+) -> Fallible<Vec<f32>> {
     let duration = channels
         .iter()
         .filter_map(|c| c.times.last().copied())
@@ -738,6 +929,11 @@ fn sample_channels(channels: &[WeightChannel], curves: usize, fps: f32) -> Falli
         return Err(format!("{duration} s at {fps} fps is too long to sample"));
     }
     let frames = frames_f as usize;
+    let sampled: usize = channels.iter().map(|c| c.columns.len()).sum();
+    data.budget.charge(
+        frames.saturating_mul(curves.saturating_add(sampled)),
+        || format!("sampling {frames} frames of {curves} curves"),
+    )?;
     let mut values = vec![0.0f32; frames * curves];
     let mut scratch = Vec::new();
     for channel in channels {
@@ -832,6 +1028,7 @@ mod tests {
 
     #[test]
     fn percent_decoding_and_glb_headers() {
+        use super::super::gltf_data::percent_decode;
         assert_eq!(percent_decode("a%20b%zz%4"), b"a b%zz%4");
         assert_eq!(percent_decode("%+1"), b"%+1");
         assert!(check_glb_header(b"{}").is_ok());

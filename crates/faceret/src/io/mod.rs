@@ -2,6 +2,7 @@
 //! that names the file and the problem.
 
 pub mod gltf;
+mod gltf_data;
 pub mod gltf_write;
 pub mod livelink;
 pub mod obj;

@@ -147,6 +147,7 @@ impl Parser {
             material: self.key.material.clone(),
             first_triangle: self.mesh.triangles.len(),
             triangle_count: 0,
+            gltf: None,
         });
         self.open_key = Some(self.key.clone());
     }

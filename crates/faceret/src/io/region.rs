@@ -2,8 +2,10 @@
 //! face skin, and only the skin should be retargeted. A [`Region`] is a sub-mesh plus the map
 //! back to the full mesh, so results can be written back into the original file's vertices.
 
+use std::collections::HashMap;
+
 use crate::error::{Error, Result};
-use crate::mesh::{Mesh, MorphTarget, Part};
+use crate::mesh::{GltfSource, Mesh, MorphTarget, Part};
 
 /// A sub-mesh of a larger mesh. Region vertex `i` is full vertex `to_full[i]`; `to_full` is
 /// strictly ascending (the full mesh's order is kept, and lookups rely on it).
@@ -59,13 +61,32 @@ impl Region {
     }
 }
 
-/// The triangles of every part whose name, object or group component (of an OBJ
-/// `object/group` name) or material equals one of `names` (exact, case-sensitive), with the
-/// vertices they use. Fails, listing what the mesh has, when nothing matches.
+/// The triangles of every part that one of `names` matches (exact, case-sensitive): its name,
+/// the object or group component of an OBJ `object/group` name, its material, or for a glTF
+/// primitive its mesh's name (`mesh{i}` for an unnamed one, as [`pieces`] shows it) or its
+/// node's name; with the vertices they use. Fails, listing what the mesh has, when nothing
+/// matches.
 pub fn select_parts(mesh: &Mesh, names: &[String]) -> Result<Region> {
+    let chosen: Vec<usize> = (0..mesh.parts.len())
+        .filter(|&p| part_matches(&mesh.parts[p], names))
+        .collect();
+    select_part_list(mesh, &chosen).ok_or_else(|| {
+        Error::invalid(
+            "face region",
+            format!(
+                "no mesh, node, part or material named {names:?}; the file has {}",
+                available_names(mesh)
+            ),
+        )
+    })?
+}
+
+/// The region of the parts `chosen` (indices into `mesh.parts`), `None` when they hold no
+/// triangle.
+fn select_part_list(mesh: &Mesh, chosen: &[usize]) -> Option<Result<Region>> {
     let mut keep_triangle = vec![false; mesh.triangle_count()];
     let mut matched = false;
-    for part in mesh.parts.iter().filter(|p| part_matches(p, names)) {
+    for part in chosen.iter().filter_map(|&p| mesh.parts.get(p)) {
         let end = (part.first_triangle + part.triangle_count).min(keep_triangle.len());
         if let Some(range) = keep_triangle.get_mut(part.first_triangle..end) {
             range.fill(true);
@@ -73,13 +94,7 @@ pub fn select_parts(mesh: &Mesh, names: &[String]) -> Result<Region> {
         }
     }
     if !matched {
-        return Err(Error::invalid(
-            "face region",
-            format!(
-                "no part or material named {names:?}; the mesh has {}",
-                available_names(mesh)
-            ),
-        ));
+        return None;
     }
     let mut keep_vertex = vec![false; mesh.vertex_count()];
     for (t, _) in keep_triangle.iter().enumerate().filter(|(_, &k)| k) {
@@ -89,36 +104,181 @@ pub fn select_parts(mesh: &Mesh, names: &[String]) -> Result<Region> {
             }
         }
     }
-    build_region(mesh, &keep_vertex, &keep_triangle)
+    Some(build_region(mesh, &keep_vertex, &keep_triangle))
 }
 
 fn part_matches(part: &Part, names: &[String]) -> bool {
     let (object, group) = part.name.split_once('/').unwrap_or((&part.name, ""));
+    let mesh = part.gltf.as_ref().map(GltfSource::mesh_label);
+    let node = part.gltf.as_ref().and_then(|s| s.node_name.as_deref());
     names.iter().any(|n| {
         *n == part.name
             || (!n.is_empty() && (n == object || n == group))
             || part.material.as_deref() == Some(n.as_str())
+            || mesh.as_deref() == Some(n.as_str())
+            || node == Some(n.as_str())
     })
 }
 
 fn available_names(mesh: &Mesh) -> String {
-    let mut names: Vec<String> = Vec::new();
+    fn push_unique(list: &mut Vec<String>, name: &str) {
+        let quoted = format!("'{name}'");
+        if !list.contains(&quoted) {
+            list.push(quoted);
+        }
+    }
+    let mut meshes = Vec::new();
+    if mesh.parts.iter().any(|p| p.gltf.is_some()) {
+        for piece in pieces(mesh) {
+            push_unique(&mut meshes, &piece.name);
+            if let Some(node) = &piece.node {
+                push_unique(&mut meshes, node);
+            }
+        }
+    }
+    let mut parts = Vec::new();
     for part in &mesh.parts {
         for n in [Some(&part.name), part.material.as_ref()]
             .into_iter()
             .flatten()
         {
-            let quoted = format!("'{n}'");
-            if !names.contains(&quoted) {
-                names.push(quoted);
+            push_unique(&mut parts, n);
+        }
+    }
+    match (meshes.is_empty(), parts.is_empty()) {
+        (true, true) => "no parts".into(),
+        (true, false) => format!("parts/materials {}", parts.join(", ")),
+        (false, _) => format!(
+            "meshes/nodes {}; parts/materials {}",
+            meshes.join(", "),
+            parts.join(", ")
+        ),
+    }
+}
+
+/// One mesh of a file as its user sees it: a glTF mesh as instanced by one node (all its
+/// primitives), or an OBJ object/group (all its material runs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Piece {
+    /// glTF: the mesh's name (`mesh{i}` when it has none); OBJ: the `object/group` name.
+    pub name: String,
+    /// glTF: the instancing node's name, when it has one.
+    pub node: Option<String>,
+    /// Its parts, as indices into `Mesh::parts`.
+    pub parts: Vec<usize>,
+    /// glTF: the primitives' vertex counts summed; OBJ: the vertices its triangles use.
+    pub vertices: usize,
+    pub triangles: usize,
+    /// glTF: the mesh's own morph targets, in the file's order, as indices into
+    /// `Mesh::morph_targets` (OBJ: none).
+    pub morph_targets: Vec<usize>,
+}
+
+/// The pieces of a mesh in file order (see [`Piece`]).
+pub fn pieces(mesh: &Mesh) -> Vec<Piece> {
+    let mut out: Vec<Piece> = Vec::new();
+    let mut index: HashMap<(Option<(usize, usize)>, String), usize> = HashMap::new();
+    for (p, part) in mesh.parts.iter().enumerate() {
+        let key = match &part.gltf {
+            Some(s) => (Some((s.node, s.mesh)), String::new()),
+            None => (None, part.name.clone()),
+        };
+        let i = match index.get(&key) {
+            Some(&i) => i,
+            None => {
+                index.insert(key, out.len());
+                out.push(Piece {
+                    name: part
+                        .gltf
+                        .as_ref()
+                        .map_or_else(|| part.name.clone(), GltfSource::mesh_label),
+                    node: part.gltf.as_ref().and_then(|s| s.node_name.clone()),
+                    parts: Vec::new(),
+                    vertices: 0,
+                    triangles: 0,
+                    morph_targets: Vec::new(),
+                });
+                out.len() - 1
+            }
+        };
+        let piece = &mut out[i];
+        piece.parts.push(p);
+        piece.triangles += part.triangle_count;
+        if let Some(source) = &part.gltf {
+            piece.vertices += source.vertex_count;
+            for &t in &source.targets {
+                if !piece.morph_targets.contains(&t) {
+                    piece.morph_targets.push(t);
+                }
             }
         }
     }
-    if names.is_empty() {
-        "no parts".into()
-    } else {
-        format!("parts/materials {}", names.join(", "))
+    for piece in out.iter_mut().filter(|p| p.vertices == 0) {
+        piece.vertices = used_vertices(mesh, &piece.parts).len();
     }
+    out
+}
+
+/// The vertices (ascending) the triangles of `parts` use; work in proportion to those
+/// triangles, not to the whole mesh.
+fn used_vertices(mesh: &Mesh, parts: &[usize]) -> Vec<u32> {
+    let mut used: Vec<u32> = Vec::new();
+    for part in parts.iter().filter_map(|&p| mesh.parts.get(p)) {
+        let end = (part.first_triangle + part.triangle_count).min(mesh.triangle_count());
+        let triangles = mesh
+            .triangles
+            .get(part.first_triangle..end)
+            .unwrap_or_default();
+        used.extend(triangles.iter().flatten());
+    }
+    used.sort_unstable();
+    used.dedup();
+    used
+}
+
+/// How many of the piece's morph targets move at least one of its vertices.
+pub fn moving_targets(mesh: &Mesh, piece: &Piece) -> usize {
+    let vertices = used_vertices(mesh, &piece.parts);
+    piece
+        .morph_targets
+        .iter()
+        .filter_map(|&t| mesh.morph_targets.get(t))
+        .filter(|t| {
+            vertices.iter().any(|&v| {
+                t.deltas
+                    .get(v as usize)
+                    .is_some_and(|d| d.iter().any(|&c| c != 0.0))
+            })
+        })
+        .count()
+}
+
+/// The piece a face most likely is, for the commands that need one mesh without being told
+/// which: the one whose vertices the most morph targets move (then the one with the most
+/// vertices, then the first). `None` when the file has a single piece, or none that a morph
+/// target moves: then the whole mesh is meant. `python/faceret_train/region.py` picks alike.
+pub fn face_piece(mesh: &Mesh, pieces: &[Piece]) -> Option<usize> {
+    if pieces.len() < 2 {
+        return None;
+    }
+    let mut best: Option<(usize, (usize, usize))> = None;
+    for (i, piece) in pieces.iter().enumerate() {
+        let score = (moving_targets(mesh, piece), piece.vertices);
+        if score.0 > 0 && best.is_none_or(|(_, b)| score > b) {
+            best = Some((i, score));
+        }
+    }
+    best.map(|(i, _)| i)
+}
+
+/// The region of one piece.
+pub fn select_piece(mesh: &Mesh, piece: &Piece) -> Result<Region> {
+    select_part_list(mesh, &piece.parts).unwrap_or_else(|| {
+        Err(Error::invalid(
+            "face region",
+            format!("mesh '{}' has no triangles", piece.name),
+        ))
+    })
 }
 
 /// The edge-connected component holding `vertex`, or the largest by vertex count (the lowest
@@ -293,12 +453,14 @@ mod tests {
                     material: Some("M_Face".into()),
                     first_triangle: 0,
                     triangle_count: 2,
+                    gltf: None,
                 },
                 Part {
                     name: "head/eyes".into(),
                     material: Some("M_Eye".into()),
                     first_triangle: 2,
                     triangle_count: 3,
+                    gltf: None,
                 },
             ],
             morph_targets: vec![MorphTarget {
