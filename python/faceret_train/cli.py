@@ -154,6 +154,15 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--target", type=Path, required=True, help="character B's rig")
     ft.add_argument("--target-landmarks", type=Path, required=True)
     ft.add_argument("--target-anim", type=Path, nargs="+", required=True, help=_ANIMS)
+    for role in ("source", "target"):
+        ft.add_argument(
+            f"--{role}-part",
+            action="append",
+            metavar="NAME",
+            help=f"the {role} character is this part of its file: a glTF mesh or node, an OBJ "
+            "object or group, or a material (repeatable); default: the mesh with the morph "
+            "targets",
+        )
     ft.add_argument("--out", type=Path, required=True, help="the bundle folder, models/NAME")
     ft.add_argument(
         "--config",

@@ -1,10 +1,14 @@
 """Training data: a character (rest mesh, 88 landmarks, pooling tables) and its animation
 frames, picked by deformation, split 8:2 and standardised per vertex.
 
+A rig file may hold several meshes (an avatar: head, teeth, eyes, body); the character is the
+part `region.select_part` picks: the one named (`--source-part`/`--target-part`), else the mesh
+that carries the morph targets. Landmark files hold the whole file's vertex indices.
+
 Animations may be Live Link Face CSV files (ARKit curves applied to the rig's morph targets by
 name, `names.rig_weights`), glTF/GLB files with morph-weight animations (every animation in the
-file, bound to the rig by target name) or folders of OBJ frames (absolute positions, the rig's
-vertex count).
+file, bound to the rig by target name) or folders of OBJ frames (absolute positions, of the
+whole rig file's vertices or of the character's).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from .livelink import load_livelink_csv
 from .mesh import Mesh
 from .names import rig_weights
 from .objseq import load_obj_sequence
+from .region import PartChoice, select_part
 from .tables import PoolingTables
 
 
@@ -37,6 +42,11 @@ class Character:
     tables: PoolingTables
     rig_path: str = ""
     landmarks_path: str = ""
+    # the rig file's vertex of each of mesh's (None: the character is the whole file), and
+    # how many vertices the file has
+    to_full: NDArray[np.int64] | None = None
+    file_vertex_count: int = 0
+    part_description: str = ""
 
     @property
     def vertex_count(self) -> int:
@@ -60,28 +70,59 @@ def load_mesh(path: str | Path) -> Mesh:
     raise file_error(p, "unknown mesh type (expected .glb, .gltf or .obj)")
 
 
-def load_character(name: str, rig: str | Path, landmarks: str | Path) -> Character:
-    mesh = load_mesh(rig)
-    lm = LandmarkFile.load(landmarks).landmarks88(mesh.positions, str(landmarks))
+def load_character(
+    name: str,
+    rig: str | Path,
+    landmarks: str | Path,
+    part: str | list[str] | None = None,
+    option: str = "--part",
+) -> Character:
+    """The character in `rig`: the part `part` names, else the mesh with the morph targets
+    (`region.select_part`; `option` is the flag the user would give to pick another). The
+    landmark file's indices are the rig file's, mapped into the part."""
+    full = load_mesh(rig)
+    choice = select_part(full, part, rig, option)
+    lm = landmarks_of(choice, landmarks)
     try:
-        ch = Character.from_mesh(name, mesh, lm)
+        ch = Character.from_mesh(name, choice.mesh, lm)
     except FaceretError as e:
         raise FaceretError(f"{rig} with {landmarks}: {e}") from None
     ch.rig_path = str(rig)
     ch.landmarks_path = str(landmarks)
+    ch.to_full = None if choice.region is None else choice.region.to_full
+    ch.file_vertex_count = full.vertex_count
+    ch.part_description = choice.description
     return ch
 
 
-def animation_frames(path: str | Path, rig: Mesh) -> NDArray[np.float32]:
-    """Absolute vertex positions (F, V, 3) of an animation file played on `rig`."""
+def landmarks_of(choice: PartChoice, landmarks: str | Path) -> NDArray[np.int64]:
+    """The 88 landmarks, as vertices of `choice.mesh`, of a landmark file of the whole file."""
+    file = LandmarkFile.load(landmarks)
+    context = str(landmarks)
+    mapped = LandmarkFile(
+        indices=choice.to_part(file.indices, context),
+        extra=None if file.extra is None else choice.to_part(file.extra, context),
+        scheme=file.scheme,
+    )
+    return mapped.landmarks88(choice.mesh.positions, context)
+
+
+def animation_frames(
+    path: str | Path, rig: Mesh, part_of: tuple[NDArray[np.int64], int] | None = None
+) -> NDArray[np.float32]:
+    """Absolute vertex positions (F, V, 3) of an animation file played on `rig`. When `rig` is
+    a part of its file, `part_of` is (the file's vertex of each of rig's, the file's vertex
+    count), and OBJ frames may hold the whole file's vertices or the part's."""
     p = Path(path)
     if p.is_dir():
         _, anim = load_obj_sequence(p)
         assert anim.shapes is not None
-        if anim.shapes.shape[1] != rig.vertex_count:
-            raise file_error(
-                p, f"frames have {anim.shapes.shape[1]} vertices, the rig has {rig.vertex_count}"
-            )
+        n = anim.shapes.shape[1]
+        if part_of is not None and n != rig.vertex_count and n == part_of[1]:
+            return np.ascontiguousarray(anim.shapes[:, part_of[0]], np.float32)
+        if n != rig.vertex_count:
+            whole = f" (its file {part_of[1]})" if part_of is not None else ""
+            raise file_error(p, f"frames have {n} vertices, the rig has {rig.vertex_count}{whole}")
         return np.ascontiguousarray(anim.shapes, np.float32)
     suffix = p.suffix.lower()
     if suffix == ".csv":
@@ -234,7 +275,10 @@ def prepare_character(
     """Load every animation on the character's rig, pick and split the frames, standardise."""
     if not anim_paths:
         raise FaceretError(f"character '{character.name}': no animation given")
-    chunks = [animation_frames(p, character.mesh) for p in anim_paths]
+    part_of = None
+    if character.to_full is not None:
+        part_of = (character.to_full, character.file_vertex_count)
+    chunks = [animation_frames(p, character.mesh, part_of) for p in anim_paths]
     frames = np.concatenate(chunks)
     picked = pick_frames(frames, character.mesh.positions, frame_count)
     train, test = split_frames(picked, test_fraction, seed)

@@ -1,15 +1,27 @@
-"""glTF 2.0 reader (.gltf with external/data-URI buffers, .glb), pure numpy + json
-(mirrors crates/faceret/src/io/gltf.rs, choice for choice).
+"""glTF 2.0 reader (.gltf with external/data-URI buffers, .glb), numpy + json, with meshopt's
+decoders for EXT_meshopt_compression (mirrors crates/faceret/src/io/gltf.rs and gltf_data.rs,
+choice for choice).
 
 The default scene's node tree (or the first scene, or every root node when there are no scenes)
 is walked depth-first, parents first, each node once. Every node with a mesh contributes its
 TRIANGLES primitives that have POSITION (strips and fans converted as the spec defines them,
-degenerate triangles kept; points and lines skipped), positions in world space; index order is
-kept even under a mirroring transform. Each primitive becomes one `Part` named
+degenerate triangles kept; points and lines skipped), positions placed by the node's world
+transform or, for a skinned mesh, by the bind pose of the joint that carries most of the
+primitive's weight (joint world · inverse bind matrix; skinning itself is not evaluated); index
+order is kept even under a mirroring transform. Each primitive becomes one `Part` named
 `meshName#primitiveIndex` (`mesh{i}` for an unnamed mesh) with its material's name (None when
-unnamed). Morph targets keep position deltas (turned by the node's linear part), are named by
-`mesh.extras.targetNames` (`target{i}` where missing or empty, `name#i` for a repeat), merged
-by name across meshes in order of first use, and zero where a primitive lacks one.
+unnamed) and its `GltfSource`. Morph targets keep position deltas (turned by the same linear
+part), are named by `mesh.extras.targetNames` (`target{i}` where missing or empty, `name#i` for
+a repeat), merged by name across meshes in order of first use (all of a mesh's names when its
+first triangle primitive is read), and zero where a primitive lacks one.
+
+Buffers are read safely: a `data:` URI, or a relative path that stays inside the glTF's folder
+and names a regular file at least `byteLength` long (exactly `byteLength` bytes are read).
+Every decoded value is charged to a budget of BUDGET_FLOOR_VALUES + BUDGET_VALUES_PER_BYTE per
+byte of the file and its buffer files, with the same counts as the Rust reader, so both refuse
+the same files. KHR_mesh_quantization is integer accessors (decoded as the spec says);
+extensions about looks (EXT_texture_webp, materials, lights, ...) are ignored even where
+required; Draco and KHR_meshopt_compression are refused by name.
 
 Each glTF animation with morph `weights` channels becomes one weights `Animation` sampled at
 `fps` from t = 0 to its last key; translation, rotation and scale channels are ignored.
@@ -18,19 +30,23 @@ Each glTF animation with morph `weights` channels becomes one weights `Animation
 from __future__ import annotations
 
 import base64
+import binascii
 import json
 import math
+import os
+import re
+import stat
 import struct
 import urllib.parse
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FaceretError, file_error
-from .mesh import Animation, Mesh, Part
+from .mesh import Animation, GltfSource, Mesh, Part
 
 GLB_MAGIC = 0x46546C67  # "glTF"
 CHUNK_JSON = 0x4E4F534A
@@ -46,10 +62,20 @@ _COMPONENTS: dict[int, tuple[str, float | None]] = {
 }
 _TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _INDEX_TYPES = (5121, 5123, 5125)
-_UNSUPPORTED_EXTENSIONS = ("KHR_draco_mesh_compression", "EXT_meshopt_compression")
+# required extensions that change geometry and that faceret cannot decode, with what to do
+_UNSUPPORTED_GEOMETRY = {
+    "KHR_draco_mesh_compression": "Draco-compressed geometry is not supported: re-encode the file "
+    "with meshopt (`npx @gltf-transform/cli meshopt in.glb out.glb`), which faceret reads",
+    "KHR_meshopt_compression": "KHR_meshopt_compression is not supported yet "
+    "(EXT_meshopt_compression is)",
+}
+MESHOPT = "EXT_meshopt_compression"
 # largest accessor allocated without a buffer behind it, largest sampled animation (values)
 MAX_UNBACKED_ELEMENTS = 1 << 26
 MAX_SAMPLED_VALUES = 1 << 28
+# decoded values (4-byte scalars) every file may use, and more per byte of it and its buffers
+BUDGET_FLOOR_VALUES = 1 << 25
+BUDGET_VALUES_PER_BYTE = 16
 
 MODE_TRIANGLES = 4
 MODE_TRIANGLE_STRIP = 5
@@ -60,11 +86,32 @@ class _MalformedError(Exception):
     """Internal: a readable but inconsistent file; turned into a FaceretError at the boundary."""
 
 
+class _Budget:
+    """Decoded values charged so far against the limit (as `Budget` in gltf_data.rs)."""
+
+    def __init__(self, real_bytes: int) -> None:
+        self.real_bytes = real_bytes
+        self.limit = BUDGET_FLOOR_VALUES + BUDGET_VALUES_PER_BYTE * real_bytes
+        self.used = 0
+
+    def charge(self, values: int, what: str) -> None:
+        if self.used + values > self.limit:
+            raise _MalformedError(
+                f"{what} would take the decoded data past {self.limit // 1_000_000} million "
+                f"values, the limit for a file of {self.real_bytes} bytes "
+                f"({BUDGET_FLOOR_VALUES // 1_000_000} million + {BUDGET_VALUES_PER_BYTE} per "
+                "byte): accessors reused over and over, or a crafted file"
+            )
+        self.used += values
+
+
 @dataclass
 class _Doc:
     path: Path
     gltf: dict[str, Any]
     buffers: list[memoryview]
+    budget: _Budget = field(default_factory=lambda: _Budget(0))
+    decoded_views: dict[int, memoryview] = field(default_factory=dict)
 
     def get(self, key: str) -> list[Any]:
         value = self.gltf.get(key, [])
@@ -118,36 +165,222 @@ def _parse_container(path: Path, data: bytes) -> tuple[dict[str, Any], bytes | N
     return doc, bin_chunk
 
 
-def _load_buffers(path: Path, gltf: dict[str, Any], glb_bin: bytes | None) -> list[memoryview]:
-    """Every buffer's bytes (views, so accessors read without copying whole buffers)."""
+def _load_buffers(
+    path: Path, gltf: dict[str, Any], glb_bin: bytes | None
+) -> tuple[list[memoryview], int]:
+    """Every buffer's first `byteLength` bytes (views, so accessors read without copying whole
+    buffers), and how many bytes came from files beside the glTF."""
     buffers: list[memoryview] = []
-    for i, buf in enumerate(gltf.get("buffers", [])):
+    external = 0
+    raw = gltf.get("buffers", [])
+    if not isinstance(raw, list):
+        raise _MalformedError("'buffers' is not a list")
+    blob = glb_bin
+    for i, buf in enumerate(raw):
+        if not isinstance(buf, dict):
+            raise _MalformedError(f"buffers[{i}] is not an object")
+        length = buf.get("byteLength")
+        if not isinstance(length, int) or isinstance(length, bool) or length < 0:
+            raise _MalformedError(f"buffers[{i}]: bad byteLength {length!r}")
         uri = buf.get("uri")
         if uri is None:
-            if i != 0 or glb_bin is None:
-                raise _MalformedError(f"buffers[{i}] has no uri and there is no GLB binary chunk")
-            data = glb_bin
-        elif uri.startswith("data:"):
-            header, _, payload = uri.partition(",")
-            if header.endswith(";base64"):
-                data = base64.b64decode(payload, validate=False)
+            if blob is not None:
+                data, blob = blob, None
+            elif _is_meshopt_fallback(buf):
+                buffers.append(memoryview(b""))  # only decoded views refer to it
+                continue
             else:
-                data = urllib.parse.unquote_to_bytes(payload)
+                raise _MalformedError(
+                    f"buffers[{i}]: no uri and no GLB binary chunk to hold its data"
+                )
+        elif not isinstance(uri, str):
+            raise _MalformedError(f"buffers[{i}]: uri is not a string")
+        elif uri[:5].lower() == "data:":
+            data = _decode_data_uri(uri, i)
+        elif _has_scheme(uri):
+            raise _MalformedError(
+                f"buffers[{i}]: URI '{_shorten(uri)}' is not read: only data: URIs and relative "
+                "paths inside the glTF's folder are"
+            )
         else:
-            file = path.parent / urllib.parse.unquote(uri)
-            try:
-                data = file.read_bytes()
-            except OSError as e:
-                raise _MalformedError(f"cannot read buffer '{uri}' ({e.strerror or e})") from None
-        length = int(buf.get("byteLength", len(data)))
+            data = _read_beside(path, uri, length, i)
+            external += len(data)
         if len(data) < length:
-            raise _MalformedError(f"buffers[{i}] has {len(data)} bytes, byteLength says {length}")
+            raise _MalformedError(
+                f"buffers[{i}] holds {len(data)} bytes, its byteLength says {length}"
+            )
         buffers.append(memoryview(data)[:length])
-    return buffers
+    return buffers, external
+
+
+def _is_meshopt_fallback(buf: dict[str, Any]) -> bool:
+    ext = buf.get("extensions")
+    ext = ext.get(MESHOPT) if isinstance(ext, dict) else None
+    return isinstance(ext, dict) and ext.get("fallback") is True
+
+
+def _has_scheme(uri: str) -> bool:
+    """`scheme:` before any `/` (RFC 3986), as in `file:`, `http:` or a Windows `C:`."""
+    scheme, colon, _ = uri.partition(":")
+    return bool(colon) and bool(scheme) and re.fullmatch(r"[A-Za-z0-9+.\-]+", scheme) is not None
+
+
+def _shorten(uri: str) -> str:
+    return uri if len(uri) <= 80 else uri[:80] + "…"
+
+
+def _decode_data_uri(uri: str, i: int) -> bytes:
+    header, comma, payload = uri.partition(",")
+    if not comma:
+        raise _MalformedError(f"buffers[{i}]: data: URI without a comma before its data")
+    if header.lower().endswith(";base64"):
+        text = re.sub(r"\s", "", payload)
+        text += "=" * (-len(text) % 4)  # padding is optional, as in the Rust reader
+        try:
+            return base64.b64decode(text, validate=True)
+        except (binascii.Error, ValueError) as e:
+            raise _MalformedError(f"buffers[{i}]: data: URI is not valid base64 ({e})") from None
+    return urllib.parse.unquote_to_bytes(payload)
+
+
+def _stays_inside(relative: str) -> bool:
+    """A relative path whose `..` never climb above its start."""
+    if relative.startswith(("/", "\\")):
+        return False
+    depth = 0
+    for part in PurePosixPath(relative.replace("\\", "/")).parts:
+        if part == "..":
+            if depth == 0:
+                return False
+            depth -= 1
+        elif part != ".":
+            depth += 1
+    return True
+
+
+def _read_beside(path: Path, uri: str, length: int, i: int) -> bytes:
+    """Exactly `length` bytes of the regular file `uri` (percent-encoded, relative) names in
+    the glTF's folder. Nothing outside the folder is looked at, so errors tell nothing of it."""
+    shown = _shorten(uri)
+    try:
+        relative = urllib.parse.unquote(uri, errors="strict")
+    except UnicodeDecodeError:
+        raise _MalformedError(f"buffers[{i}]: URI '{shown}' is not valid UTF-8") from None
+    if not _stays_inside(relative):
+        raise _MalformedError(
+            f"buffers[{i}]: URI '{shown}' leads outside the glTF's folder: only data: URIs "
+            "and relative paths inside it are read"
+        )
+    folder = path.parent.resolve()
+    try:
+        resolved = (folder / relative).resolve(strict=True)
+    except (OSError, RuntimeError) as e:
+        why = e.strerror if isinstance(e, OSError) and e.strerror else type(e).__name__
+        raise _MalformedError(f"buffers[{i}]: cannot read buffer '{shown}' ({why})") from None
+    if not resolved.is_relative_to(folder):
+        raise _MalformedError(
+            f"buffers[{i}]: '{shown}' is a link that leads outside the glTF's folder: not read"
+        )
+
+    def check(st: os.stat_result) -> None:
+        if not stat.S_ISREG(st.st_mode):
+            raise _MalformedError(f"buffers[{i}]: '{shown}' is not a regular file: not read")
+        if st.st_size < length:
+            raise _MalformedError(
+                f"buffers[{i}]: '{shown}' has {st.st_size} bytes, its byteLength says {length}"
+            )
+
+    try:
+        check(os.stat(resolved))  # before opening: opening a FIFO would wait for a writer
+        with open(resolved, "rb") as f:
+            check(os.fstat(f.fileno()))
+            return f.read(length)
+    except OSError as e:
+        why = e.strerror or type(e).__name__
+        raise _MalformedError(f"buffers[{i}]: cannot read buffer '{shown}' ({why})") from None
+
+
+def _decode_meshopt_views(doc: _Doc) -> None:
+    """Decodes every EXT_meshopt_compression buffer view with meshoptimizer's own decoders (the
+    `meshopt` package), checking what the C++ code asserts first; as gltf_data.rs does."""
+    for v, view in enumerate(doc.get("bufferViews")):
+        ext = view.get("extensions") if isinstance(view, dict) else None
+        ext = ext.get(MESHOPT) if isinstance(ext, dict) else None
+        if ext is None:
+            continue
+        where = f"buffer view {v}: {MESHOPT}"
+        if not isinstance(ext, dict):
+            raise _MalformedError(f"{where} is not an object")
+        b, offset = ext.get("buffer"), ext.get("byteOffset", 0)
+        blen, stride, count = ext.get("byteLength"), ext.get("byteStride"), ext.get("count")
+        mode, flt = ext.get("mode"), ext.get("filter", "NONE")
+        ints = (b, offset, blen, stride, count)
+        if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in ints):
+            raise _MalformedError(f"{where}: buffer, byteOffset, byteLength, byteStride, count")
+        if not isinstance(b, int) or not 0 <= b < len(doc.buffers):
+            raise _MalformedError(f"{where}: no buffer {b!r}")
+        source = doc.buffers[b]
+        if offset + blen > len(source):
+            raise _MalformedError(f"{where}: its data lies outside its buffer")
+        view_length = view.get("byteLength")
+        if not isinstance(view_length, int) or count * stride > view_length:
+            raise _MalformedError(
+                f"{where}: {count} elements of {stride} bytes do not fit the view's "
+                f"{view_length} bytes"
+            )
+        doc.budget.charge(-(-view_length // 4), f"decoding buffer view {v}")
+        decoded = _meshopt_decode(
+            bytes(source[offset : offset + blen]), count, stride, mode, flt, where
+        )
+        out = bytearray(view_length)
+        out[: len(decoded)] = decoded
+        doc.decoded_views[v] = memoryview(bytes(out))
+
+
+def _meshopt_decode(data: bytes, count: int, stride: int, mode: Any, flt: Any, where: str) -> bytes:
+    if mode == "ATTRIBUTES":
+        if not (0 < stride <= 256 and stride % 4 == 0):
+            raise _MalformedError(
+                f"{where}: byteStride {stride} (ATTRIBUTES need 4 to 256, in fours)"
+            )
+        fits = {
+            "NONE": True,
+            "OCTAHEDRAL": stride in (4, 8),
+            "QUATERNION": stride == 8,
+            "EXPONENTIAL": True,
+        }
+        if not fits.get(flt, False):
+            raise _MalformedError(f"{where}: filter '{flt}' with byteStride {stride}")
+    elif mode in ("TRIANGLES", "INDICES"):
+        if flt != "NONE":
+            raise _MalformedError(f"{where}: filter {flt} on indices")
+        if mode == "TRIANGLES" and count % 3:
+            raise _MalformedError(f"{where}: TRIANGLES of {count} indices (not a multiple of 3)")
+        if stride not in (2, 4):
+            raise _MalformedError(f"{where}: byteStride {stride} for indices (2 or 4)")
+    else:
+        raise _MalformedError(f"{where}: unknown mode {mode!r}")
+    if count == 0:
+        return b""
+    try:
+        import meshopt
+    except ImportError:
+        raise _MalformedError(
+            f"{where}: decoding it needs the Python package 'meshopt' (Python ≥ 3.11; "
+            "pip install meshopt)"
+        ) from None
+    try:
+        rows = meshopt.decode_gltf_buffer(data, count, stride, mode, None if flt == "NONE" else flt)
+    except (ValueError, RuntimeError) as e:
+        raise _MalformedError(f"{where}: the compressed data is malformed ({e})") from None
+    return np.ascontiguousarray(rows).tobytes()
 
 
 def _view_bytes(doc: _Doc, index: Any) -> tuple[memoryview, int | None]:
     view = doc.item("bufferViews", index)
+    stride = view.get("byteStride")
+    if index in doc.decoded_views:
+        return doc.decoded_views[index], (int(stride) if stride is not None else None)
     buffers = doc.buffers
     b = view["buffer"]
     if not isinstance(b, int) or not 0 <= b < len(buffers):
@@ -162,8 +395,18 @@ def _view_bytes(doc: _Doc, index: Any) -> tuple[memoryview, int | None]:
 
 
 def _read_elements(
-    raw: memoryview, offset: int, count: int, ncomp: int, dtype: str, stride: int | None, what: str
+    raw: memoryview,
+    offset: int,
+    count: int,
+    ncomp: int,
+    dtype: str,
+    stride: int | None,
+    what: str,
+    doc: _Doc | None = None,
+    charge: str = "",
 ) -> NDArray[Any]:
+    """(count, ncomp) elements; charged to `doc`'s budget (when given) once they are known to
+    lie inside the view, before they are copied."""
     dt = np.dtype(dtype)
     elem = ncomp * dt.itemsize
     step = stride if stride else elem
@@ -176,6 +419,8 @@ def _read_elements(
     end = offset + step * (count - 1) + elem
     if end > len(raw):
         raise _MalformedError(f"{what}: {count} elements run past the end of the buffer view")
+    if doc is not None:
+        doc.budget.charge(count * ncomp, charge)
     arr = np.ndarray((count, ncomp), dt, buffer=raw, offset=offset, strides=(step, dt.itemsize))
     return arr.copy()
 
@@ -207,14 +452,16 @@ def _accessor(
         raise _MalformedError(f"{what}: bad count {count!r}")
     if count == 0:
         raise _MalformedError(f"{what} has no elements")
+    charge = f"reading {what} ({count} elements)"
     if "bufferView" in acc:
         raw, stride = _view_bytes(doc, acc["bufferView"])
         values = _read_elements(
-            raw, int(acc.get("byteOffset", 0)), count, ncomp, dtype, stride, what
+            raw, int(acc.get("byteOffset", 0)), count, ncomp, dtype, stride, what, doc, charge
         )
     else:
         if count > MAX_UNBACKED_ELEMENTS:
             raise _MalformedError(f"{what}: {count} elements without a buffer view")
+        doc.budget.charge(count * ncomp, charge)
         values = np.zeros((count, ncomp), np.dtype(dtype))
     sparse = acc.get("sparse")
     if sparse is not None:
@@ -269,17 +516,23 @@ def _local_matrix(node: dict[str, Any]) -> NDArray[np.float64]:
     return m
 
 
-def _scene_nodes(doc: _Doc) -> list[tuple[int, NDArray[np.float64]]]:
+def _scene_roots(doc: _Doc) -> list[int]:
+    """The default scene's root nodes (or the first scene's, or every parentless node)."""
+    if doc.get("scenes"):
+        scene_index = doc.gltf.get("scene", 0)
+        return list(doc.item("scenes", scene_index).get("nodes", []))
+    return _parentless(doc)
+
+
+def _parentless(doc: _Doc) -> list[int]:
+    nodes = doc.get("nodes")
+    children = {c for n in nodes for c in n.get("children", [])}
+    return [i for i in range(len(nodes)) if i not in children]
+
+
+def _traverse(doc: _Doc, roots: list[int]) -> list[tuple[int, NDArray[np.float64]]]:
     """(node index, world matrix), parents first, depth-first in child order. Each node is
     visited once (as in the Rust reader), so an invalid cyclic hierarchy cannot loop."""
-    scenes = doc.get("scenes")
-    nodes = doc.get("nodes")
-    if scenes:
-        scene_index = doc.gltf.get("scene", 0)
-        roots = list(doc.item("scenes", scene_index).get("nodes", []))
-    else:
-        children = {c for n in nodes for c in n.get("children", [])}
-        roots = [i for i in range(len(nodes)) if i not in children]
     visited: set[int] = set()
     stack: list[tuple[int, NDArray[np.float64]]] = [(r, np.eye(4)) for r in reversed(roots)]
     out: list[tuple[int, NDArray[np.float64]]] = []
@@ -293,6 +546,71 @@ def _scene_nodes(doc: _Doc) -> list[tuple[int, NDArray[np.float64]]]:
         stack.extend((c, world) for c in reversed(list(node.get("children", []))))
         out.append((i, world))
     return out
+
+
+class _Worlds:
+    """World transforms of every node, for skin joints: as in the scene where the scene holds
+    the node, else down from the parentless nodes, else (a cycle) its own transform."""
+
+    def __init__(self, doc: _Doc, scene: list[tuple[int, NDArray[np.float64]]]) -> None:
+        self.doc = doc
+        self.scene = dict(scene)
+        self.all = dict(_traverse(doc, _parentless(doc)))
+
+    def of(self, node: int) -> NDArray[np.float64]:
+        if node in self.scene:
+            return self.scene[node]
+        if node in self.all:
+            return self.all[node]
+        return _local_matrix(self.doc.item("nodes", node))
+
+
+def _bind_pose(
+    doc: _Doc, prim: dict[str, Any], skin_index: Any, n: int, worlds: _Worlds
+) -> NDArray[np.float64] | None:
+    """Joint world · inverse bind matrix of the joint with the largest total weight over the
+    primitive's vertices (the first on ties): where glTF viewers draw a skinned mesh in its bind
+    pose. None without joint weights (the node's transform is used)."""
+    skin = doc.item("skins", skin_index)
+    joints = list(skin.get("joints", []))
+    totals = np.zeros(len(joints), np.float64)
+    attrs = prim["attributes"]
+    s = 0
+    while f"JOINTS_{s}" in attrs and f"WEIGHTS_{s}" in attrs:
+        jacc = doc.item("accessors", attrs[f"JOINTS_{s}"])
+        if jacc.get("componentType") not in (5121, 5123):
+            raise _MalformedError(f"JOINTS_{s} must hold unsigned bytes or shorts")
+        slots = _accessor(doc, attrs[f"JOINTS_{s}"], "VEC4")
+        weights = _accessor(doc, attrs[f"WEIGHTS_{s}"], "VEC4")
+        if slots.shape[0] != n or weights.shape[0] != n:
+            raise _MalformedError(
+                f"JOINTS_{s} / WEIGHTS_{s} hold {slots.shape[0]} / {weights.shape[0]} elements "
+                f"for {n} vertices"
+            )
+        w = weights.astype(np.float32).ravel()  # the Rust reader sums float32 weights
+        j = slots.ravel().astype(np.int64)
+        moving = w > 0  # zero, negative and NaN weights move nothing
+        if moving.any() and j[moving].max() >= len(joints):
+            raise _MalformedError(
+                f"JOINTS_{s} refers to joint {int(j[moving].max())} of a skin with "
+                f"{len(joints)} joints"
+            )
+        for slot, weight in zip(j[moving].tolist(), w[moving].tolist(), strict=True):
+            totals[slot] += weight  # in order, in float64, as the Rust reader
+        s += 1
+    if not (totals > 0).any():
+        return None
+    best = int(np.argmax(totals))
+    if "inverseBindMatrices" in skin:
+        m = _accessor(doc, skin["inverseBindMatrices"], "MAT4")
+        if m.shape[0] <= best:
+            raise _MalformedError(
+                f"skin {skin_index}: {m.shape[0]} inverse bind matrices for {len(joints)} joints"
+            )
+        inverse_bind = m[best].reshape(4, 4).T  # column-major
+    else:
+        inverse_bind = np.eye(4)
+    return worlds.of(joints[best]) @ inverse_bind
 
 
 def _primitive_triangles(mode: int, idx: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -366,29 +684,47 @@ def _sample(
     return np.where(after, vals[-1], out)
 
 
+def _read_regular(path: Path) -> bytes:
+    """A FIFO or device named `x.glb` would block or never end."""
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise file_error(path, "not a regular file")
+        return path.read_bytes()
+    except OSError as e:
+        raise file_error(path, f"cannot read the file ({e.strerror or e})") from None
+
+
 def _build(path: Path, fps: float) -> tuple[Mesh, list[Animation]]:
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise FaceretError(f"{path}: the sampling rate must be positive, got {fps!r}")
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise file_error(path, f"cannot read the file ({e.strerror or e})") from None
+    data = _read_regular(path)
     gltf, glb_bin = _parse_container(path, data)
     required = gltf.get("extensionsRequired", [])
-    for ext in _UNSUPPORTED_EXTENSIONS:
-        if ext in required:
-            raise file_error(path, f"compressed geometry ({ext}) is not supported")
-    doc = _Doc(path, gltf, _load_buffers(path, gltf, glb_bin))
+    for ext, why in _UNSUPPORTED_GEOMETRY.items():
+        if isinstance(required, list) and ext in required:
+            raise file_error(path, f"requires {ext}: {why}")
+    buffers, external = _load_buffers(path, gltf, glb_bin)
+    doc = _Doc(path, gltf, buffers, _Budget(len(data) + external))
+    del data
+    _decode_meshopt_views(doc)
+    mesh = _build_mesh(doc)
+    mesh.validate(str(path))
+    return mesh, _animations(doc, fps)
 
+
+def _build_mesh(doc: _Doc) -> Mesh:
     positions: list[NDArray[np.float64]] = []
     triangles: list[NDArray[np.int64]] = []
     parts: list[Part] = []
     morph_names: list[str] = []  # merged by name, in order of first use
+    morph_index: dict[str, int] = {}
     # per primitive block: (vertex offset, count, {morph index: deltas})
     blocks: list[tuple[int, int, dict[int, NDArray[np.float64]]]] = []
     vertex_base = 0
     tri_base = 0
-    for node_index, world in _scene_nodes(doc):
+    scene = _traverse(doc, _scene_roots(doc))
+    worlds = _Worlds(doc, scene)
+    for node_index, world in scene:
         node = doc.item("nodes", node_index)
         if "mesh" not in node:
             continue
@@ -396,7 +732,7 @@ def _build(path: Path, fps: float) -> tuple[Mesh, list[Animation]]:
         gmesh = doc.item("meshes", mesh_index)
         mesh_name = gmesh.get("name") or f"mesh{mesh_index}"
         names = _target_names(gmesh)
-        linear = world[:3, :3]
+        doc.budget.charge(len(names), f"naming the morph targets of mesh '{mesh_name}'")
         for p_index, prim in enumerate(gmesh["primitives"]):
             where = f"mesh '{mesh_name}' primitive {p_index}"
             attrs = prim["attributes"]
@@ -405,55 +741,87 @@ def _build(path: Path, fps: float) -> tuple[Mesh, list[Animation]]:
             mode = prim.get("mode", MODE_TRIANGLES)
             if mode not in (MODE_TRIANGLES, MODE_TRIANGLE_STRIP, MODE_TRIANGLE_FAN):
                 continue  # points and lines
-            pos = _accessor(doc, attrs["POSITION"], "VEC3")
-            n = pos.shape[0]
-            if "indices" in prim:
-                idx = _accessor(doc, prim["indices"], as_index=True)[:, 0]
-            else:
-                idx = np.arange(n, dtype=np.int64)
-            if idx.size and idx.max() >= n:
-                raise _MalformedError(f"{where}: index {int(idx.max())} ≥ vertex count {n}")
-            tris = _primitive_triangles(mode, idx)
-            if tris.shape[0] == 0:
-                continue
-            deltas: dict[int, NDArray[np.float64]] = {}
-            for t_index, target in enumerate(prim.get("targets", [])):
-                if "POSITION" not in target:
+            try:
+                pos = _accessor(doc, attrs["POSITION"], "VEC3")
+                n = pos.shape[0]
+                if "indices" in prim:
+                    idx = _accessor(doc, prim["indices"], as_index=True)[:, 0]
+                else:
+                    doc.budget.charge(n, f"listing {n} vertices")
+                    idx = np.arange(n, dtype=np.int64)
+                if idx.size and idx.max() >= n:
+                    raise _MalformedError(f"index {int(idx.max())} ≥ vertex count {n}")
+                tris = _primitive_triangles(mode, idx)
+                if tris.shape[0] == 0:
                     continue
-                d = _accessor(doc, target["POSITION"], "VEC3")
-                if d.shape[0] != n:
-                    raise _MalformedError(
-                        f"{where}: morph target {t_index} has {d.shape[0]} offsets for {n} vertices"
-                    )
-                name = names[t_index] if t_index < len(names) else f"target{t_index}"
-                if name not in morph_names:
-                    morph_names.append(name)
-                deltas[morph_names.index(name)] = d @ linear.T
-            positions.append(pos @ linear.T + world[:3, 3])
+                doc.budget.charge(
+                    3 * n + 3 * tris.shape[0], f"adding {n} vertices and {tris.shape[0]} triangles"
+                )
+                transform = world
+                if "skin" in node:
+                    pose = _bind_pose(doc, prim, node["skin"], n, worlds)
+                    transform = world if pose is None else pose
+                merged: list[int] = []
+                for name in names:  # every target the mesh names exists in the merged mesh
+                    if name not in morph_index:
+                        doc.budget.charge(3 * vertex_base, f"a new morph target '{name}'")
+                        morph_index[name] = len(morph_names)
+                        morph_names.append(name)
+                    merged.append(morph_index[name])
+                doc.budget.charge(
+                    3 * n * len(morph_names),
+                    f"{len(morph_names)} morph targets over {n} more vertices",
+                )
+                linear = transform[:3, :3]
+                deltas: dict[int, NDArray[np.float64]] = {}
+                for t_index, target in enumerate(prim.get("targets", [])):
+                    if "POSITION" not in target:
+                        continue
+                    d = _accessor(doc, target["POSITION"], "VEC3")
+                    if d.shape[0] != n:
+                        raise _MalformedError(
+                            f"morph target {t_index} has {d.shape[0]} offsets for {n} vertices"
+                        )
+                    if t_index < len(merged):
+                        deltas[merged[t_index]] = d @ linear.T
+            except _MalformedError as e:
+                raise _MalformedError(f"{where}: {e}") from None
+            positions.append(pos @ linear.T + transform[:3, 3])
             triangles.append(tris + vertex_base)
             material = prim.get("material")
             material_name = None
             if material is not None:
                 material_name = doc.item("materials", material).get("name") or None
-            parts.append(Part(f"{mesh_name}#{p_index}", material_name, tri_base, tris.shape[0]))
+            source = GltfSource(
+                node=node_index,
+                node_name=node.get("name") or None,
+                mesh=mesh_index,
+                mesh_name=gmesh.get("name") or None,
+                primitive=p_index,
+                skin=node.get("skin"),
+                first_vertex=vertex_base,
+                vertex_count=n,
+                transform=tuple(float(x) for x in transform.T.ravel()),
+                targets=tuple(merged),
+            )
+            name = f"{mesh_name}#{p_index}"
+            parts.append(Part(name, material_name, tri_base, tris.shape[0], source))
             blocks.append((vertex_base, n, deltas))
             vertex_base += n
             tri_base += tris.shape[0]
     if not positions:
-        raise file_error(path, "no triangle mesh primitive with POSITION")
+        raise file_error(doc.path, "no triangle mesh primitive with POSITION")
     morph = np.zeros((len(morph_names), vertex_base, 3), np.float32)
     for base, n, deltas in blocks:
         for m, d in deltas.items():
             morph[m, base : base + n] = d
-    mesh = Mesh(
+    return Mesh(
         positions=np.concatenate(positions).astype(np.float32),
         triangles=np.concatenate(triangles).astype(np.int64),
         parts=parts,
         morph_names=morph_names,
         morph_deltas=morph,
     )
-    mesh.validate(str(path))
-    return mesh, _animations(doc, fps)
 
 
 def _animations(doc: _Doc, fps: float) -> list[Animation]:
@@ -467,6 +835,7 @@ def _animations(doc: _Doc, fps: float) -> list[Animation]:
         a_name = anim.get("name") or f"animation{a_index}"
         samplers = anim.get("samplers", [])
         curves: list[str] = []
+        column_of: dict[str, int] = {}
         channels: list[tuple[list[int], NDArray[np.float64], NDArray[np.float64], str]] = []
         for c_index, channel in enumerate(anim.get("channels", [])):
             target = channel["target"]
@@ -475,11 +844,14 @@ def _animations(doc: _Doc, fps: float) -> list[Animation]:
             node = doc.item("nodes", target.get("node"))
             if "mesh" not in node:
                 continue
+            names = _target_names(doc.item("meshes", node["mesh"]))
+            doc.budget.charge(len(names), f"animation '{a_name}' channel {c_index}")
             columns: list[int] = []
-            for name in _target_names(doc.item("meshes", node["mesh"])):
-                if name not in curves:
+            for name in names:
+                if name not in column_of:
+                    column_of[name] = len(curves)
                     curves.append(name)
-                columns.append(curves.index(name))
+                columns.append(column_of[name])
             where = f"animation '{a_name}' channel {c_index}"
             s_index = channel["sampler"]
             if not isinstance(s_index, int) or not 0 <= s_index < len(samplers):
@@ -511,6 +883,10 @@ def _animations(doc: _Doc, fps: float) -> list[Animation]:
         if frames_f * len(curves) > MAX_SAMPLED_VALUES:
             raise _MalformedError(f"animation '{a_name}': {duration} s at {fps} fps is too long")
         frames = int(frames_f)
+        sampled = sum(len(c[0]) for c in channels)
+        doc.budget.charge(
+            frames * (len(curves) + sampled), f"sampling {frames} frames of {len(curves)} curves"
+        )
         t = (np.arange(frames, dtype=np.float64) / fps32).astype(np.float32).astype(np.float64)
         weights = np.zeros((frames, len(curves)), np.float32)
         for columns, times, values, interp in channels:
@@ -536,4 +912,4 @@ def load_gltf(path: str | Path, fps: float = 30.0) -> tuple[Mesh, list[Animation
         raise file_error(p, f"malformed glTF ({kind}: {e})") from None
 
 
-__all__ = ["load_gltf"]
+__all__ = ["BUDGET_FLOOR_VALUES", "BUDGET_VALUES_PER_BYTE", "load_gltf"]

@@ -10,6 +10,33 @@ from numpy.typing import NDArray
 from .errors import FaceretError
 
 
+@dataclass(frozen=True)
+class GltfSource:
+    """The glTF node, mesh and primitive a part was read from (mirrors `GltfSource` in
+    crates/faceret/src/mesh.rs): positions = transform · POSITION, deltas = its linear part ·
+    target POSITION, so a world-space offset d goes back into the file as linear⁻¹ · d."""
+
+    node: int
+    node_name: str | None
+    mesh: int
+    mesh_name: str | None
+    primitive: int
+    skin: int | None
+    first_vertex: int  # the primitive's vertices: first_vertex .. + vertex_count of the file
+    vertex_count: int
+    transform: tuple[float, ...]  # 16 numbers, column-major as glTF writes matrices
+    targets: tuple[int, ...]  # per morph target of the glTF mesh: its index in morph_names
+
+    @property
+    def mesh_label(self) -> str:
+        """The mesh's name, or `mesh{index}` when it has none."""
+        return self.mesh_name or f"mesh{self.mesh}"
+
+    def matrix(self) -> NDArray[np.float64]:
+        """`transform` as a 4×4 matrix acting on column vectors."""
+        return np.asarray(self.transform, np.float64).reshape(4, 4).T
+
+
 @dataclass
 class Part:
     """A named run of triangles: an OBJ object/group/material run or a glTF primitive."""
@@ -18,6 +45,7 @@ class Part:
     material: str | None
     first_triangle: int
     triangle_count: int
+    gltf: GltfSource | None = None  # where a glTF primitive came from (None for OBJ)
 
 
 @dataclass

@@ -3,12 +3,17 @@
 
 A `Region` holds the sub-mesh (vertices in ascending full-mesh order, so relative order and
 landmark order are kept) and `to_full`, the full-mesh index of each region vertex.
+
+`pieces` lists a file's meshes as its user sees them (glTF meshes, OBJ objects/groups);
+`select_part` is what the commands that work on one character mesh (`fit`, `landmarks`) call
+to get it: the part named on the command line, or the mesh that carries the morph targets.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -100,16 +105,29 @@ def subset_triangles(mesh: Mesh, keep: NDArray[np.bool_], context: str) -> Regio
 
 def part_matches(part: Part, names: list[str]) -> bool:
     """Whether one of `names` equals the part's name, its object or group component (of an OBJ
-    `object/group` name; a name without `/` is all object), or its material. Exact match."""
+    `object/group` name; a name without `/` is all object), its material, or for a glTF
+    primitive its mesh's name (`mesh{i}` for an unnamed one) or its node's name. Exact match."""
     obj, _, group = part.name.partition("/")
+    mesh = part.gltf.mesh_label if part.gltf else None
+    node = part.gltf.node_name if part.gltf else None
     return any(
-        n == part.name or (n != "" and n in (obj, group)) or n == part.material for n in names
+        n == part.name
+        or (n != "" and n in (obj, group))
+        or n == part.material
+        or n == mesh
+        or (node is not None and n == node)
+        for n in names
     )
 
 
 def available_names(mesh: Mesh) -> list[str]:
-    """Part names and materials, each once, in mesh order."""
+    """glTF mesh and node names, then part names and materials, each once, in file order."""
     out: list[str] = []
+    if any(p.gltf for p in mesh.parts):
+        for piece in pieces(mesh):
+            for n in (piece.name, piece.node):
+                if n is not None and n not in out:
+                    out.append(n)
     for part in mesh.parts:
         for n in (part.name, part.material):
             if n is not None and n not in out:
@@ -129,8 +147,8 @@ def select_parts(mesh: Mesh, names: str | Iterable[str]) -> Region:
         have = available_names(mesh)
         listed = ", ".join(repr(n) for n in have) if have else "(the mesh has no parts)"
         raise FaceretError(
-            f"face region: no part or material named {', '.join(repr(n) for n in wanted)}; "
-            f"the mesh has parts/materials {listed}"
+            f"face region: no mesh, node, part or material named "
+            f"{', '.join(repr(n) for n in wanted)}; the file has {listed}"
         )
     return subset_triangles(mesh, keep, "face region")
 
@@ -180,12 +198,199 @@ def select_component(mesh: Mesh, vertex: int | None = None) -> Region:
     return subset_triangles(mesh, keep, "face region")
 
 
+@dataclass
+class Piece:
+    """One mesh of a file as its user sees it: a glTF mesh as one node instances it (all its
+    primitives), or an OBJ object/group (all its material runs). Mirrors `Piece` in region.rs."""
+
+    name: str  # glTF: the mesh's name (`mesh{i}` without one); OBJ: the `object/group` name
+    node: str | None  # glTF: the instancing node's name, if it has one
+    parts: list[int] = field(default_factory=list)  # indices into Mesh.parts
+    vertices: int = 0  # glTF: the primitives' vertex counts summed; OBJ: the vertices used
+    triangles: int = 0
+    morph_targets: list[int] = field(default_factory=list)  # glTF: the mesh's own, in order
+
+
+def pieces(mesh: Mesh) -> list[Piece]:
+    """The pieces of a mesh in file order (see `Piece`)."""
+    out: list[Piece] = []
+    index: dict[tuple[object, ...], int] = {}
+    for p, part in enumerate(mesh.parts):
+        src = part.gltf
+        key: tuple[object, ...] = ("gltf", src.node, src.mesh) if src else ("obj", part.name)
+        if key not in index:
+            index[key] = len(out)
+            out.append(
+                Piece(
+                    name=src.mesh_label if src else part.name,
+                    node=src.node_name if src else None,
+                )
+            )
+        piece = out[index[key]]
+        piece.parts.append(p)
+        piece.triangles += part.triangle_count
+        if src:
+            piece.vertices += src.vertex_count
+            piece.morph_targets += [t for t in src.targets if t not in piece.morph_targets]
+    for piece in out:
+        if piece.vertices == 0:
+            piece.vertices = int(_used_vertices(mesh, piece.parts).size)
+    return out
+
+
+def _part_triangles(mesh: Mesh, parts: list[int]) -> NDArray[np.bool_]:
+    keep = np.zeros(mesh.triangle_count, bool)
+    for p in parts:
+        part = mesh.parts[p]
+        keep[part.first_triangle : part.first_triangle + part.triangle_count] = True
+    return keep
+
+
+def _used_vertices(mesh: Mesh, parts: list[int]) -> NDArray[np.int64]:
+    return np.unique(mesh.triangles[_part_triangles(mesh, parts)]).astype(np.int64)
+
+
+def moving_targets(mesh: Mesh, piece: Piece) -> int:
+    """How many of the piece's morph targets move at least one of its vertices."""
+    if not piece.morph_targets:
+        return 0
+    used = _used_vertices(mesh, piece.parts)
+    deltas = mesh.morph_deltas[piece.morph_targets][:, used]
+    return int((deltas != 0).any(axis=(1, 2)).sum())
+
+
+def face_piece(mesh: Mesh, found: list[Piece]) -> int | None:
+    """The piece a face most likely is: the one whose vertices the most morph targets move
+    (then the most vertices, then the first). None when the file has a single piece or none
+    that a morph target moves: the whole mesh is meant. As `face_piece` in region.rs."""
+    if len(found) < 2:
+        return None
+    best: tuple[int, tuple[int, int]] | None = None
+    for i, piece in enumerate(found):
+        score = (moving_targets(mesh, piece), piece.vertices)
+        if score[0] > 0 and (best is None or score > best[1]):
+            best = (i, score)
+    return None if best is None else best[0]
+
+
+@dataclass
+class PartChoice:
+    """What `select_part` picked. `mesh` is the character mesh to work on; `description` says
+    what was picked, for the user; `region` maps its vertices to the file's (None: the whole
+    file). Landmark files hold the file's vertex indices (README): `to_part` and `to_file`
+    convert."""
+
+    mesh: Mesh
+    description: str
+    region: Region | None = None
+    label: str = ""  # e.g. "mesh 'AvatarHead'", for messages
+
+    def to_file(self, part_indices: ArrayLike) -> NDArray[np.int64]:
+        """File vertex indices of vertices of `mesh`."""
+        idx = np.asarray(part_indices, np.int64)
+        return idx if self.region is None else self.region.to_full[idx]
+
+    def to_part(self, file_indices: Sequence[int], context: str) -> list[int]:
+        """Vertices of `mesh` for file vertex indices; an error naming `context` for one that
+        is not in the part."""
+        if self.region is None:
+            return [int(i) for i in file_indices]
+        out: list[int] = []
+        for i in file_indices:
+            r = self.region.full_to_region(int(i)) if int(i) >= 0 else None
+            if r is None:
+                raise FaceretError(
+                    f"{context}: landmark vertex {i} is not in {self.label} (landmark files "
+                    "hold the vertex indices of the whole file)"
+                )
+            out.append(r)
+        return out
+
+
+def _counts(vertices: int, targets: int) -> str:
+    shown = f"{vertices:,} vertices"
+    if targets:
+        shown += f", {targets:,} morph target" + ("s" if targets > 1 else "")
+    return shown
+
+
+def _restrict_targets(sub: Mesh, full: Mesh, parts: list[int]) -> Mesh:
+    """A glTF selection keeps the morph targets its meshes have (not every merged name)."""
+    sources = [full.parts[p].gltf for p in parts]
+    if not sources or any(s is None for s in sources):
+        return sub
+    keep = sorted({t for s in sources if s is not None for t in s.targets})
+    sub.morph_names = [sub.morph_names[t] for t in keep]
+    sub.morph_deltas = np.ascontiguousarray(sub.morph_deltas[keep])
+    return sub
+
+
+def select_part(
+    mesh: Mesh,
+    names: str | Sequence[str] | None,
+    file: str | Path,
+    option: str = "--part",
+) -> PartChoice:
+    """The character mesh in `mesh` (read from `file`): the parts `names` match (glTF mesh or
+    node, OBJ object or group, material, as `faceret tables --part`), or without names the
+    piece that carries the morph targets (`face_piece`), or the whole file when it has one
+    mesh or none with moving targets. The description names what was picked and, for a
+    default pick among several meshes, the others and the `option` that picks another."""
+    name = Path(file).name
+    found = pieces(mesh)
+    if names:
+        wanted = [names] if isinstance(names, str) else list(names)
+        region = select_parts(mesh, wanted)
+        chosen = [p for p in range(len(mesh.parts)) if part_matches(mesh.parts[p], wanted)]
+        sub = _restrict_targets(region.mesh, mesh, chosen)
+        kind = "mesh" if all(w in {p.name for p in found} for w in wanted) else "part"
+        label = f"{kind} " + ", ".join(repr(w) for w in wanted)
+        counts = _counts(sub.vertex_count, len(sub.morph_names))
+        return PartChoice(sub, f"using {label} ({counts}) of {name}", region, label)
+    pick = face_piece(mesh, found)
+    if pick is None:
+        counts = _counts(mesh.vertex_count, len(mesh.morph_names))
+        if len(found) == 1:
+            label = f"mesh '{found[0].name}'"
+            return PartChoice(mesh, f"using {label} ({counts}) of {name}", None, label)
+        what = f"all {len(found)} meshes" if found else "all"
+        reason = "; none has morph targets that move it" if len(found) > 1 else ""
+        return PartChoice(mesh, f"using {what} of {name} ({counts}){reason}", None, name)
+    piece = found[pick]
+    region = select_piece(mesh, piece)
+    sub = _restrict_targets(region.mesh, mesh, piece.parts)
+    label = f"mesh '{piece.name}'"
+    others = [
+        f"'{p.name}' ({_counts(p.vertices, moving_targets(mesh, p))})"
+        for i, p in enumerate(found)
+        if i != pick
+    ]
+    shown = ", ".join(others[:8]) + (f" and {len(others) - 8} more" if len(others) > 8 else "")
+    description = (
+        f"using {label} ({_counts(sub.vertex_count, len(sub.morph_names))}) of {name}, the one "
+        f"with the morph targets; other meshes: {shown} ({option} NAME picks another)"
+    )
+    return PartChoice(sub, description, region, label)
+
+
+def select_piece(mesh: Mesh, piece: Piece) -> Region:
+    """The region of one piece."""
+    return subset_triangles(mesh, _part_triangles(mesh, piece.parts), f"mesh '{piece.name}'")
+
+
 __all__ = [
+    "PartChoice",
+    "Piece",
     "Region",
     "available_names",
+    "face_piece",
+    "moving_targets",
     "part_matches",
+    "pieces",
     "select_component",
+    "select_part",
     "select_parts",
+    "select_piece",
     "subset_triangles",
     "vertex_components",
 ]

@@ -851,8 +851,12 @@ def _characters_of(args: Any) -> tuple[Character, Character]:
     inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
     inputs += list(args.source_anim) + list(args.target_anim)
     _check_outputs_spare_inputs(Path(args.out), inputs)
-    source = load_character("source", args.source, args.source_landmarks)
-    target = load_character("target", args.target, args.target_landmarks)
+    parts = (getattr(args, "source_part", None), getattr(args, "target_part", None))
+    source = load_character("source", args.source, args.source_landmarks, parts[0], "--source-part")
+    target = load_character("target", args.target, args.target_landmarks, parts[1], "--target-part")
+    if int(os.environ.get("RANK", "0")) == 0:
+        for character in (source, target):
+            print(f"{character.name}: {character.part_description}")
     return source, target
 
 

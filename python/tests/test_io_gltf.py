@@ -562,12 +562,13 @@ def test_target_names_fallbacks_and_repeats(tmp_path: Path) -> None:
     )
     b.node({"mesh": m})
     mesh, _ = load_gltf(b.glb(tmp_path / "t.glb"))
-    # names: a, target1 (empty), a#2 (repeat), target3 (not a string); registered on first
-    # use: the first primitive's target 0 has no POSITION
-    assert mesh.morph_names == ["target1", "a#2", "a", "target3"]
-    np.testing.assert_array_equal(mesh.morph_deltas[0, :3], [[0, 0, 2]] * 3)
-    np.testing.assert_array_equal(mesh.morph_deltas[2, :3], 0)
-    np.testing.assert_array_equal(mesh.morph_deltas[2, 3:], [[0, 0, 1]] * 3)
+    # names: a, target1 (empty), a#2 (repeat), target3 (not a string); all of the mesh's
+    # names are registered, in its order, even where a primitive's target has no POSITION
+    assert mesh.morph_names == ["a", "target1", "a#2", "target3"]
+    assert mesh.parts[0].gltf is not None and mesh.parts[0].gltf.targets == (0, 1, 2, 3)
+    np.testing.assert_array_equal(mesh.morph_deltas[1, :3], [[0, 0, 2]] * 3)
+    np.testing.assert_array_equal(mesh.morph_deltas[0, :3], 0)  # NORMAL only there
+    np.testing.assert_array_equal(mesh.morph_deltas[0, 3:], [[0, 0, 1]] * 3)
 
 
 def test_animation_curves_are_the_animated_meshes_targets(tmp_path: Path) -> None:

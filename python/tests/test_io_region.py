@@ -74,7 +74,7 @@ def test_unknown_part_lists_available() -> None:
     assert "'M_Face'" in msg
     for label in ("'body/skin'", "'M_Skin'", "'eye/skin'", "'M_Eye'"):
         assert label in msg
-    with pytest.raises(FaceretError, match="no part"):
+    with pytest.raises(FaceretError, match="no mesh, node, part or material"):
         select_parts(tiny(), [])
     # names that match nothing are fine as long as one matches
     assert select_parts(tiny(), ["M_Face", "M_Eye"]).mesh.vertex_count == 3

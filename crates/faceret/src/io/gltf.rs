@@ -149,10 +149,16 @@ fn check_position_indices(root: &gltf::json::Root) -> Fallible<()> {
     Ok(())
 }
 
+/// Top-level arrays faceret never reads: problems inside them (a WebP texture without a
+/// fallback `source`, a material extension) must not block the geometry.
+const UNREAD: &[&str] = &["textures", "images", "samplers", "materials", "cameras"];
+
 /// The glTF spec's checks, plus the channel targets the `gltf` crate forgets to check (it
-/// unwraps them later), less two: POSITION `min`/`max` are required but unused here, and some
-/// exporters omit them; and the crate's list of the extensions it implements, which says
-/// nothing about what faceret needs (see [`check_required_extensions`]).
+/// unwraps them later), less three: POSITION `min`/`max` are required but unused here, and
+/// some exporters omit them; problems inside the [`UNREAD`] arrays (references to them from
+/// meshes are still checked: a primitive's material is looked up); and the crate's list of the
+/// extensions it implements, which says nothing about what faceret needs (see
+/// [`check_required_extensions`]).
 fn validate(root: &gltf::json::Root) -> Fallible<()> {
     use gltf::json::validation::{Error as Problem, Validate};
     use gltf::json::Path as JsonPath;
@@ -162,7 +168,11 @@ fn validate(root: &gltf::json::Root) -> Fallible<()> {
         let bounds =
             path.contains("[\"POSITION\"]") && (path.ends_with(".min") || path.ends_with(".max"));
         let extension = path.starts_with("extensionsRequired") && error == Problem::Unsupported;
-        if !(extension || bounds && error == Problem::Missing) {
+        let unread = UNREAD.iter().any(|top| {
+            path.strip_prefix(top)
+                .is_some_and(|rest| rest.starts_with('['))
+        });
+        if !(extension || unread || bounds && error == Problem::Missing) {
             errors.push(format!("{path}: {error}"));
         }
     };
