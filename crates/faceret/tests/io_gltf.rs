@@ -528,3 +528,432 @@ fn unreadable_containers_are_errors() {
         .to_string();
     assert!(m.contains("scene.glb"), "{m}");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Buffer URIs, the decoding budget, extensions, meshopt, skins
+// ---------------------------------------------------------------------------------------------
+
+/// A one-triangle .gltf in `dir` whose buffer is `uri` with `length` bytes.
+fn gltf_with_uri(dir: &Path, name: &str, uri: &str, length: u64) -> PathBuf {
+    let doc = json!({
+        "asset": {"version": "2.0"},
+        "buffers": [{"uri": uri, "byteLength": length}],
+        "bufferViews": [{"buffer": 0, "byteLength": 36}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        "nodes": [{"mesh": 0}],
+        "scenes": [{"nodes": [0]}]
+    });
+    write(dir, name, &serde_json::to_vec(&doc).unwrap())
+}
+
+fn triangle_bytes() -> Vec<u8> {
+    QUAD[..3]
+        .iter()
+        .flatten()
+        .flat_map(|f| f.to_le_bytes())
+        .collect()
+}
+
+/// Runs `load_gltf` on another thread: a regression that opens a FIFO must fail the test, not
+/// hang it.
+fn load_within(path: &Path, seconds: u64) -> faceret::Result<Scene> {
+    let (send, receive) = std::sync::mpsc::channel();
+    let path = path.to_path_buf();
+    std::thread::spawn(move || {
+        let _ = send.send(load_gltf(&path, 30.0));
+    });
+    receive
+        .recv_timeout(std::time::Duration::from_secs(seconds))
+        .expect("load_gltf did not return: it blocked on the buffer")
+}
+
+#[test]
+fn buffer_uris_must_name_regular_files_inside_the_gltf_folder() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("model");
+    std::fs::create_dir_all(dir.join("sub")).unwrap();
+    write(&dir, "tri.bin", &triangle_bytes());
+    let secret = write(root.path(), "secret.bin", &[7u8; 4321]);
+    for uri in ["tri.bin", "./tri.bin", "sub/../tri.bin", "tri%2Ebin"] {
+        let path = gltf_with_uri(&dir, "ok.gltf", uri, 36);
+        let mesh = load_within(&path, 10).unwrap().mesh.unwrap();
+        assert_eq!(mesh.positions, QUAD[..3].to_vec(), "{uri}");
+    }
+    let refused = [
+        ("/etc/passwd", "leads outside the glTF's folder"),
+        ("/dev/zero", "leads outside the glTF's folder"),
+        ("../secret.bin", "leads outside the glTF's folder"),
+        ("sub/../../secret.bin", "leads outside the glTF's folder"),
+        ("file:///etc/passwd", "only data: URIs and relative paths"),
+        (
+            "http://localhost/a.bin",
+            "only data: URIs and relative paths",
+        ),
+        ("sub", "not a regular file"),
+        ("missing.bin", "cannot read 'missing.bin'"),
+    ];
+    for (uri, words) in refused {
+        let path = gltf_with_uri(&dir, "bad.gltf", uri, 36);
+        let m = load_within(&path, 10).unwrap_err().to_string();
+        assert!(m.contains("bad.gltf") && m.contains(words), "{uri}: {m}");
+        assert!(!m.contains("4321"), "the size of a file outside leaks: {m}");
+    }
+    let m = load_within(&gltf_with_uri(&dir, "short.gltf", "tri.bin", 100), 10)
+        .unwrap_err()
+        .to_string();
+    assert!(m.contains("has 36 bytes, its byteLength says 100"), "{m}");
+    // A byteLength far past the file is refused from its size, before anything is read.
+    let m = load_within(&gltf_with_uri(&dir, "huge.gltf", "tri.bin", 1 << 40), 10)
+        .unwrap_err()
+        .to_string();
+    assert!(m.contains("its byteLength says 1099511627776"), "{m}");
+    #[cfg(unix)]
+    {
+        std::os::unix::fs::symlink(&secret, dir.join("link.bin")).unwrap();
+        let m = load_within(&gltf_with_uri(&dir, "link.gltf", "link.bin", 36), 10)
+            .unwrap_err()
+            .to_string();
+        assert!(m.contains("a link that leads outside"), "{m}");
+        let fifo = dir.join("fifo.bin");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        if made.is_ok_and(|s| s.success()) {
+            let m = load_within(&gltf_with_uri(&dir, "fifo.gltf", "fifo.bin", 36), 10)
+                .unwrap_err()
+                .to_string();
+            assert!(m.contains("'fifo.bin' is not a regular file"), "{m}");
+            // The main file itself, too.
+            let m = load_within(&fifo.with_file_name("fifo.bin"), 10);
+            assert!(m.is_err());
+        }
+    }
+}
+
+#[test]
+fn a_gltf_path_that_is_not_a_regular_file_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("looks.glb");
+    std::fs::create_dir(&folder).unwrap();
+    let m = load_gltf(&folder, 30.0).unwrap_err().to_string();
+    assert!(
+        m.contains("looks.glb") && m.contains("not a regular file"),
+        "{m}"
+    );
+}
+
+/// `meshes` meshes that all reuse one 4-vertex accessor and one offset accessor, each naming
+/// its target differently: the merged mesh would hold meshes² × 12 values.
+fn reused_accessors(meshes: usize) -> (Builder, Value) {
+    let mut b = Builder::default();
+    let quad = b.vec3(&QUAD);
+    let indices = b.u16s(&[0, 1, 2, 0, 2, 3]);
+    let offsets = b.vec3(&[[0.0, 0.0, 1.0]; 4]);
+    let doc = json!({
+        "scenes": [{"nodes": (0..meshes).collect::<Vec<_>>()}],
+        "nodes": (0..meshes).map(|m| json!({"mesh": m})).collect::<Vec<_>>(),
+        "meshes": (0..meshes).map(|m| json!({
+            "extras": {"targetNames": [format!("t{m}")]},
+            "primitives": [{"attributes": {"POSITION": quad}, "indices": indices,
+                            "targets": [{"POSITION": offsets}]}]
+        })).collect::<Vec<_>>()
+    });
+    (b, doc)
+}
+
+#[test]
+fn accessors_reused_over_and_over_are_refused_before_memory_grows() {
+    let dir = tempfile::tempdir().unwrap();
+    let (b, doc) = reused_accessors(100);
+    let mesh = load_gltf(&write_glb(dir.path(), &b, doc), 30.0)
+        .unwrap()
+        .mesh
+        .unwrap();
+    assert_eq!((mesh.vertex_count(), mesh.morph_targets.len()), (400, 100));
+    // 3000 meshes: a file of ~0.4 MB whose merged mesh would hold 3000 × 12000 × 3 values
+    // (430 MB); the budget is 2^25 values plus 16 per byte of the file.
+    let (b, doc) = reused_accessors(3000);
+    let path = write(
+        dir.path(),
+        "amplified.glb",
+        &glb(&b.document(doc, None), &b.bin),
+    );
+    let size = std::fs::metadata(&path).unwrap().len();
+    let m = load_gltf(&path, 30.0).unwrap_err().to_string();
+    assert!(
+        m.contains("amplified.glb") && m.contains("crafted file"),
+        "{m}"
+    );
+    assert!(m.contains(&format!("a file of {size} bytes")), "{m}");
+    let limit =
+        faceret::io::gltf::BUDGET_FLOOR_VALUES + faceret::io::gltf::BUDGET_VALUES_PER_BYTE * size;
+    assert!(
+        m.contains(&format!("past {} million values", limit / 1_000_000)),
+        "{m}"
+    );
+}
+
+#[test]
+fn extensions_about_looks_never_block_geometry() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut b, doc) = rich_scene();
+    let plain = load_gltf(&write_glb(dir.path(), &b, doc.clone()), 4.0).unwrap();
+    let image =
+        b.view(b"RIFF\x1a\0\0\0WEBPVP8L\x0d\0\0\0\x2f\0\0\0\x10\x07\x10\x11\x11\x88\x88\xfe\x07\0");
+    let mut looks = doc.clone();
+    looks["extensionsUsed"] = json!(["EXT_texture_webp", "KHR_texture_basisu", "VRMC_vrm"]);
+    looks["extensionsRequired"] = json!(["EXT_texture_webp", "KHR_texture_basisu", "VRMC_vrm"]);
+    looks["images"] = json!([{"bufferView": image, "mimeType": "image/webp"}]);
+    looks["textures"] = json!([{"extensions": {"EXT_texture_webp": {"source": 0}}}]);
+    looks["materials"][0]["pbrMetallicRoughness"] = json!({"baseColorTexture": {"index": 0}});
+    looks["materials"][0]["extensions"] = json!({"KHR_materials_variants": {"bogus": true}});
+    let path = write(
+        dir.path(),
+        "looks.glb",
+        &glb(&b.document(looks, None), &b.bin),
+    );
+    let scene = load_gltf(&path, 4.0).unwrap();
+    assert_eq!(scene.mesh, plain.mesh);
+    assert_eq!(scene.animations, plain.animations);
+    for (extension, words) in [
+        (
+            "KHR_draco_mesh_compression",
+            "Draco-compressed geometry is not supported",
+        ),
+        ("KHR_meshopt_compression", "EXT_meshopt_compression is"),
+    ] {
+        let mut d = doc.clone();
+        d["extensionsUsed"] = json!([extension]);
+        d["extensionsRequired"] = json!([extension]);
+        let path = write(
+            dir.path(),
+            "geometry.glb",
+            &glb(&b.document(d, None), &b.bin),
+        );
+        let m = load_gltf(&path, 4.0).unwrap_err().to_string();
+        assert!(m.contains("geometry.glb") && m.contains(words), "{m}");
+    }
+}
+
+/// The rich scene's quad, indices and jaw target, stored through EXT_meshopt_compression:
+/// compressed bytes in the GLB chunk, views on a data-less fallback buffer.
+fn meshopt_scene(corrupt: bool, index_count: usize) -> (Vec<u8>, Value) {
+    let quad = meshopt::encoding::encode_vertex_buffer(&QUAD).unwrap();
+    let jaw = meshopt::encoding::encode_vertex_buffer(&[[0.0f32, -1.0, 0.0]; 4]).unwrap();
+    let mut indices = meshopt::encoding::encode_index_buffer(&[0, 1, 2, 0, 2, 3], 4).unwrap();
+    if corrupt {
+        indices[0] = 0xff;
+    }
+    let mut bin = Vec::new();
+    let mut views = Vec::new();
+    let mut fallback = 0;
+    for (data, stride, count, mode) in [
+        (&quad, 12, 4, "ATTRIBUTES"),
+        (&jaw, 12, 4, "ATTRIBUTES"),
+        (&indices, 2, index_count, "TRIANGLES"),
+    ] {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        views.push(json!({
+            "buffer": 1, "byteOffset": fallback, "byteLength": stride * count,
+            "extensions": {"EXT_meshopt_compression": {
+                "buffer": 0, "byteOffset": bin.len(), "byteLength": data.len(),
+                "byteStride": stride, "count": count, "mode": mode
+            }}
+        }));
+        bin.extend_from_slice(data);
+        fallback += (stride * count + 3) / 4 * 4;
+    }
+    let doc = json!({
+        "asset": {"version": "2.0"},
+        "extensionsUsed": ["EXT_meshopt_compression"],
+        "extensionsRequired": ["EXT_meshopt_compression"],
+        "buffers": [{"byteLength": bin.len()},
+                    {"byteLength": fallback,
+                     "extensions": {"EXT_meshopt_compression": {"fallback": true}}}],
+        "bufferViews": views,
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3"},
+            {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC3"},
+            {"bufferView": 2, "componentType": 5123, "count": index_count, "type": "SCALAR"}
+        ],
+        "meshes": [{"name": "face", "extras": {"targetNames": ["jawOpen"]},
+                    "primitives": [{"attributes": {"POSITION": 0}, "indices": 2,
+                                    "targets": [{"POSITION": 1}]}]}],
+        "nodes": [{"mesh": 0, "scale": [2.0, 2.0, 2.0]}],
+        "scenes": [{"nodes": [0]}]
+    });
+    (bin, doc)
+}
+
+#[test]
+fn meshopt_compressed_views_decode_to_the_plain_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let (bin, doc) = meshopt_scene(false, 6);
+    let mesh = load_gltf(&write(dir.path(), "m.glb", &glb(&doc, &bin)), 30.0)
+        .unwrap()
+        .mesh
+        .unwrap();
+    let doubled: Vec<[f32; 3]> = QUAD.iter().map(|p| p.map(|c| 2.0 * c)).collect();
+    assert_eq!(mesh.positions, doubled);
+    assert_eq!(mesh.triangles, vec![[0, 1, 2], [0, 2, 3]]);
+    assert_eq!(mesh.morph_targets[0].deltas, vec![[0.0, -2.0, 0.0]; 4]);
+    let (bin, doc) = meshopt_scene(true, 6);
+    let m = load_gltf(&write(dir.path(), "corrupt.glb", &glb(&doc, &bin)), 30.0)
+        .unwrap_err()
+        .to_string();
+    assert!(m.contains("corrupt.glb") && m.contains("malformed"), "{m}");
+    let (bin, doc) = meshopt_scene(false, 5);
+    let m = load_gltf(&write(dir.path(), "count.glb", &glb(&doc, &bin)), 30.0)
+        .unwrap_err()
+        .to_string();
+    assert!(m.contains("not a multiple of 3"), "{m}");
+    // Without the extension the fallback buffer has no data to read.
+    let (bin, mut doc) = meshopt_scene(false, 6);
+    doc["bufferViews"][0]["extensions"] = json!({});
+    let m = load_gltf(&write(dir.path(), "plain.glb", &glb(&doc, &bin)), 30.0)
+        .unwrap_err()
+        .to_string();
+    assert!(m.contains("outside its buffer"), "{m}");
+}
+
+/// A skinned quad whose node has a transform glTF ignores (translation 100 x), bound to two
+/// joints under a root moved +1 y: joint 1 carries most weight, its bind pose scales by 3.
+fn skinned_scene() -> (Builder, Value) {
+    let mut b = Builder::default();
+    let quad = b.vec3(&QUAD);
+    let indices = b.u16s(&[0, 1, 2, 0, 2, 3]);
+    let joints: Vec<u8> = [0u8, 1, 0, 0].repeat(4);
+    let joints = b.view(&joints);
+    let joints = b.accessor(
+        json!({"bufferView": joints, "componentType": 5121, "count": 4,
+                                  "type": "VEC4"}),
+    );
+    let weights = b.floats(&[0.25, 0.75, 0.0, 0.0].repeat(4), "SCALAR");
+    b.accessors[weights]["type"] = json!("VEC4");
+    b.accessors[weights]["count"] = json!(4);
+    let identity = [
+        1.0f32, 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.,
+    ];
+    let scale3 = [
+        3.0f32, 0., 0., 0., 0., 3., 0., 0., 0., 0., 3., 0., 0., 0., 0., 1.,
+    ];
+    let ibm = b.floats(&[identity, scale3].concat(), "SCALAR");
+    b.accessors[ibm]["type"] = json!("MAT4");
+    b.accessors[ibm]["count"] = json!(2);
+    let offsets = b.vec3(&[[0.0, 0.0, 1.0]; 4]);
+    let doc = json!({
+        "scenes": [{"nodes": [0, 3]}],
+        "nodes": [
+            {"name": "Armature", "translation": [0.0, 1.0, 0.0], "children": [1]},
+            {"name": "Root", "children": [2]},
+            {"name": "Head"},
+            {"name": "FaceNode", "mesh": 0, "skin": 0, "translation": [100.0, 0.0, 0.0]}
+        ],
+        "skins": [{"joints": [1, 2], "inverseBindMatrices": ibm}],
+        "meshes": [{"name": "Face", "extras": {"targetNames": ["jawOpen"]},
+                    "primitives": [{"attributes": {"POSITION": quad, "JOINTS_0": joints,
+                                                   "WEIGHTS_0": weights},
+                                    "indices": indices, "targets": [{"POSITION": offsets}]}]}]
+    });
+    (b, doc)
+}
+
+#[test]
+fn skinned_meshes_sit_where_their_bind_pose_puts_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let (b, doc) = skinned_scene();
+    let mesh = load_gltf(&write_glb(dir.path(), &b, doc.clone()), 30.0)
+        .unwrap()
+        .mesh
+        .unwrap();
+    // Head's world (translate +1 y) × its inverse bind matrix (scale 3); the node's own +100 x
+    // is ignored, as the glTF spec says for skinned meshes.
+    let expected: Vec<[f32; 3]> = QUAD
+        .iter()
+        .map(|p| [3.0 * p[0], 3.0 * p[1] + 1.0, 3.0 * p[2]])
+        .collect();
+    assert_eq!(mesh.positions, expected);
+    assert_eq!(mesh.morph_targets[0].deltas, vec![[0.0, 0.0, 3.0]; 4]);
+    let source = mesh.parts[0].gltf.as_ref().unwrap();
+    assert_eq!(
+        (
+            source.node,
+            source.node_name.as_deref(),
+            source.mesh,
+            source.skin
+        ),
+        (3, Some("FaceNode"), 0, Some(0))
+    );
+    assert_eq!(
+        (
+            source.first_vertex,
+            source.vertex_count,
+            &source.targets[..]
+        ),
+        (0, 4, &[0][..])
+    );
+    assert_eq!(
+        source.transform,
+        [3.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 1.0, 0.0, 1.0]
+    );
+    // Without weights the node's transform is used; a joint past the skin is an error.
+    let mut unweighted = doc.clone();
+    let primitive = &mut unweighted["meshes"][0]["primitives"][0]["attributes"];
+    primitive.as_object_mut().unwrap().remove("WEIGHTS_0");
+    let mesh = load_gltf(&write_glb(dir.path(), &b, unweighted), 30.0)
+        .unwrap()
+        .mesh
+        .unwrap();
+    assert_eq!(mesh.positions[1], [101.0, 0.0, 0.0]);
+    let mut short = doc;
+    short["skins"][0]["joints"] = json!([1]);
+    let m = load_gltf(&write_glb(dir.path(), &b, short), 30.0)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        m.contains("refers to joint 1 of a skin with 1 joints"),
+        "{m}"
+    );
+}
+
+#[test]
+fn parts_say_which_node_and_mesh_they_came_from() {
+    let dir = tempfile::tempdir().unwrap();
+    let (b, doc) = rich_scene();
+    let mesh = load_gltf(&write_glb(dir.path(), &b, doc), 4.0)
+        .unwrap()
+        .mesh
+        .unwrap();
+    let sources: Vec<_> = mesh
+        .parts
+        .iter()
+        .map(|p| {
+            let s = p.gltf.as_ref().unwrap();
+            (
+                s.node,
+                s.node_name.as_deref(),
+                s.mesh,
+                s.primitive,
+                s.first_vertex,
+                s.vertex_count,
+            )
+        })
+        .collect();
+    assert_eq!(
+        sources,
+        [
+            (1, Some("face"), 0, 0, 0, 4),
+            (1, Some("face"), 0, 1, 4, 4),
+            (2, Some("teeth"), 1, 0, 8, 4)
+        ]
+    );
+    let face = mesh.parts[0].gltf.as_ref().unwrap();
+    // root moves +10 z, face scales by 2: column-major
+    assert_eq!(
+        face.transform,
+        [2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 10.0, 1.0]
+    );
+    assert_eq!(face.targets, [0, 1]);
+    assert_eq!(mesh.parts[2].gltf.as_ref().unwrap().targets, [0]);
+}

@@ -523,4 +523,98 @@ mod tests {
         assert!(r.write_back(&mut full, &[[0.0; 3]; 3]).is_err());
         assert!(r.write_back(&mut full[..5], &[[0.0; 3]; 4]).is_err());
     }
+
+    /// `two_pieces` as glTF read it: quad 0 is mesh "Head" (node "HeadNode") with target 0,
+    /// quad 1 an unnamed mesh 3 with no targets.
+    fn two_gltf_meshes() -> Mesh {
+        let mut mesh = two_pieces();
+        let source =
+            |node: usize, name: Option<&str>, m: usize, first: usize, targets: Vec<usize>| {
+                GltfSource {
+                    node,
+                    node_name: name.map(|n| format!("{n}Node")),
+                    mesh: m,
+                    mesh_name: name.map(str::to_string),
+                    primitive: 0,
+                    skin: None,
+                    first_vertex: first,
+                    vertex_count: 4,
+                    transform: [
+                        1.0, 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.,
+                    ],
+                    targets,
+                }
+            };
+        mesh.parts[0].gltf = Some(source(0, Some("Head"), 0, 0, vec![0]));
+        mesh.parts[1].gltf = Some(source(1, None, 3, 4, vec![]));
+        mesh
+    }
+
+    #[test]
+    fn gltf_parts_match_their_mesh_and_node_names() {
+        let mesh = two_gltf_meshes();
+        for key in ["Head", "HeadNode"] {
+            assert_eq!(
+                select_parts(&mesh, &names(&[key])).unwrap().to_full,
+                [0, 1, 2, 3]
+            );
+        }
+        assert_eq!(
+            select_parts(&mesh, &names(&["mesh3"])).unwrap().to_full,
+            [4, 5, 6, 7]
+        );
+        let m = select_parts(&mesh, &names(&["Face"]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            m.contains("meshes/nodes 'Head', 'HeadNode', 'mesh3'"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn pieces_group_parts_and_the_face_is_the_mesh_its_targets_move() {
+        let mut mesh = two_gltf_meshes();
+        let found = pieces(&mesh);
+        let summary: Vec<_> = found
+            .iter()
+            .map(|p| {
+                (
+                    p.name.as_str(),
+                    p.node.as_deref(),
+                    p.vertices,
+                    p.morph_targets.clone(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            summary,
+            [
+                ("Head", Some("HeadNode"), 4, vec![0]),
+                ("mesh3", None, 4, vec![])
+            ]
+        );
+        // blink moves vertices 1..8; on the head's 0..4 it moves 1, 2, 3.
+        assert_eq!(moving_targets(&mesh, &found[0]), 1);
+        assert_eq!(face_piece(&mesh, &found), Some(0));
+        assert_eq!(
+            select_piece(&mesh, &found[0]).unwrap().to_full,
+            [0, 1, 2, 3]
+        );
+        assert_eq!(
+            face_piece(&mesh, &found[..1]),
+            None,
+            "a single mesh is the whole file"
+        );
+        mesh.morph_targets[0].deltas = vec![[0.0; 3]; 9];
+        assert_eq!(face_piece(&mesh, &found), None, "no target moves anything");
+        // OBJ parts are pieces by object/group name, counting the vertices they use.
+        let obj = two_pieces();
+        let found = pieces(&obj);
+        assert_eq!(found.len(), 2);
+        assert_eq!(
+            (found[1].name.as_str(), found[1].vertices),
+            ("head/eyes", 4)
+        );
+    }
 }
