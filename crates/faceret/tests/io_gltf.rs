@@ -762,7 +762,7 @@ fn meshopt_scene(corrupt: bool, index_count: usize) -> (Vec<u8>, Value) {
             }}
         }));
         bin.extend_from_slice(data);
-        fallback += (stride * count + 3) / 4 * 4;
+        fallback += (stride * count).div_ceil(4) * 4;
     }
     let doc = json!({
         "asset": {"version": "2.0"},
