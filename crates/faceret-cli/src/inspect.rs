@@ -154,9 +154,14 @@ fn render_text(file: &Path, s: &Value) -> String {
             .as_array()
             .map(|a| a.iter().filter_map(Value::as_str).collect())
             .unwrap_or_default();
+        let targets = match names.len() {
+            0 => String::new(),
+            1 => format!("1 morph target {}", abbreviate(&names)),
+            n => format!("{n} morph targets {}", abbreviate(&names)),
+        };
         let _ = writeln!(
             o,
-            "    {:<28} {:<20} {:>7} vertices {:>7} triangles  {} morph targets {}",
+            "    {:<28} {:<20} {:>7} vertices {:>7} triangles  {targets}",
             m["name"]
                 .as_str()
                 .filter(|n| !n.is_empty() && *n != "/")
@@ -164,8 +169,6 @@ fn render_text(file: &Path, s: &Value) -> String {
             node,
             m["vertices"],
             m["triangles"],
-            names.len(),
-            abbreviate(&names)
         );
     }
     let parts = s["parts"].as_array().map(Vec::as_slice).unwrap_or(&[]);
