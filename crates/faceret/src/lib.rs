@@ -10,6 +10,7 @@ pub mod io;
 pub mod landmarks;
 pub mod mesh;
 pub mod names;
+pub mod output;
 pub mod retarget;
 pub mod runtime;
 pub mod tables;

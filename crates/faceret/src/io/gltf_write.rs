@@ -8,8 +8,8 @@
 //! * `POSITION` (with `min`/`max`), `NORMAL` (area-weighted smooth normals of the rest shape)
 //!   and `u32` indices; every vertex keeps its index, so landmark indices stay valid;
 //! * one morph target per [`Mesh::morph_targets`] entry (`POSITION` offsets, with the `min`/`max`
-//!   the specification requires), named in `mesh.extras.targetNames`; `mesh.weights` is all
-//!   zeros, so the file shows the rest shape when no animation plays;
+//!   the specification requires, and `NORMAL` offsets), named in `mesh.extras.targetNames`;
+//!   `mesh.weights` is all zeros, so the file shows the rest shape when no animation plays;
 //! * one glTF animation per [`Animation`], each a single `weights` channel on the node.
 //!
 //! # Animations
@@ -27,6 +27,16 @@
 //!   that frame's vertex positions exactly as stored (up to the `f32` rounding of
 //!   `rest + (frame - rest)`), with no morph-target fitting. The cost is one morph target per
 //!   frame (`12 * vertices` bytes each) plus `frames * targets` weights.
+//!
+//! # Normals of the morph targets
+//!
+//! Clients add morph-target normal offsets linearly and renormalise (three.js, game engines);
+//! without them a moving face is lit with its rest normals. By default
+//! ([`TargetNormals::PerTarget`]) a target's `NORMAL` offset is the smooth normal of
+//! `rest + target` minus the rest normal: exact for a target played alone at weight 1 (so exact
+//! for every frame of the exact form), the usual linear approximation for mixes.
+//! [`TargetNormals::Given`] takes them from the caller (the compact form fits them over many
+//! poses, see [`crate::output::compact`]).
 //!
 //! Every morph target in the file (mesh targets first, then the frame targets of each shapes
 //! animation in order) gets a weight in every animation: weights animations leave frame targets
@@ -58,16 +68,46 @@ const GLB_VERSION: u32 = 2;
 const CHUNK_JSON: u32 = 0x4E4F_534A; // "JSON"
 const CHUNK_BIN: u32 = 0x004E_4942; // "BIN\0"
 
+/// How the `NORMAL` offsets of the mesh's own morph targets are made (frame targets of the
+/// exact form always get the exact normal change of their frame).
+#[derive(Debug, Clone, Copy, Default)]
+pub enum TargetNormals<'a> {
+    /// `normal(rest + target) - normal(rest)`, smooth area-weighted normals.
+    #[default]
+    PerTarget,
+    /// One offset per vertex for each of the mesh's morph targets, in order.
+    Given(&'a [Vec<[f32; 3]>]),
+}
+
 /// Writes `mesh` and `animations` to `path` as a binary glTF 2.0 file (see the module docs for
 /// the layout), atomically: a reader never sees half a file, and on error the old file stays.
 pub fn write_glb(path: &Path, mesh: &Mesh, animations: &[Animation]) -> Result<()> {
-    let bytes = encode(mesh, animations, &path.display().to_string())?;
+    write_glb_with(path, mesh, animations, TargetNormals::PerTarget)
+}
+
+/// [`write_glb`] with the morph targets' normal offsets chosen by `normals`.
+pub fn write_glb_with(
+    path: &Path,
+    mesh: &Mesh,
+    animations: &[Animation],
+    normals: TargetNormals,
+) -> Result<()> {
+    let bytes = encode(mesh, animations, normals, &path.display().to_string())?;
     super::write_atomic(path, &bytes)
 }
 
 /// The bytes of the binary glTF 2.0 file [`write_glb`] writes.
 pub fn glb_bytes(mesh: &Mesh, animations: &[Animation]) -> Result<Vec<u8>> {
-    encode(mesh, animations, CONTEXT)
+    encode(mesh, animations, TargetNormals::PerTarget, CONTEXT)
+}
+
+/// The bytes of the file [`write_glb_with`] writes.
+pub fn glb_bytes_with(
+    mesh: &Mesh,
+    animations: &[Animation],
+    normals: TargetNormals,
+) -> Result<Vec<u8>> {
+    encode(mesh, animations, normals, CONTEXT)
 }
 
 /// One animation, checked and ready to encode.
@@ -88,8 +128,29 @@ enum PlanKind<'a> {
     },
 }
 
-fn encode(mesh: &Mesh, animations: &[Animation], context: &str) -> Result<Vec<u8>> {
+fn encode(
+    mesh: &Mesh,
+    animations: &[Animation],
+    normals: TargetNormals,
+    context: &str,
+) -> Result<Vec<u8>> {
     mesh.validate(context)?;
+    if let TargetNormals::Given(given) = normals {
+        let n = mesh.vertex_count();
+        if given.len() != mesh.morph_targets.len() || given.iter().any(|g| g.len() != n) {
+            return Err(Error::invalid(
+                context,
+                format!(
+                    "{} normal offset lists for {} morph targets of {n} vertices",
+                    given.len(),
+                    mesh.morph_targets.len()
+                ),
+            ));
+        }
+        if given.iter().flatten().flatten().any(|c| !c.is_finite()) {
+            return Err(Error::invalid(context, "a normal offset is not finite"));
+        }
+    }
     let n = mesh.vertex_count();
     if n >= u32::MAX as usize {
         return Err(Error::invalid(
@@ -172,12 +233,25 @@ fn encode(mesh: &Mesh, animations: &[Animation], context: &str) -> Result<Vec<u8
 
     let mut b = Builder::default();
     let position = b.vec3(&mesh.positions, true)?;
-    let normal = b.vec3(&smooth_normals(mesh), false)?;
+    let rest_normals = smooth_normals(mesh);
+    let normal = b.vec3(&rest_normals, false)?;
     let indices = b.indices(&mesh.triangles)?;
     let mut targets = Vec::with_capacity(target_count);
-    for target in &mesh.morph_targets {
+    let mut shape = Vec::with_capacity(n);
+    for (t, target) in mesh.morph_targets.iter().enumerate() {
         let accessor = b.vec3(&target.deltas, true)?;
-        targets.push(json!({ "POSITION": accessor }));
+        let normal_deltas = match normals {
+            TargetNormals::Given(given) => b.vec3(&given[t], false)?,
+            TargetNormals::PerTarget => {
+                shape.clear();
+                shape.extend(mesh.positions.iter().zip(&target.deltas).map(|(p, d)| {
+                    [p[0] + d[0], p[1] + d[1], p[2] + d[2]]
+                }));
+                let moved = normal_offsets(&shape, &mesh.triangles, &rest_normals);
+                b.vec3(&moved, false)?
+            }
+        };
+        targets.push(json!({ "POSITION": accessor, "NORMAL": normal_deltas }));
     }
     let mut deltas = Vec::with_capacity(n);
     for plan in &plans {
@@ -186,7 +260,9 @@ fn encode(mesh: &Mesh, animations: &[Animation], context: &str) -> Result<Vec<u8
                 deltas.clear();
                 deltas.extend(frame_offsets(frame, &mesh.positions));
                 let accessor = b.vec3(&deltas, true)?;
-                targets.push(json!({ "POSITION": accessor }));
+                let moved = normal_offsets(frame, &mesh.triangles, &rest_normals);
+                let normal_deltas = b.vec3(&moved, false)?;
+                targets.push(json!({ "POSITION": accessor, "NORMAL": normal_deltas }));
             }
         }
     }
@@ -386,13 +462,36 @@ fn frame_names(frames: usize, taken: &mut HashSet<String>) -> Vec<String> {
     }
 }
 
-/// Area-weighted vertex normals of the rest shape: the sum of the (unnormalised) face normals
-/// of the triangles around each vertex, normalised. Vertices with no area around them (unused
-/// or only in degenerate triangles) get +Z, since glTF requires unit normals.
+/// The change of the smooth normals from `rest_normals` to those of `positions`.
+pub fn normal_offsets(
+    positions: &[[f32; 3]],
+    triangles: &[[u32; 3]],
+    rest_normals: &[[f32; 3]],
+) -> Vec<[f32; 3]> {
+    vertex_normals(positions, triangles)
+        .iter()
+        .zip(rest_normals)
+        .map(|(m, r)| [m[0] - r[0], m[1] - r[1], m[2] - r[2]])
+        .collect()
+}
+
+/// Area-weighted vertex normals of the rest shape ([`vertex_normals`] of its positions).
 pub(crate) fn smooth_normals(mesh: &Mesh) -> Vec<[f32; 3]> {
-    let mut sums = vec![[0.0f64; 3]; mesh.positions.len()];
-    let p = |i: u32| mesh.positions[i as usize].map(f64::from);
-    for t in &mesh.triangles {
+    vertex_normals(&mesh.positions, &mesh.triangles)
+}
+
+/// Area-weighted vertex normals: the sum of the (unnormalised) face normals of the triangles
+/// around each vertex, normalised. Vertices with no area around them (unused or only in
+/// degenerate triangles) get +Z, since glTF requires unit normals. Triangle indices must be in
+/// range (out-of-range ones are skipped).
+pub fn vertex_normals(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Vec<[f32; 3]> {
+    let mut sums = vec![[0.0f64; 3]; positions.len()];
+    let n = positions.len();
+    let p = |i: u32| positions[i as usize].map(f64::from);
+    for t in triangles {
+        if t.iter().any(|&i| i as usize >= n) {
+            continue;
+        }
         let (a, b, c) = (p(t[0]), p(t[1]), p(t[2]));
         let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
         let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];

@@ -63,28 +63,87 @@ pub(crate) fn extension(path: &Path) -> Option<String> {
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so a
 /// reader never sees half a file and a failed write leaves the old file in place.
+///
+/// Only a regular file (or nothing) is replaced: a symlink, device, FIFO or folder at `path` is
+/// an error, since the rename would put a regular file in its place (`-o /dev/stdout` run as
+/// root would otherwise replace the device node). The temporary file's name is short and fixed
+/// in length (`.faceret-PID-N.tmp`), so output names up to the file-name limit work; it is
+/// created exclusively, never over an existing file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write;
+    write_atomic_with(path, |f| {
+        use std::io::Write;
+        f.write_all(bytes)
+    })
+}
+
+/// [`write_atomic`] for output written in pieces: `fill` writes the file's contents into the
+/// temporary file (buffered), which is then synced and renamed over `path`.
+pub fn write_atomic_with(
+    path: &Path,
+    fill: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+) -> Result<()> {
+    check_replaceable(path)?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => std::path::PathBuf::from("."),
     };
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::format(path, "not a file path"))?;
-    let tmp = dir.join(format!(
-        ".{}.{}.tmp",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let (tmp, file) = create_temporary(&dir).map_err(|e| Error::io(path, e))?;
     let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
+        let mut out = std::io::BufWriter::new(file);
+        fill(&mut out)?;
+        let file = out.into_inner().map_err(|e| e.into_error())?;
+        file.sync_all()?;
         std::fs::rename(&tmp, path)
     };
     write().map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         Error::io(path, e)
     })
+}
+
+/// Refuses a path whose current entry is not a regular file (absent is fine).
+pub fn check_replaceable(path: &Path) -> Result<()> {
+    if path.file_name().is_none() {
+        return Err(Error::format(path, "not a file path"));
+    }
+    match std::fs::symlink_metadata(path) {
+        Ok(meta) if !meta.file_type().is_file() => {
+            let what = if meta.file_type().is_symlink() {
+                "a symbolic link"
+            } else if meta.is_dir() {
+                "a folder"
+            } else {
+                "a device, FIFO or socket"
+            };
+            Err(Error::format(
+                path,
+                format!(
+                    "is {what}, not a regular file: faceret writes through a temporary file and \
+                     a rename, which would replace it; write to a regular file path instead"
+                ),
+            ))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// A new, empty temporary file in `dir` with a short name, created exclusively.
+fn create_temporary(dir: &Path) -> std::io::Result<(std::path::PathBuf, std::fs::File)> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let mut last = None;
+    for _ in 0..1000 {
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let tmp = dir.join(format!(".faceret-{}-{n}.tmp", std::process::id()));
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+        {
+            Ok(file) => return Ok((tmp, file)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some(e),
+            Err(e) => return Err(e),
+        }
+    }
+    Err(last.unwrap_or_else(|| std::io::Error::other("no free temporary file name")))
 }

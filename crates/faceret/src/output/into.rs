@@ -1,0 +1,1165 @@
+//! Into the user's own file: the whole avatar written back — every node, mesh, skin, material,
+//! texture, animation and extension kept as it was — with the retargeted animation added to its
+//! face mesh.
+//!
+//! # Finding the face
+//!
+//! The face is the mesh (all of its triangle primitives, in order) or the single primitive
+//! whose vertices are the bundle's target character B, vertex for vertex: the same count and
+//! the same shape up to a similarity (a face the bundle knows in centimetres sits in a metre
+//! avatar, under a node transform, turned). The similarity is fitted ([`Similarity::fit`]) from
+//! B's rest shape to the primitive's own local positions (the accessor data, before any node
+//! transform or skinning: where glTF applies morph targets), and must leave no vertex further
+//! than 1e-4 of the face's size. `part` (`--part`) picks a mesh by mesh or node name, or one
+//! primitive as `mesh#index`.
+//!
+//! # What is added
+//!
+//! Motion found in B's space is carried into the face's local space through the similarity:
+//! offsets by `scale · rotation`, normal offsets by the rotation. Either
+//!
+//! * [`IntoForm::Rig`]: weights for the face mesh's own morph targets (solved against them by
+//!   [`crate::output::rig`]); every other mesh with morph targets of the same names (teeth,
+//!   eyes; names compared by [`canonical_name`]) gets the same weights; or
+//! * [`IntoForm::Targets`]: new morph targets appended to every primitive of the face mesh
+//!   (zero on primitives that are not B's), with `NORMAL` offsets where the primitive has
+//!   normals, named in `extras.targetNames`, and their weights; the face's own targets stay at
+//!   0 in this animation.
+//!
+//! The animation is one new glTF animation with a `weights` channel for each node that shows a
+//! driven mesh. Nothing of the input is changed except what that needs: the targets' lists,
+//! `mesh.weights` and `node.weights` (extended with zeros), and `extras.targetNames`.
+//!
+//! # The file
+//!
+//! The output is one binary glTF: all the input's buffers merged into its binary chunk (each
+//! at a 16-byte boundary, buffer views shifted to match), images given by URI (files beside a
+//! `.gltf`, data URIs) embedded as buffer views, and the new data appended. Buffers that hold
+//! no data (a meshopt fallback buffer) stay separate. The JSON is carried as [`Value`]s, so
+//! extensions and extras faceret does not know survive untouched.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use serde_json::{json, Map, Value};
+
+use crate::error::{Error, Result};
+use crate::mesh::{Mesh, MorphTarget};
+use crate::names::canonical_name;
+use crate::output::similarity::{Similarity, SimilarityFit};
+
+/// The largest relative residual of the similarity between B and the face.
+pub const MAX_RELATIVE_RESIDUAL: f64 = 1e-4;
+/// Largest accessor read (elements × components).
+const MAX_ACCESSOR_VALUES: usize = 1 << 28;
+
+const FLOAT: u64 = 5126;
+const ARRAY_BUFFER: u64 = 34962;
+const GLB_MAGIC: u32 = 0x4654_6C67;
+const CHUNK_JSON: u32 = 0x4E4F_534A;
+const CHUNK_BIN: u32 = 0x004E_4942;
+
+/// A glTF file read for rewriting: its JSON as written and the bytes of its buffers and
+/// external images.
+#[derive(Debug, Clone)]
+pub struct Avatar {
+    pub path: PathBuf,
+    json: Value,
+    /// The bytes of each buffer (`None`: a buffer with no data, such as a meshopt fallback).
+    buffers: Vec<Option<Vec<u8>>>,
+    /// Images given by URI: their bytes and MIME type, to embed.
+    images: Vec<Option<(Vec<u8>, String)>>,
+    /// Files the avatar refers to (external buffers and images).
+    files: Vec<PathBuf>,
+}
+
+/// One primitive of the face and where its vertices sit in B's vertex order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PrimitiveSpan {
+    pub primitive: usize,
+    pub first_vertex: usize,
+    pub vertex_count: usize,
+    /// Whether the primitive has a `NORMAL` attribute (its targets may then carry normals).
+    pub has_normals: bool,
+}
+
+/// The face mesh found in an avatar.
+#[derive(Debug, Clone)]
+pub struct FaceMesh {
+    pub mesh: usize,
+    pub name: String,
+    /// The nodes that show the mesh (each gets a weights channel).
+    pub nodes: Vec<usize>,
+    /// The primitives that are B, in B's vertex order.
+    pub spans: Vec<PrimitiveSpan>,
+    /// Primitives in the mesh (all get the same morph targets).
+    pub primitive_count: usize,
+    /// The face in its local space: positions and triangles in B's order, and its own morph
+    /// targets (merged by name over the spans).
+    pub local: Mesh,
+    /// B's rest shape → the face's local space.
+    pub fit: SimilarityFit,
+}
+
+impl FaceMesh {
+    /// The face's own morph targets carried into B's space (for solving weights against them).
+    pub fn targets_in_b_space(&self) -> Vec<MorphTarget> {
+        let s = &self.fit.similarity;
+        self.local
+            .morph_targets
+            .iter()
+            .map(|t| MorphTarget {
+                name: t.name.clone(),
+                deltas: t.deltas.iter().map(|&d| s.offset_back(d)).collect(),
+            })
+            .collect()
+    }
+}
+
+/// What to add to the face.
+#[derive(Debug, Clone, Copy)]
+pub enum IntoForm<'a> {
+    /// `frames × face targets` weights of the face mesh's own morph targets.
+    Rig { weights: &'a [f32] },
+    /// New morph targets in B's space with their normal offsets (B's space), and
+    /// `frames × targets.len()` weights; `step` for `STEP` keys (the exact form).
+    Targets {
+        targets: &'a [MorphTarget],
+        normal_offsets: &'a [Vec<[f32; 3]>],
+        weights: &'a [f32],
+        step: bool,
+    },
+}
+
+/// The animation to add.
+#[derive(Debug, Clone, Copy)]
+pub struct IntoAnimation<'a> {
+    pub name: &'a str,
+    pub fps: f32,
+    pub frames: usize,
+    pub form: IntoForm<'a>,
+}
+
+/// What [`write_into`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IntoReport {
+    /// (mesh name, morph targets of it driven by the animation) for every driven mesh.
+    pub driven: Vec<(String, usize)>,
+    /// Morph targets added to the face mesh.
+    pub added_targets: usize,
+    pub bytes: usize,
+}
+
+impl Avatar {
+    /// Reads a `.glb` or `.gltf` (with its buffer and image files). The file is first read by
+    /// [`crate::io::gltf::load_gltf`], so a malformed one gets the same error as anywhere else.
+    pub fn load(path: &Path) -> Result<Avatar> {
+        crate::io::gltf::load_gltf(path, crate::io::DEFAULT_FPS)?;
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let (json, blob) = split_container(&bytes).map_err(|m| Error::format(path, m))?;
+        let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let mut files = Vec::new();
+        let mut buffers = Vec::new();
+        for (i, b) in array(&json, "buffers").iter().enumerate() {
+            let data = match b.get("uri").and_then(Value::as_str) {
+                Some(uri) => {
+                    let (data, file) =
+                        resolve_uri(&dir, uri).map_err(|m| Error::format(path, format!("buffer {i}: {m}")))?;
+                    files.extend(file);
+                    Some(data)
+                }
+                None if i == 0 && blob.is_some() => blob.clone(),
+                None => None,
+            };
+            buffers.push(data);
+        }
+        let mut images = Vec::new();
+        for (i, img) in array(&json, "images").iter().enumerate() {
+            let embedded = match img.get("uri").and_then(Value::as_str) {
+                Some(uri) => {
+                    let (data, file) =
+                        resolve_uri(&dir, uri).map_err(|m| Error::format(path, format!("image {i}: {m}")))?;
+                    files.extend(file);
+                    let mime = img
+                        .get("mimeType")
+                        .and_then(Value::as_str)
+                        .map(str::to_string)
+                        .or_else(|| data_uri_mime(uri))
+                        .unwrap_or_else(|| mime_from_bytes(&data, uri));
+                    Some((data, mime))
+                }
+                None => None,
+            };
+            images.push(embedded);
+        }
+        Ok(Avatar {
+            path: path.to_path_buf(),
+            json,
+            buffers,
+            images,
+            files,
+        })
+    }
+
+    /// The external files the avatar refers to (its buffers and images), which a run reads.
+    pub fn referenced_files(&self) -> &[PathBuf] {
+        &self.files
+    }
+
+    /// The glTF JSON as read.
+    pub fn json(&self) -> &Value {
+        &self.json
+    }
+
+    fn context(&self) -> String {
+        self.path.display().to_string()
+    }
+
+    fn fail(&self, message: impl Into<String>) -> Error {
+        Error::format(&self.path, message)
+    }
+
+    /// The mesh (or one primitive) that is B: see the module docs.
+    pub fn find_face(&self, b_rest: &[[f32; 3]], part: Option<&str>) -> Result<FaceMesh> {
+        let n = b_rest.len();
+        let meshes = array(&self.json, "meshes");
+        let mut seen = Vec::new();
+        let mut matches = Vec::new();
+        for (m, mesh) in meshes.iter().enumerate() {
+            let name = mesh_name(mesh, m);
+            let prims = array(mesh, "primitives");
+            let triangles: Vec<usize> = (0..prims.len())
+                .filter(|&p| is_triangles(&prims[p]) && prims[p]["attributes"].get("POSITION").is_some())
+                .collect();
+            let mut candidates: Vec<(String, Vec<usize>)> = vec![(name.clone(), triangles.clone())];
+            if triangles.len() > 1 {
+                candidates.extend(triangles.iter().map(|&p| (format!("{name}#{p}"), vec![p])));
+            }
+            for (label, chosen) in candidates {
+                if let Some(part) = part {
+                    let by_node = self.nodes_of(m).iter().any(|&i| {
+                        self.json["nodes"][i].get("name").and_then(Value::as_str) == Some(part)
+                    });
+                    let whole = chosen.len() == triangles.len();
+                    if !(label == part || (whole && by_node)) {
+                        continue;
+                    }
+                }
+                let count: usize = chosen.iter().map(|&p| self.position_count(&prims[p])).sum();
+                seen.push(format!("{label} ({count} vertices)"));
+                if count != n || count == 0 {
+                    continue;
+                }
+                let face = self.face_of(m, &chosen, b_rest)?;
+                matches.push((label, face));
+            }
+        }
+        let fitting: Vec<&(String, FaceMesh)> = matches
+            .iter()
+            .filter(|(_, f)| f.fit.relative_residual() <= MAX_RELATIVE_RESIDUAL)
+            .collect();
+        match fitting.as_slice() {
+            [(_, face)] => Ok(face.clone()),
+            [] => {
+                if let Some((label, face)) = matches.first() {
+                    return Err(self.fail(format!(
+                        "'{label}' has the bundle's {n} target vertices but not its shape (after \
+                         the best scale, rotation and translation a vertex is {:.3}% of the \
+                         face's size away): it is not the character the bundle was trained on, \
+                         or its vertices are in another order",
+                        100.0 * face.fit.relative_residual()
+                    )));
+                }
+                Err(self.fail(format!(
+                    "no mesh {}has the bundle's target character's {n} vertices (it has: {}); \
+                     pass --part MESH, or use the avatar the bundle was trained on",
+                    part.map(|p| format!("named '{p}' ")).unwrap_or_default(),
+                    if seen.is_empty() { "no triangle meshes".into() } else { seen.join(", ") }
+                )))
+            }
+            many => {
+                let first_mesh = many[0].1.mesh;
+                if many.iter().all(|(_, f)| f.mesh == first_mesh) {
+                    // A one-primitive match inside its own mesh: the whole mesh is listed first.
+                    return Ok(many[0].1.clone());
+                }
+                let names: Vec<&str> = many.iter().map(|(l, _)| l.as_str()).collect();
+                Err(self.fail(format!(
+                    "several meshes are the bundle's target character ({}): choose one with \
+                     --part",
+                    names.join(", ")
+                )))
+            }
+        }
+    }
+
+    fn nodes_of(&self, mesh: usize) -> Vec<usize> {
+        array(&self.json, "nodes")
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| n.get("mesh").and_then(Value::as_u64) == Some(mesh as u64))
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    fn position_count(&self, primitive: &Value) -> usize {
+        primitive["attributes"]
+            .get("POSITION")
+            .and_then(Value::as_u64)
+            .and_then(|a| self.json["accessors"].get(a as usize))
+            .and_then(|a| a.get("count"))
+            .and_then(Value::as_u64)
+            .unwrap_or(0) as usize
+    }
+
+    /// Reads the chosen primitives of mesh `m` and fits B to them.
+    fn face_of(&self, m: usize, chosen: &[usize], b_rest: &[[f32; 3]]) -> Result<FaceMesh> {
+        let mesh = &self.json["meshes"][m];
+        let prims = array(mesh, "primitives");
+        let names = target_names(mesh, prims);
+        let mut local = Mesh::default();
+        let mut spans = Vec::new();
+        let mut targets: Vec<Vec<[f32; 3]>> = vec![Vec::new(); names.len()];
+        for &p in chosen {
+            let prim = &prims[p];
+            if prim
+                .get("extensions")
+                .and_then(|e| e.get("KHR_draco_mesh_compression"))
+                .is_some()
+            {
+                return Err(self.fail(format!(
+                    "mesh '{}' is Draco-compressed: --into cannot add morph targets to it \
+                     (decompress it first, e.g. gltf-transform copy)",
+                    mesh_name(mesh, m)
+                )));
+            }
+            let positions = self.read_vec3(prim["attributes"]["POSITION"].as_u64())?;
+            let first = local.positions.len();
+            let count = positions.len();
+            let tris = self.primitive_triangles(prim, count)?;
+            local
+                .triangles
+                .extend(tris.iter().map(|t| t.map(|i| i + first as u32)));
+            local.positions.extend(positions);
+            let prim_targets = array(prim, "targets");
+            for (t, deltas) in targets.iter_mut().enumerate() {
+                let d = match prim_targets.get(t).and_then(|x| x.get("POSITION")) {
+                    Some(a) => self.read_vec3(a.as_u64())?,
+                    None => vec![[0.0; 3]; count],
+                };
+                if d.len() != count {
+                    return Err(self.fail(format!(
+                        "mesh '{}' primitive {p}: morph target {t} has {} offsets for {count} \
+                         vertices",
+                        mesh_name(mesh, m),
+                        d.len()
+                    )));
+                }
+                deltas.extend(d);
+            }
+            spans.push(PrimitiveSpan {
+                primitive: p,
+                first_vertex: first,
+                vertex_count: count,
+                has_normals: prim["attributes"].get("NORMAL").is_some(),
+            });
+        }
+        local.morph_targets = names
+            .into_iter()
+            .zip(targets)
+            .map(|(name, deltas)| MorphTarget { name, deltas })
+            .collect();
+        local.validate(&format!("{}: mesh '{}'", self.context(), mesh_name(mesh, m)))?;
+        let fit = Similarity::fit(b_rest, &local.positions).ok_or_else(|| {
+            self.fail(format!(
+                "mesh '{}': the bundle's target character has no extent to fit",
+                mesh_name(mesh, m)
+            ))
+        })?;
+        Ok(FaceMesh {
+            mesh: m,
+            name: mesh_name(mesh, m),
+            nodes: self.nodes_of(m),
+            spans,
+            primitive_count: prims.len(),
+            local,
+            fit,
+        })
+    }
+
+    fn primitive_triangles(&self, prim: &Value, count: usize) -> Result<Vec<[u32; 3]>> {
+        let indices: Vec<u32> = match prim.get("indices").and_then(Value::as_u64) {
+            Some(a) => {
+                let (values, components) = self.read_accessor(a as usize)?;
+                if components != 1 {
+                    return Err(self.fail(format!("accessor {a}: indices must be scalars")));
+                }
+                values.iter().map(|&x| x as u32).collect()
+            }
+            None => (0..count as u32).collect(),
+        };
+        if let Some(bad) = indices.iter().find(|&&i| i as usize >= count) {
+            return Err(self.fail(format!("index {bad} ≥ vertex count {count}")));
+        }
+        let v = &indices;
+        let n = v.len();
+        Ok(match prim.get("mode").and_then(Value::as_u64).unwrap_or(4) {
+            5 => (0..n.saturating_sub(2))
+                .map(|i| [v[i], v[i + 1 + i % 2], v[i + 2 - i % 2]])
+                .collect(),
+            6 => (1..n.saturating_sub(1)).map(|i| [v[i], v[i + 1], v[0]]).collect(),
+            _ => v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        })
+    }
+
+    fn read_vec3(&self, accessor: Option<u64>) -> Result<Vec<[f32; 3]>> {
+        let a = accessor.ok_or_else(|| self.fail("an attribute is not an accessor index"))?;
+        let (values, components) = self.read_accessor(a as usize)?;
+        if components != 3 {
+            return Err(self.fail(format!("accessor {a} is not VEC3")));
+        }
+        Ok(values
+            .chunks_exact(3)
+            .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32])
+            .collect())
+    }
+
+    /// An accessor's values (normalised integers mapped as the glTF spec says) and its
+    /// component count; every byte range checked.
+    fn read_accessor(&self, index: usize) -> Result<(Vec<f64>, usize)> {
+        let bad = |m: String| self.fail(format!("accessor {index}: {m}"));
+        let a = self.json["accessors"]
+            .get(index)
+            .ok_or_else(|| bad("does not exist".into()))?;
+        let count = a.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
+        let kind = a.get("componentType").and_then(Value::as_u64).unwrap_or(0);
+        let components = match a.get("type").and_then(Value::as_str) {
+            Some("SCALAR") => 1,
+            Some("VEC2") => 2,
+            Some("VEC3") => 3,
+            Some("VEC4") => 4,
+            Some("MAT2") => 4,
+            Some("MAT3") => 9,
+            Some("MAT4") => 16,
+            other => return Err(bad(format!("unknown type {other:?}"))),
+        };
+        let size = component_size(kind).ok_or_else(|| bad(format!("component type {kind}")))?;
+        let normalized = a.get("normalized").and_then(Value::as_bool).unwrap_or(false);
+        let total = count
+            .checked_mul(components)
+            .filter(|&t| t <= MAX_ACCESSOR_VALUES && count > 0)
+            .ok_or_else(|| bad(format!("{count} elements")))?;
+        let element = components * size;
+        let mut out = vec![0.0f64; total];
+        if let Some(view) = a.get("bufferView").and_then(Value::as_u64) {
+            let (bytes, stride) = self.view_bytes(view as usize).map_err(bad)?;
+            let stride = stride.unwrap_or(element);
+            let offset = a.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
+            let needed = (count - 1)
+                .checked_mul(stride)
+                .and_then(|x| x.checked_add(offset + element));
+            if stride < element || needed.is_none_or(|x| x > bytes.len()) {
+                return Err(bad(format!("{count} elements overrun buffer view {view}")));
+            }
+            for i in 0..count {
+                let at = offset + i * stride;
+                for c in 0..components {
+                    let b = &bytes[at + c * size..at + (c + 1) * size];
+                    out[i * components + c] = decode(kind, normalized, b);
+                }
+            }
+        }
+        if let Some(sparse) = a.get("sparse") {
+            let n = sparse.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
+            let ind = &sparse["indices"];
+            let val = &sparse["values"];
+            let ikind = ind.get("componentType").and_then(Value::as_u64).unwrap_or(0);
+            let isize = component_size(ikind).ok_or_else(|| bad("sparse index type".into()))?;
+            let range = |v: &Value, each: usize| -> Result<&[u8]> {
+                let view = v.get("bufferView").and_then(Value::as_u64).unwrap_or(u64::MAX);
+                let (bytes, _) = self.view_bytes(view as usize).map_err(bad)?;
+                let offset = v.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
+                n.checked_mul(each)
+                    .and_then(|len| bytes.get(offset..offset.checked_add(len)?))
+                    .ok_or_else(|| bad("sparse data overrun their buffer views".into()))
+            };
+            let (ib, vb) = (range(ind, isize)?, range(val, element)?);
+            for s in 0..n {
+                let i = decode(ikind, false, &ib[s * isize..(s + 1) * isize]) as usize;
+                if i >= count {
+                    return Err(bad(format!("sparse index {i} ≥ count {count}")));
+                }
+                for c in 0..components {
+                    let b = &vb[s * element + c * size..s * element + (c + 1) * size];
+                    out[i * components + c] = decode(kind, normalized, b);
+                }
+            }
+        }
+        Ok((out, components))
+    }
+
+    fn view_bytes(&self, view: usize) -> std::result::Result<(&[u8], Option<usize>), String> {
+        let v = self.json["bufferViews"]
+            .get(view)
+            .ok_or_else(|| format!("buffer view {view} does not exist"))?;
+        if v.get("extensions")
+            .and_then(|e| e.get("EXT_meshopt_compression"))
+            .is_some()
+        {
+            return Err(format!(
+                "buffer view {view} is meshopt-compressed, which --into does not read yet"
+            ));
+        }
+        let buffer = v.get("buffer").and_then(Value::as_u64).unwrap_or(u64::MAX) as usize;
+        let data = self
+            .buffers
+            .get(buffer)
+            .and_then(|b| b.as_deref())
+            .ok_or_else(|| format!("buffer view {view}: buffer {buffer} holds no data"))?;
+        let offset = v.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
+        let length = v.get("byteLength").and_then(Value::as_u64).unwrap_or(0) as usize;
+        let bytes = offset
+            .checked_add(length)
+            .and_then(|end| data.get(offset..end))
+            .ok_or_else(|| format!("buffer view {view} is outside its buffer"))?;
+        let stride = v.get("byteStride").and_then(Value::as_u64).map(|s| s as usize);
+        Ok((bytes, stride))
+    }
+}
+
+/// Writes `avatar` with `animation` added to `face` (see the module docs) to `out`, a `.glb`,
+/// atomically.
+pub fn write_into(
+    avatar: &Avatar,
+    face: &FaceMesh,
+    animation: &IntoAnimation,
+    out: &Path,
+) -> Result<IntoReport> {
+    let (bytes, report) = into_bytes(avatar, face, animation)?;
+    crate::io::write_atomic(out, &bytes)?;
+    Ok(IntoReport {
+        bytes: bytes.len(),
+        ..report
+    })
+}
+
+/// The bytes [`write_into`] writes.
+pub fn into_bytes(
+    avatar: &Avatar,
+    face: &FaceMesh,
+    animation: &IntoAnimation,
+) -> Result<(Vec<u8>, IntoReport)> {
+    let ctx = avatar.context();
+    let frames = animation.frames;
+    if frames == 0 || !(animation.fps.is_finite() && animation.fps > 0.0) {
+        return Err(Error::invalid(
+            &ctx,
+            format!("{frames} frames at {} fps: nothing to add", animation.fps),
+        ));
+    }
+    let mut json = avatar.json.clone();
+    let mut bin = Vec::new();
+    merge_buffers(avatar, &mut json, &mut bin)?;
+    let mut w = Writer {
+        json: &mut json,
+        bin: &mut bin,
+    };
+    let face_targets = face.local.morph_targets.len();
+    let mut driven = Vec::new();
+    let mut channels: Vec<(usize, Vec<f32>)> = Vec::new(); // (node, frames × mesh targets)
+    let mut added_targets = 0;
+    let step;
+    match animation.form {
+        IntoForm::Rig { weights } => {
+            step = false;
+            if face_targets == 0 || weights.len() != frames * face_targets {
+                return Err(Error::invalid(
+                    &ctx,
+                    format!(
+                        "{} rig weights are not {frames} frames of the face's {face_targets} \
+                         morph targets",
+                        weights.len()
+                    ),
+                ));
+            }
+            for &node in &face.nodes {
+                channels.push((node, weights.to_vec()));
+            }
+            driven.push((face.name.clone(), face_targets));
+            // Every other mesh with targets of the same names follows.
+            let by_name: HashMap<String, usize> = face
+                .local
+                .morph_targets
+                .iter()
+                .enumerate()
+                .map(|(i, t)| (canonical_name(&t.name), i))
+                .rev()
+                .collect();
+            let meshes = array(&avatar.json, "meshes").to_vec();
+            for (m, mesh) in meshes.iter().enumerate() {
+                if m == face.mesh {
+                    continue;
+                }
+                let names = target_names(mesh, array(mesh, "primitives"));
+                let map: Vec<Option<usize>> = names
+                    .iter()
+                    .map(|n| by_name.get(&canonical_name(n)).copied())
+                    .collect();
+                let hits = map.iter().flatten().count();
+                let nodes = avatar.nodes_of(m);
+                if hits == 0 || nodes.is_empty() {
+                    continue;
+                }
+                let mut mw = Vec::with_capacity(frames * names.len());
+                for row in weights.chunks_exact(face_targets) {
+                    mw.extend(map.iter().map(|s| s.map_or(0.0, |i| row[i])));
+                }
+                for node in nodes {
+                    channels.push((node, mw.clone()));
+                }
+                driven.push((mesh_name(mesh, m), hits));
+            }
+        }
+        IntoForm::Targets {
+            targets,
+            normal_offsets,
+            weights,
+            step: is_step,
+        } => {
+            step = is_step;
+            let t = targets.len();
+            let v = face.local.vertex_count();
+            if t == 0
+                || weights.len() != frames * t
+                || normal_offsets.len() != t
+                || targets.iter().any(|x| x.deltas.len() != v)
+                || normal_offsets.iter().any(|x| x.len() != v)
+            {
+                return Err(Error::invalid(
+                    &ctx,
+                    "the new morph targets, their normals and weights do not match the face",
+                ));
+            }
+            if weights.iter().any(|x| !x.is_finite())
+                || targets.iter().flat_map(|x| &x.deltas).flatten().any(|c| !c.is_finite())
+            {
+                return Err(Error::invalid(&ctx, "the new morph targets are not finite"));
+            }
+            add_targets(&mut w, face, targets, normal_offsets)?;
+            added_targets = t;
+            let total = face_targets + t;
+            let mut mw = vec![0.0f32; frames * total];
+            for (out, row) in mw.chunks_exact_mut(total).zip(weights.chunks_exact(t)) {
+                out[face_targets..].copy_from_slice(row);
+            }
+            for &node in &face.nodes {
+                channels.push((node, mw.clone()));
+            }
+            driven.push((face.name.clone(), t));
+        }
+    }
+    if channels.is_empty() {
+        return Err(Error::invalid(
+            &ctx,
+            format!("no node shows the face mesh '{}'", face.name),
+        ));
+    }
+    // Nodes with their own default weights get the new targets' zeros too.
+    if added_targets > 0 {
+        for &node in &face.nodes {
+            if let Some(Value::Array(nw)) = w.json["nodes"][node].get_mut("weights") {
+                nw.extend(std::iter::repeat_n(json!(0.0), added_targets));
+            }
+        }
+    }
+    let times: Vec<f32> = (0..frames)
+        .map(|f| (f as f64 / f64::from(animation.fps)) as f32)
+        .collect();
+    if times.windows(2).any(|p| p[1] <= p[0]) || times.iter().any(|t| !t.is_finite()) {
+        return Err(Error::invalid(
+            &ctx,
+            format!("{frames} frames at {} fps do not give increasing key times", animation.fps),
+        ));
+    }
+    let input = w.scalars(&times, true)?;
+    let mut samplers = Vec::new();
+    let mut gl_channels = Vec::new();
+    for (node, weights) in &channels {
+        let output = w.scalars(weights, false)?;
+        gl_channels.push(json!({
+            "sampler": samplers.len(),
+            "target": { "node": node, "path": "weights" }
+        }));
+        samplers.push(json!({
+            "input": input,
+            "output": output,
+            "interpolation": if step { "STEP" } else { "LINEAR" }
+        }));
+    }
+    let mut anim = Map::new();
+    if !animation.name.is_empty() {
+        anim.insert("name".into(), json!(animation.name));
+    }
+    anim.insert("channels".into(), Value::Array(gl_channels));
+    anim.insert("samplers".into(), Value::Array(samplers));
+    push(w.json, "animations", Value::Object(anim));
+
+    let bin_len = bin.len();
+    if let Some(Value::Object(b0)) = json.get_mut("buffers").and_then(|b| b.get_mut(0)) {
+        b0.insert("byteLength".into(), json!(bin_len));
+    }
+    let text = serde_json::to_vec(&json)
+        .map_err(|e| Error::invalid(&ctx, format!("cannot encode the glTF JSON: {e}")))?;
+    let bytes = glb(text, bin, &ctx)?;
+    Ok((
+        bytes,
+        IntoReport {
+            driven,
+            added_targets,
+            bytes: 0,
+        },
+    ))
+}
+
+/// Appends `targets` (B space) to every primitive of the face mesh.
+fn add_targets(
+    w: &mut Writer,
+    face: &FaceMesh,
+    targets: &[MorphTarget],
+    normal_offsets: &[Vec<[f32; 3]>],
+) -> Result<()> {
+    let s = &face.fit.similarity;
+    let m = face.mesh;
+    let existing = face.local.morph_targets.len();
+    let prim_count = face.primitive_count;
+    for p in 0..prim_count {
+        let span = face.spans.iter().find(|sp| sp.primitive == p);
+        let prim = &w.json["meshes"][m]["primitives"][p];
+        let has_normals = prim["attributes"].get("NORMAL").is_some();
+        let count = prim["attributes"]
+            .get("POSITION")
+            .and_then(Value::as_u64)
+            .and_then(|a| w.json["accessors"].get(a as usize))
+            .and_then(|a| a.get("count"))
+            .and_then(Value::as_u64)
+            .unwrap_or(0) as usize;
+        let mut new = Vec::with_capacity(targets.len());
+        for (t, target) in targets.iter().enumerate() {
+            let mut entry = Map::new();
+            match span {
+                Some(sp) => {
+                    let range = sp.first_vertex..sp.first_vertex + sp.vertex_count;
+                    let d: Vec<[f32; 3]> =
+                        target.deltas[range.clone()].iter().map(|&x| s.offset(x)).collect();
+                    entry.insert("POSITION".into(), json!(w.vec3(&d, true)?));
+                    if has_normals {
+                        let n: Vec<[f32; 3]> = normal_offsets[t][range]
+                            .iter()
+                            .map(|&x| s.normal_offset(x))
+                            .collect();
+                        entry.insert("NORMAL".into(), json!(w.vec3(&n, false)?));
+                    }
+                }
+                None => {
+                    entry.insert("POSITION".into(), json!(w.zeros(count, true)));
+                    if has_normals {
+                        entry.insert("NORMAL".into(), json!(w.zeros(count, false)));
+                    }
+                }
+            }
+            new.push(Value::Object(entry));
+        }
+        let prim = &mut w.json["meshes"][m]["primitives"][p];
+        match prim.get_mut("targets") {
+            Some(Value::Array(list)) => list.extend(new),
+            _ => {
+                prim["targets"] = Value::Array(new);
+            }
+        }
+    }
+    // Names and default weights.
+    let mut names: Vec<String> = face.local.morph_targets.iter().map(|t| t.name.clone()).collect();
+    let mut taken: std::collections::HashSet<String> = names.iter().cloned().collect();
+    for t in targets {
+        let mut name = t.name.clone();
+        let mut k = 1;
+        while taken.contains(&name) {
+            name = format!("{}.{k}", t.name);
+            k += 1;
+        }
+        taken.insert(name.clone());
+        names.push(name);
+    }
+    let mesh = &mut w.json["meshes"][m];
+    let mut defaults: Vec<Value> = match mesh.get("weights") {
+        Some(Value::Array(a)) => a.clone(),
+        _ => vec![json!(0.0); existing],
+    };
+    defaults.extend(std::iter::repeat_n(json!(0.0), targets.len()));
+    mesh["weights"] = Value::Array(defaults);
+    match mesh.get_mut("extras") {
+        None | Some(Value::Null) => mesh["extras"] = json!({ "targetNames": names }),
+        Some(Value::Object(extras)) => {
+            extras.insert("targetNames".into(), json!(names));
+        }
+        Some(_) => {} // extras of another kind: left as they are (targets stay unnamed)
+    }
+    Ok(())
+}
+
+/// Appends binary data and accessors to the rewritten file.
+struct Writer<'a> {
+    json: &'a mut Value,
+    bin: &'a mut Vec<u8>,
+}
+
+impl Writer<'_> {
+    fn view(&mut self, bytes: impl Iterator<Item = u8>, target: Option<u64>) -> Result<usize> {
+        align(self.bin, 16);
+        let offset = self.bin.len();
+        self.bin.extend(bytes);
+        if self.bin.len() > u32::MAX as usize {
+            return Err(Error::invalid("glTF output", "the file would exceed 4 GiB"));
+        }
+        let mut v = json!({ "buffer": 0, "byteOffset": offset, "byteLength": self.bin.len() - offset });
+        if let Some(t) = target {
+            v["target"] = json!(t);
+        }
+        Ok(push(self.json, "bufferViews", v))
+    }
+
+    fn vec3(&mut self, data: &[[f32; 3]], bounds: bool) -> Result<usize> {
+        let view = self.view(
+            data.iter().flatten().flat_map(|c| c.to_le_bytes()),
+            Some(ARRAY_BUFFER),
+        )?;
+        let mut a = json!({ "bufferView": view, "componentType": FLOAT, "count": data.len(), "type": "VEC3" });
+        if bounds {
+            let (lo, hi) = bounds3(data);
+            a["min"] = json!(lo);
+            a["max"] = json!(hi);
+        }
+        Ok(push(self.json, "accessors", a))
+    }
+
+    /// A VEC3 accessor of zeros with no buffer view (the spec's zero initialisation).
+    fn zeros(&mut self, count: usize, bounds: bool) -> usize {
+        let mut a = json!({ "componentType": FLOAT, "count": count.max(1), "type": "VEC3" });
+        if bounds {
+            a["min"] = json!([0.0, 0.0, 0.0]);
+            a["max"] = json!([0.0, 0.0, 0.0]);
+        }
+        push(self.json, "accessors", a)
+    }
+
+    fn scalars(&mut self, data: &[f32], bounds: bool) -> Result<usize> {
+        let view = self.view(data.iter().flat_map(|c| c.to_le_bytes()), None)?;
+        let mut a = json!({ "bufferView": view, "componentType": FLOAT, "count": data.len(), "type": "SCALAR" });
+        if bounds {
+            let lo = data.iter().copied().fold(f32::INFINITY, f32::min);
+            let hi = data.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            a["min"] = json!([lo]);
+            a["max"] = json!([hi]);
+        }
+        Ok(push(self.json, "accessors", a))
+    }
+}
+
+/// Puts every buffer with data into `bin` (buffer 0 of the output) and images given by URI
+/// into buffer views; buffers without data move behind it.
+fn merge_buffers(avatar: &Avatar, json: &mut Value, bin: &mut Vec<u8>) -> Result<()> {
+    let old = array(&avatar.json, "buffers").to_vec();
+    // Old buffer index → (new index, byte shift).
+    let mut map = Vec::with_capacity(old.len());
+    let mut kept: Vec<Value> = Vec::new();
+    let mut first: Option<Value> = None;
+    for (i, b) in old.iter().enumerate() {
+        match &avatar.buffers[i] {
+            Some(data) => {
+                align(bin, 16);
+                map.push((0usize, bin.len()));
+                bin.extend_from_slice(data);
+                if first.is_none() {
+                    first = Some(b.clone());
+                }
+            }
+            None => {
+                kept.push(b.clone());
+                map.push((kept.len(), 0));
+            }
+        }
+    }
+    let mut merged = match first {
+        Some(Value::Object(o)) => o,
+        _ => Map::new(),
+    };
+    merged.remove("uri");
+    let mut buffers = vec![Value::Object(merged)];
+    buffers.extend(kept);
+    json["buffers"] = Value::Array(buffers);
+    let remap = |view: &mut Value| {
+        let index = view.get("buffer").and_then(Value::as_u64).unwrap_or(0) as usize;
+        if let Some(&(new, shift)) = map.get(index) {
+            let offset = view.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
+            view["buffer"] = json!(new);
+            if shift > 0 || view.get("byteOffset").is_some() {
+                view["byteOffset"] = json!(offset + shift);
+            }
+        }
+    };
+    if let Some(Value::Array(views)) = json.get_mut("bufferViews") {
+        for view in views.iter_mut() {
+            remap(view);
+            if let Some(ext) = view
+                .get_mut("extensions")
+                .and_then(|e| e.get_mut("EXT_meshopt_compression"))
+            {
+                remap(ext);
+            }
+        }
+    }
+    for (i, embedded) in avatar.images.iter().enumerate() {
+        let Some((data, mime)) = embedded else { continue };
+        align(bin, 16);
+        let offset = bin.len();
+        bin.extend_from_slice(data);
+        let view = push(
+            json,
+            "bufferViews",
+            json!({ "buffer": 0, "byteOffset": offset, "byteLength": data.len() }),
+        );
+        let image = &mut json["images"][i];
+        if let Value::Object(o) = image {
+            o.remove("uri");
+            o.insert("bufferView".into(), json!(view));
+            o.insert("mimeType".into(), json!(mime));
+        }
+    }
+    if bin.len() > u32::MAX as usize {
+        return Err(Error::invalid(avatar.context(), "the merged buffers exceed 4 GiB"));
+    }
+    Ok(())
+}
+
+/// Appends `value` to the array `key` of `json` (created when missing); returns its index.
+fn push(json: &mut Value, key: &str, value: Value) -> usize {
+    if !json.get(key).is_some_and(Value::is_array) {
+        json[key] = json!([]);
+    }
+    let list = json[key].as_array_mut().expect("just made an array");
+    list.push(value);
+    list.len() - 1
+}
+
+fn array<'v>(json: &'v Value, key: &str) -> &'v [Value] {
+    json.get(key)
+        .and_then(Value::as_array)
+        .map(Vec::as_slice)
+        .unwrap_or(&[])
+}
+
+fn align(bin: &mut Vec<u8>, to: usize) {
+    while bin.len() % to != 0 {
+        bin.push(0);
+    }
+}
+
+fn bounds3(data: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in data {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    if data.is_empty() {
+        ([0.0; 3], [0.0; 3])
+    } else {
+        (lo, hi)
+    }
+}
+
+fn is_triangles(prim: &Value) -> bool {
+    matches!(prim.get("mode").and_then(Value::as_u64).unwrap_or(4), 4..=6)
+}
+
+fn mesh_name(mesh: &Value, index: usize) -> String {
+    mesh.get("name")
+        .and_then(Value::as_str)
+        .map(str::to_string)
+        .unwrap_or_else(|| format!("mesh{index}"))
+}
+
+/// A mesh's morph target names (`extras.targetNames`, else `target{i}`, made unique as
+/// [`crate::io::gltf`] does).
+fn target_names(mesh: &Value, prims: &[Value]) -> Vec<String> {
+    let count = prims.iter().map(|p| array(p, "targets").len()).max().unwrap_or(0);
+    let given = mesh
+        .get("extras")
+        .and_then(|e| e.get("targetNames"))
+        .and_then(Value::as_array);
+    let mut names: Vec<String> = Vec::with_capacity(count);
+    for i in 0..count {
+        let name = given
+            .and_then(|g| g.get(i))
+            .and_then(Value::as_str)
+            .filter(|s| !s.is_empty())
+            .map(str::to_string)
+            .unwrap_or_else(|| format!("target{i}"));
+        let name = if names.contains(&name) {
+            format!("{name}#{i}")
+        } else {
+            name
+        };
+        names.push(name);
+    }
+    names
+}
+
+fn component_size(kind: u64) -> Option<usize> {
+    match kind {
+        5120 | 5121 => Some(1),
+        5122 | 5123 => Some(2),
+        5125 | 5126 => Some(4),
+        _ => None,
+    }
+}
+
+fn decode(kind: u64, normalized: bool, b: &[u8]) -> f64 {
+    let u = b.iter().rev().fold(0u32, |acc, &x| (acc << 8) | u32::from(x));
+    match (kind, normalized) {
+        (5126, _) => f64::from(f32::from_bits(u)),
+        (5120, true) => (f64::from(u as u8 as i8) / 127.0).max(-1.0),
+        (5121, true) => f64::from(u) / 255.0,
+        (5122, true) => (f64::from(u as u16 as i16) / 32767.0).max(-1.0),
+        (5123, true) => f64::from(u) / 65535.0,
+        (5120, false) => f64::from(u as u8 as i8),
+        (5122, false) => f64::from(u as u16 as i16),
+        _ => f64::from(u),
+    }
+}
+
+/// The JSON and binary chunk of a `.glb`, or the JSON of a `.gltf`.
+fn split_container(bytes: &[u8]) -> std::result::Result<(Value, Option<Vec<u8>>), String> {
+    let word = |at: usize| {
+        bytes
+            .get(at..at + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    if word(0) != Some(GLB_MAGIC) {
+        let json = serde_json::from_slice(bytes).map_err(|e| format!("not glTF JSON: {e}"))?;
+        return Ok((json, None));
+    }
+    let mut at = 12;
+    let mut json = None;
+    let mut blob = None;
+    while let (Some(len), Some(kind)) = (word(at), word(at + 4)) {
+        let start = at + 8;
+        let end = start
+            .checked_add(len as usize)
+            .filter(|&e| e <= bytes.len())
+            .ok_or("a GLB chunk runs past the end of the file")?;
+        match kind {
+            CHUNK_JSON if json.is_none() => {
+                json = Some(
+                    serde_json::from_slice(&bytes[start..end])
+                        .map_err(|e| format!("the JSON chunk is not JSON: {e}"))?,
+                )
+            }
+            CHUNK_BIN if blob.is_none() => blob = Some(bytes[start..end].to_vec()),
+            _ => {}
+        }
+        at = end;
+    }
+    Ok((json.ok_or("the GLB has no JSON chunk")?, blob))
+}
+
+/// The GLB container of `json` and `bin`.
+fn glb(mut json: Vec<u8>, mut bin: Vec<u8>, context: &str) -> Result<Vec<u8>> {
+    while json.len() % 4 != 0 {
+        json.push(b' ');
+    }
+    align(&mut bin, 4);
+    let total = 12 + 8 + json.len() + 8 + bin.len();
+    let total32 = u32::try_from(total)
+        .map_err(|_| Error::invalid(context, format!("{total} bytes exceed the 4 GiB of a GLB")))?;
+    let mut out = Vec::with_capacity(total);
+    for word in [GLB_MAGIC, 2, total32] {
+        out.extend_from_slice(&word.to_le_bytes());
+    }
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(&CHUNK_JSON.to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(&CHUNK_BIN.to_le_bytes());
+    out.extend_from_slice(&bin);
+    Ok(out)
+}
+
+/// The bytes behind a URI: a `data:` URI decoded, else a file relative to `dir` (returned so
+/// the run can refuse to write over it).
+fn resolve_uri(dir: &Path, uri: &str) -> std::result::Result<(Vec<u8>, Option<PathBuf>), String> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let (header, data) = rest
+            .split_once(',')
+            .ok_or("a data URI without a comma")?;
+        if !header.ends_with(";base64") {
+            return Err("a data URI that is not base64".into());
+        }
+        let bytes = base64::decode(data).map_err(|e| format!("bad base64 data URI: {e}"))?;
+        return Ok((bytes, None));
+    }
+    if uri.contains("://") {
+        return Err(format!("'{uri}' is not a local file"));
+    }
+    let decoded = percent_decode(uri);
+    let file = dir.join(decoded);
+    let bytes = std::fs::read(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    Ok((bytes, Some(file)))
+}
+
+fn percent_decode(text: &str) -> String {
+    let bytes = text.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        let hex = bytes
+            .get(i + 1..i + 3)
+            .and_then(|h| std::str::from_utf8(h).ok())
+            .and_then(|h| u8::from_str_radix(h, 16).ok());
+        match (bytes[i], hex) {
+            (b'%', Some(b)) => {
+                out.push(b);
+                i += 3;
+            }
+            (b, _) => {
+                out.push(b);
+                i += 1;
+            }
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+fn data_uri_mime(uri: &str) -> Option<String> {
+    let rest = uri.strip_prefix("data:")?;
+    let mime = rest.split([';', ',']).next()?;
+    (!mime.is_empty() && mime.starts_with("image/")).then(|| mime.to_string())
+}
+
+fn mime_from_bytes(data: &[u8], uri: &str) -> String {
+    if data.starts_with(b"\x89PNG") {
+        "image/png".into()
+    } else if data.starts_with(&[0xFF, 0xD8]) {
+        "image/jpeg".into()
+    } else if data.len() > 12 && &data[8..12] == b"WEBP" {
+        "image/webp".into()
+    } else if data.starts_with(b"\xABKTX 20") {
+        "image/ktx2".into()
+    } else if uri.to_ascii_lowercase().ends_with(".png") {
+        "image/png".into()
+    } else {
+        "image/jpeg".into()
+    }
+}
