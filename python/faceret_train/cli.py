@@ -95,6 +95,12 @@ def cmd_eval(args: argparse.Namespace) -> None:
     eval_command(args)
 
 
+def cmd_make_avatar(args: argparse.Namespace) -> None:
+    from .avatar import make_avatar_command
+
+    make_avatar_command(args.out, args.face, args.face_scale)
+
+
 def cmd_export(args: argparse.Namespace) -> None:
     from .export import export_command
 
@@ -175,6 +181,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_eval_arguments(sub.add_parser("eval", help="evaluate a bundle against ground truth"))
     sub.choices["eval"].set_defaults(run=cmd_eval)
+
+    av = sub.add_parser(
+        "make-avatar", help="a procedural multi-mesh, skinned, metre-sized avatar around a face"
+    )
+    av.add_argument("--out", type=Path, required=True, help="folder for avatar.glb / avatar.gltf")
+    av.add_argument("--face", type=Path, help="the face (GLB with morph targets; default: demo B)")
+    av.add_argument("--face-scale", type=float, default=0.01, help="metres per face unit")
+    av.set_defaults(run=cmd_make_avatar)
 
     ex = sub.add_parser("export", help="write the model bundle of a training checkpoint")
     ex.add_argument("checkpoint", type=Path)

@@ -1,26 +1,40 @@
 //! `faceret run`: retarget an animation of the bundle's source character onto its target.
 //!
 //! Input: the source character with its animation — a glTF/GLB morph-target animation, a
-//! folder of OBJ frames, or a rig plus a Live Link Face CSV (`--curves`). Output: the target
-//! character (the bundle's `b_rest.glb`) with the retargeted animation, as a GLB — exact (one
-//! morph target per frame, STEP keys at the source's frame times) or `--compact` (a few
-//! principal-component morph targets and their weights) — and/or an OBJ per frame
-//! (`--obj-seq`). Frames stream through the engine in batches: with only `--obj-seq` the memory
-//! does not grow with the animation's length.
+//! folder of OBJ frames, or a rig plus a Live Link Face CSV (`--curves`). Output, in one of the
+//! forms of [`faceret::output`]: B's own rig and weights (`--rig`, the default when B has morph
+//! targets), a compact principal-component form (`--compact`, the default otherwise), or one
+//! morph target per frame (`--exact`, limited); written as B's GLB or into the user's avatar
+//! (`--into`); and/or an OBJ per frame (`--obj-seq`) and the rig's weights as a Live Link Face
+//! CSV (`--curves-out`). Frames stream through the engine in batches; no form keeps the whole
+//! take's vertices in memory (the exact form's limit bounds it). This module only
+//! orchestrates: the forms live in the library.
 
-use std::fmt::Write as _;
+mod frames;
+mod source;
+
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use faceret::io::gltf_write::write_glb;
-use faceret::names::{bind_curves, CurveBinding};
+use faceret::io::gltf_write::{
+    normal_offsets, vertex_normals, write_glb, write_glb_with, TargetNormals,
+};
+use faceret::output::compact::{compact, Compact};
+use faceret::output::guard::OutputGuard;
+use faceret::output::into::{write_into, Avatar, FaceMesh, IntoAnimation, IntoForm};
+use faceret::output::rig::{RigFit, RigOptions, RigSolver};
+use faceret::output::similarity::Similarity;
+use faceret::output::stats::ErrorStats;
+use faceret::output::units::{character_units, parse_units, Units};
+use faceret::output::{curves, exact, obj, FrameSource};
 use faceret::{
     Animation, AnimationData, Backend, Direction, Mesh, MorphTarget, RetargetOptions, Retargeter,
 };
-use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::{DMatrix, SymmetricEigen};
+
+use frames::EngineFrames;
+use source::load_source;
 
 #[derive(Args)]
 pub struct RunArgs {
@@ -30,23 +44,57 @@ pub struct RunArgs {
     /// The model bundle (a folder with faceret.json); models/demo when not given.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// The output GLB (default: next to the input, NAME_retargeted.glb). Written unless only
-    /// --obj-seq is given.
+    /// The output GLB (default: next to the input, NAME_retargeted.glb; with --into, next to
+    /// the avatar, AVATAR_animated.glb). Written unless only --obj-seq/--curves-out are given.
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// Also (or, without -o, only) write the retargeted frames as OBJ files into this folder.
     #[arg(long)]
     obj_seq: Option<PathBuf>,
-    /// A Live Link Face CSV whose curves drive the input rig's morph targets.
+    /// A Live Link Face CSV whose curves drive the input rig's morph targets; prints which
+    /// curves bound to which targets.
     #[arg(long)]
     curves: Option<PathBuf>,
-    /// Store the animation as a few principal-component morph targets plus weights instead of
-    /// one morph target per frame; prints the worst vertex error this introduces.
-    #[arg(long)]
+    /// With --curves: fail when a curve drives no morph target of the rig.
+    #[arg(long, requires = "curves")]
+    strict: bool,
+    /// Output B's own morph targets with per-frame weights solved from the retargeted motion
+    /// (bounded to [0, 1]); prints the fit's residual in mm. The default when B has targets.
+    #[arg(long, group = "form")]
+    rig: bool,
+    /// Output a few principal-component morph targets (weights in [0, 1], plus an always-on
+    /// offset target); prints the worst vertex error. The default when B has no targets.
+    #[arg(long, group = "form")]
     compact: bool,
-    /// Principal components kept by --compact.
-    #[arg(long, default_value_t = 16, requires = "compact")]
+    /// Output one morph target per frame (every frame exactly; at most 1000 frames).
+    #[arg(long, group = "form")]
+    exact: bool,
+    /// Principal components kept by the compact form.
+    #[arg(long, default_value_t = 16)]
     components: usize,
+    /// Temporal smoothing of the rig weights (0: none; 1 weighs a unit change of a weight like
+    /// an average target's full-weight fit error).
+    #[arg(long, default_value_t = 0.0)]
+    smooth: f64,
+    /// B's rig to solve weights for, instead of the bundle's b_rest.glb: a mesh with B's
+    /// vertices (in any scale and placement) and its morph targets.
+    #[arg(long)]
+    target_rig: Option<PathBuf>,
+    /// Write the rig's weights as a Live Link Face CSV (ARKit column names where B's targets
+    /// have ARKit names).
+    #[arg(long)]
+    curves_out: Option<PathBuf>,
+    /// The user's avatar (.glb/.gltf): write all of it with the animation added to its face
+    /// mesh (the mesh whose vertices are the bundle's B).
+    #[arg(long)]
+    into: Option<PathBuf>,
+    /// With --into: the face mesh, by mesh or node name (or MESH#PRIMITIVE).
+    #[arg(long, requires = "into")]
+    part: Option<String>,
+    /// B's mesh unit for errors printed in mm: m, cm, mm, in or metres per unit (default: the
+    /// bundle's, else guessed from the face's size).
+    #[arg(long)]
+    units: Option<String>,
     /// Inference backend: ort (ONNX Runtime), native (faceret's own executor, the fastest on
     /// CPU) or tract (pure Rust, needs a build with the `tract` feature).
     #[arg(long, default_value = "ort", value_parser = parse_backend)]
@@ -94,236 +142,53 @@ pub fn resolve_model(model: Option<&Path>) -> Result<PathBuf> {
     )
 }
 
-/// Where the source frames come from.
-enum Frames {
-    /// A rig driven by weight curves (glTF morph animation, Live Link Face CSV).
-    Weights {
-        rig: Mesh,
-        binding: CurveBinding,
-        curves: usize,
-        values: Vec<f32>,
+/// The output forms of the GLB.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Form {
+    Rig,
+    Compact,
+    Exact,
+}
+
+/// The rig whose weights are solved: where its targets come from and how to write it.
+enum TargetRig {
+    /// The bundle's target rest mesh (with its targets).
+    Bundle(Mesh),
+    /// `--target-rig`: a mesh in its own space, and its targets carried into B's space.
+    File {
+        mesh: Mesh,
+        in_b_space: Vec<MorphTarget>,
     },
-    /// Explicit positions (OBJ sequence, glTF written by `faceret run`'s exact form read back
-    /// goes through Weights).
-    Shapes {
-        vertex_count: usize,
-        positions: Vec<[f32; 3]>,
-    },
+    /// `--into`: the avatar's face mesh.
+    Avatar(Box<(Avatar, FaceMesh)>),
 }
 
-struct Source {
-    name: String,
-    fps: f32,
-    frames: Frames,
-    count: usize,
-    vertex_count: usize,
-    note: Option<String>,
-}
-
-impl Source {
-    fn frame_into(&self, f: usize, weights: &mut Vec<f32>, out: &mut Vec<[f32; 3]>) {
-        match &self.frames {
-            Frames::Weights {
-                rig,
-                binding,
-                curves,
-                values,
-            } => {
-                weights.clear();
-                weights.resize(binding.target_count, 0.0);
-                let row = &values[f * curves..(f + 1) * curves];
-                for &(c, t) in &binding.pairs {
-                    weights[t] = row[c];
-                }
-                rig.blend_into(weights, out);
-            }
-            Frames::Shapes {
-                vertex_count,
-                positions,
-            } => {
-                out.clear();
-                out.extend_from_slice(&positions[f * vertex_count..(f + 1) * vertex_count]);
-            }
+impl TargetRig {
+    /// The rig's morph targets in B's space.
+    fn targets(&self) -> Vec<MorphTarget> {
+        match self {
+            TargetRig::Bundle(m) => m.morph_targets.clone(),
+            TargetRig::File { in_b_space, .. } => in_b_space.clone(),
+            TargetRig::Avatar(a) => a.1.targets_in_b_space(),
         }
     }
-}
 
-fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Result<Source> {
-    let input = &args.input;
-    let fps = args.fps.unwrap_or(faceret::io::DEFAULT_FPS);
-    if !(fps.is_finite() && fps > 0.0) {
-        bail!("--fps must be a positive number, not {fps}");
-    }
-    if let Some(csv) = &args.curves {
-        let rig = faceret::io::load_mesh(input)
-            .with_context(|| format!("cannot read the rig {}", input.display()))?;
-        check(rig.vertex_count())?;
-        let anim = faceret::io::livelink::load_livelink_csv(csv)
-            .with_context(|| format!("cannot read the curves {}", csv.display()))?;
-        return weights_source(input, rig, anim, None);
-    }
-    if input.is_dir() {
-        let scene = faceret::io::objseq::load_obj_sequence_fps(input, fps)
-            .with_context(|| format!("cannot read the OBJ sequence {}", input.display()))?;
-        let mesh = scene
-            .mesh
-            .with_context(|| format!("{}: no frames", input.display()))?;
-        let anim = scene
-            .animations
-            .into_iter()
-            .next()
-            .with_context(|| format!("{}: no frames", input.display()))?;
-        let AnimationData::Shapes {
-            vertex_count,
-            positions,
-        } = anim.data
-        else {
-            bail!("{}: not an OBJ sequence", input.display());
-        };
-        check(mesh.vertex_count())?;
-        let count = positions.len() / vertex_count.max(1);
-        return Ok(Source {
-            name: anim.name,
-            fps: anim.fps,
-            frames: Frames::Shapes {
-                vertex_count,
-                positions,
-            },
-            count,
-            vertex_count,
-            note: None,
-        });
-    }
-    let scene = faceret::io::load_scene(input, fps)
-        .with_context(|| format!("cannot read {}", input.display()))?;
-    let mesh = scene.mesh.with_context(|| {
-        format!(
-            "{}: holds no mesh (a Live Link Face CSV goes with --curves and a rig)",
-            input.display()
-        )
-    })?;
-    check(mesh.vertex_count())?;
-    let total = scene.animations.len();
-    let chosen = match &args.animation {
-        Some(sel) => {
-            let by_name = scene.animations.iter().position(|a| &a.name == sel);
-            let by_index = sel.parse::<usize>().ok().filter(|&i| i < total);
-            by_name.or(by_index).with_context(|| {
-                let names: Vec<String> = scene
-                    .animations
-                    .iter()
-                    .enumerate()
-                    .map(|(i, a)| format!("{i} '{}'", a.name))
-                    .collect();
-                format!(
-                    "{}: no animation '{sel}' (it has: {})",
-                    input.display(),
-                    if names.is_empty() {
-                        "none".to_string()
-                    } else {
-                        names.join(", ")
-                    }
-                )
-            })?
-        }
-        None => 0,
-    };
-    let Some(anim) = scene.animations.into_iter().nth(chosen) else {
-        bail!(
-            "{}: holds no animation to retarget (a rig with morph targets needs --curves, an \
-             animation in the file, or use a folder of OBJ frames)",
-            input.display()
-        );
-    };
-    let note = (total > 1 && args.animation.is_none())
-        .then(|| format!("{total} animations in the file: retargeting the first (--animation)"));
-    weights_source(input, mesh, anim, note)
-}
-
-fn weights_source(
-    input: &Path,
-    rig: Mesh,
-    anim: Animation,
-    note: Option<String>,
-) -> Result<Source> {
-    let count = anim.frame_count();
-    let vertex_count = rig.vertex_count();
-    if count == 0 {
-        bail!(
-            "{}: the animation '{}' has no frames",
-            input.display(),
-            anim.name
-        );
-    }
-    let frames = match anim.data {
-        AnimationData::Weights { names, values } => {
-            let binding = bind_curves(&names, &rig).with_context(|| {
-                format!(
-                    "{}: the animation's curves drive none of the rig's morph targets",
-                    input.display()
-                )
-            })?;
-            Frames::Weights {
-                rig,
-                binding,
-                curves: names.len(),
-                values,
+    fn describe(&self) -> String {
+        match self {
+            TargetRig::Bundle(m) => format!(
+                "the bundle's target rig ({} morph targets)",
+                m.morph_targets.len()
+            ),
+            TargetRig::File { mesh, .. } => {
+                format!("--target-rig ({} morph targets)", mesh.morph_targets.len())
             }
+            TargetRig::Avatar(a) => format!(
+                "the avatar's face mesh '{}' ({} morph targets)",
+                a.1.name,
+                a.1.local.morph_targets.len()
+            ),
         }
-        AnimationData::Shapes {
-            vertex_count: v,
-            positions,
-        } => {
-            if v != vertex_count {
-                bail!(
-                    "{}: the animation's frames have {v} vertices but the mesh has {vertex_count}",
-                    input.display()
-                );
-            }
-            Frames::Shapes {
-                vertex_count: v,
-                positions,
-            }
-        }
-    };
-    Ok(Source {
-        name: anim.name,
-        fps: anim.fps,
-        frames,
-        count,
-        vertex_count,
-        note,
-    })
-}
-
-/// `dir/STEM_retargeted.glb` next to the input (a folder: beside it).
-fn default_output(input: &Path) -> PathBuf {
-    let stem = input
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "animation".into());
-    let dir = input.parent().unwrap_or(Path::new("."));
-    dir.join(format!("{stem}_retargeted.glb"))
-}
-
-/// Same file (or folder), comparing canonical paths where they exist.
-fn same_path(a: &Path, b: &Path) -> bool {
-    let canon = |p: &Path| -> PathBuf {
-        if let Ok(c) = std::fs::canonicalize(p) {
-            return c;
-        }
-        match (p.parent(), p.file_name()) {
-            (Some(dir), Some(name)) => std::fs::canonicalize(if dir.as_os_str().is_empty() {
-                Path::new(".")
-            } else {
-                dir
-            })
-            .map(|d| d.join(name))
-            .unwrap_or_else(|_| p.to_path_buf()),
-            _ => p.to_path_buf(),
-        }
-    };
-    canon(a) == canon(b)
+    }
 }
 
 pub fn run(args: &RunArgs) -> Result<()> {
@@ -335,9 +200,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if batch == 0 {
         bail!("--batch must be at least 1");
     }
-    if args.compact && args.components == 0 {
+    if args.components == 0 {
         bail!("--components must be at least 1");
     }
+    if !(args.smooth.is_finite() && args.smooth >= 0.0) {
+        bail!("--smooth must be a number ≥ 0, not {}", args.smooth);
+    }
+    let given_units = args.units.as_deref().map(parse_units).transpose()?;
     let model = resolve_model(args.model.as_deref())?;
     let threads = args.threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
@@ -372,163 +241,346 @@ pub fn run(args: &RunArgs) -> Result<()> {
         )
     };
     let source = load_source(args, &check)?;
-    if let Some(note) = &source.note {
-        eprintln!("note: {note}");
-    }
     check(source.vertex_count)?;
-
-    // Outputs: never over an input.
-    let write_glb_file = args.output.is_some() || args.obj_seq.is_none();
-    let glb_path = args
-        .output
-        .clone()
-        .unwrap_or_else(|| default_output(&args.input));
-    let target = engine.target().clone();
-    let mut inputs: Vec<&Path> = vec![&args.input, &target.rest_path, &engine.source().rest_path];
-    if let Some(c) = &args.curves {
-        inputs.push(c);
-    }
-    if write_glb_file {
-        if let Some(p) = inputs.iter().find(|p| same_path(p, &glb_path)) {
+    let mut early = source
+        .notes
+        .iter()
+        .map(|n| format!("note: {n}"))
+        .collect::<Vec<_>>();
+    if let Some(report) = &source.binding {
+        if args.curves.is_some() || !report.unbound.is_empty() {
+            early.extend(report.lines());
+        }
+        if args.strict && !report.unbound.is_empty() {
+            crate::emit(&(early.join("\n") + "\n"))?;
             bail!(
-                "the output {} is an input ({}); choose another -o",
-                glb_path.display(),
-                p.display()
+                "--strict: {} curve(s) drive no morph target of {}: {}",
+                report.unbound.len(),
+                args.input.display(),
+                report.unbound.join(", ")
             );
         }
     }
+    if !early.is_empty() {
+        crate::emit(&(early.join("\n") + "\n"))?;
+    }
+
+    let target = engine.target().clone();
+    let side_key = if args.reverse { "a" } else { "b" };
+    let units = character_units(
+        given_units,
+        &engine.bundle().manifest,
+        side_key,
+        &target.rest.positions,
+        &target.landmarks,
+    )?;
+    let rig = target_rig(args, &target.rest)?;
+    let rig_targets = rig.targets();
+    let form = if args.rig {
+        Form::Rig
+    } else if args.compact {
+        Form::Compact
+    } else if args.exact {
+        Form::Exact
+    } else if rig_targets.is_empty() {
+        Form::Compact
+    } else {
+        Form::Rig
+    };
+    let needs_rig = form == Form::Rig || args.curves_out.is_some();
+    if needs_rig && rig_targets.is_empty() {
+        bail!(
+            "{} has no morph targets to solve weights for; use --compact or --exact (or give \
+             B's rig with --target-rig)",
+            rig.describe()
+        );
+    }
+    let (n, vo) = (source.count, engine.target_vertex_count());
+    if form == Form::Exact {
+        exact::check_limits(n, vo, source.fps)?;
+    }
+
+    // Outputs: never over anything this run reads, nor over each other.
+    let write_glb_file =
+        args.output.is_some() || (args.obj_seq.is_none() && args.curves_out.is_none());
+    let glb_path = args.output.clone().unwrap_or_else(|| match &args.into {
+        Some(avatar) => sibling(avatar, "_animated.glb"),
+        None => sibling(&args.input, "_retargeted.glb"),
+    });
+    let mut guard = OutputGuard::new();
+    guard.bundle(&model);
+    for c in [
+        engine.bundle().a.rest_path.clone(),
+        engine.bundle().b.rest_path.clone(),
+    ] {
+        guard.input(&c, format!("the bundle's {}", c.display()));
+    }
+    if args.input.is_dir() {
+        guard.folder(&args.input, "the input frame");
+    } else {
+        guard.input(&args.input, format!("the input {}", args.input.display()));
+    }
+    for (path, what) in [
+        (&args.curves, "curves"),
+        (&args.target_rig, "target rig"),
+        (&args.into, "avatar"),
+    ] {
+        if let Some(p) = path {
+            guard.input(p, format!("the {what} {}", p.display()));
+        }
+    }
+    if let TargetRig::Avatar(a) = &rig {
+        for f in a.0.referenced_files() {
+            guard.input(f, format!("the avatar's file {}", f.display()));
+        }
+    }
+    if write_glb_file {
+        if glb_path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("gltf"))
+        {
+            bail!(
+                "{}: faceret writes binary glTF; give the output a .glb name",
+                glb_path.display()
+            );
+        }
+        guard.output(&glb_path, "output GLB")?;
+    }
+    if let Some(csv) = &args.curves_out {
+        guard.output(csv, "--curves-out CSV")?;
+    }
     if let Some(dir) = &args.obj_seq {
-        if same_path(dir, &args.input) {
+        if guard.is_input(dir)
+            || faceret::output::guard::canonical(dir)
+                == faceret::output::guard::canonical(&args.input)
+        {
             bail!(
                 "the OBJ output folder {} is the input; choose another --obj-seq",
                 dir.display()
             );
         }
+        for f in 0..n {
+            guard.output(&obj::frame_file(dir, f), "OBJ frame")?;
+        }
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create the folder {}", dir.display()))?;
     }
 
-    let (vi, vo) = (expected, engine.target_vertex_count());
-    let n = source.count;
-    let bar = ProgressBar::new(n as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames ({per_sec}, {eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_message("retargeting");
+    // The first pass: OBJ frames, the rig fit and the exact form's frames as they stream.
+    let mut solver = if needs_rig {
+        Some(RigSolver::new(
+            &target.rest.positions,
+            &rig_targets,
+            RigOptions {
+                smooth: args.smooth,
+            },
+        )?)
+    } else {
+        None
+    };
     let mut kept: Vec<[f32; 3]> = Vec::new();
-    if write_glb_file {
-        kept.try_reserve_exact(n * vo).with_context(|| {
-            format!("{n} frames of {vo} vertices do not fit in memory (try --obj-seq only)")
+    if form == Form::Exact && write_glb_file {
+        kept.try_reserve_exact(n * vo)
+            .with_context(|| format!("{n} frames of {vo} vertices do not fit in memory"))?;
+    }
+    let mut frames = EngineFrames::new(&mut engine, &source, batch);
+    frames.cache_if_small = form == Form::Compact && write_glb_file;
+    let mut obj_text = String::new();
+    let first_pass_needed =
+        args.obj_seq.is_some() || needs_rig || form == Form::Exact || !write_glb_file;
+    if first_pass_needed {
+        let keep_exact = form == Form::Exact && write_glb_file;
+        frames.pass("retargeting", &mut |f, p| {
+            if let Some(dir) = &args.obj_seq {
+                obj::write_frame(dir, &target.rest.triangles, p, f, &mut obj_text)?;
+            }
+            if let Some(s) = solver.as_mut() {
+                s.push(f, p)?;
+            }
+            if keep_exact {
+                kept.extend_from_slice(p);
+            }
+            Ok(())
         })?;
     }
-    let chunk = batch;
-    let mut input_buf: Vec<[f32; 3]> = Vec::with_capacity(chunk * vi);
-    let mut output_buf = vec![[0.0f32; 3]; chunk * vo];
-    let mut frame = Vec::with_capacity(vi);
-    let mut weights = Vec::new();
-    let mut obj = String::new();
-    let mut infer_secs = 0.0f64;
-    let mut f = 0;
-    while f < n {
-        let m = chunk.min(n - f);
-        input_buf.clear();
-        for i in f..f + m {
-            source.frame_into(i, &mut weights, &mut frame);
-            input_buf.extend_from_slice(&frame);
-        }
-        let t = Instant::now();
-        engine
-            .retarget_batch_into(&input_buf, m, &mut output_buf[..m * vo])
-            .with_context(|| format!("retargeting frames {f}..{}", f + m))?;
-        infer_secs += t.elapsed().as_secs_f64();
-        if let Some(dir) = &args.obj_seq {
-            for j in 0..m {
-                let path = dir.join(format!("frame_{:05}.obj", f + j));
-                obj_text(
-                    &mut obj,
-                    &target.rest,
-                    &output_buf[j * vo..(j + 1) * vo],
-                    f + j,
-                );
-                faceret::io::write_atomic(&path, obj.as_bytes())?;
-            }
-        }
-        if write_glb_file {
-            kept.extend_from_slice(&output_buf[..m * vo]);
-        }
-        f += m;
-        bar.set_position(f as u64);
-    }
-    bar.finish_and_clear();
+    let fit: Option<RigFit> = solver.map(RigSolver::finish);
+    let compacted: Option<Compact> = if form == Form::Compact && write_glb_file {
+        let rest = Mesh {
+            positions: target.rest.positions.clone(),
+            triangles: target.rest.triangles.clone(),
+            ..Mesh::default()
+        };
+        Some(compact(&mut frames, &rest, args.components.min(n))?)
+    } else {
+        None
+    };
+    let (passes, infer_secs) = (frames.passes, frames.infer_secs);
+    drop(frames);
 
     let name = if source.name.is_empty() {
         "retargeted".to_string()
     } else {
         format!("{}_retargeted", source.name)
     };
-    let mut lines = Vec::new();
-    lines.push(format!(
-        "retargeted {n} frames at {} fps ({:.2} s) of {} ({vi} vertices) onto '{}' ({vo} vertices) \
-         with {}",
+    let mut lines = vec![format!(
+        "retargeted {n} frames at {} fps ({:.2} s) of {} ({expected} vertices) onto '{}' ({vo} \
+         vertices) with {}",
         source.fps,
         (n.saturating_sub(1)) as f32 / source.fps,
         args.input.display(),
         target.name,
         model.display()
-    ));
+    )];
     lines.push(format!(
-        "inference: {:.3} ms per frame ({})",
-        1e3 * infer_secs / n as f64,
-        engine.describe()
+        "inference: {:.3} ms per frame ({}), {passes} pass{} over the take",
+        1e3 * infer_secs / (n * passes.max(1)) as f64,
+        engine.describe(),
+        if passes == 1 { "" } else { "es" }
     ));
+    if let Some(fit) = &fit {
+        lines.push(format!(
+            "rig fit: {} weights in [0, 1]{}; residual {}",
+            rig.describe(),
+            if args.smooth > 0.0 {
+                format!(", smoothing {}", args.smooth)
+            } else {
+                String::new()
+            },
+            in_mm(&fit.residual, &units)
+        ));
+    }
+    if let Some(c) = &compacted {
+        lines.push(format!(
+            "compact: {} principal-component morph targets + the always-on offset, weights in \
+             [0, 1]; error {}",
+            c.components(),
+            in_mm(&c.error, &units)
+        ));
+        lines.push(format!(
+            "compact normals: linear normal offsets vs the true normals: p50 {:.2}°, p99 {:.2}°, \
+             max {:.1}°",
+            c.normal_error.quantile(0.5),
+            c.normal_error.quantile(0.99),
+            c.normal_error.worst()
+        ));
+    }
     if write_glb_file {
-        let rest = Mesh {
-            positions: target.rest.positions.clone(),
-            triangles: target.rest.triangles.clone(),
-            parts: Vec::new(),
-            morph_targets: Vec::new(),
+        let animation = GlbAnimation {
+            name: &name,
+            fps: source.fps,
+            frames: n,
+            rest: &target.rest,
         };
-        if args.compact {
-            let c = compact(&rest, &kept, n, args.components.min(n));
-            let animation = Animation {
-                name,
-                fps: source.fps,
-                data: AnimationData::Weights {
-                    names: c
-                        .mesh
-                        .morph_targets
-                        .iter()
-                        .map(|t| t.name.clone())
-                        .collect(),
-                    values: c.weights,
-                },
-            };
-            write_glb(&glb_path, &c.mesh, &[animation])
+        let written = match (&rig, form) {
+            (TargetRig::Avatar(a), _) => {
+                let (avatar, face) = (&a.0, &a.1);
+                let report = write_avatar(
+                    avatar,
+                    face,
+                    &animation,
+                    form,
+                    fit.as_ref(),
+                    compacted.as_ref(),
+                    &kept,
+                    &glb_path,
+                )?;
+                let driven: Vec<String> = report
+                    .driven
+                    .iter()
+                    .map(|(m, t)| format!("'{m}' ({t} targets)"))
+                    .collect();
+                format!(
+                    "into {}: the whole avatar kept; the animation drives {}{}",
+                    avatar.path.display(),
+                    driven.join(", "),
+                    if report.added_targets > 0 {
+                        format!(
+                            " ({} morph targets added to the face)",
+                            report.added_targets
+                        )
+                    } else {
+                        String::new()
+                    }
+                )
+            }
+            (_, Form::Rig) => {
+                let fit = fit.as_ref().context("the rig fit is missing")?;
+                let mesh = match &rig {
+                    TargetRig::File { mesh, .. } => mesh.clone(),
+                    _ => target.rest.clone(),
+                };
+                let anim = Animation {
+                    name: name.clone(),
+                    fps: source.fps,
+                    data: AnimationData::Weights {
+                        names: fit.target_names.clone(),
+                        values: fit.weights.clone(),
+                    },
+                };
+                write_glb(&glb_path, &strip_parts(mesh), &[anim])
+                    .with_context(|| format!("cannot write {}", glb_path.display()))?;
+                format!(
+                    "rig: {} morph targets, one weight each per frame",
+                    fit.target_names.len()
+                )
+            }
+            (_, Form::Compact) => {
+                let c = compacted.as_ref().context("the compact form is missing")?;
+                let mesh = c.mesh(&strip_parts(target.rest.clone()));
+                let anim = Animation {
+                    name: name.clone(),
+                    fps: source.fps,
+                    data: AnimationData::Weights {
+                        names: c.targets.iter().map(|t| t.name.clone()).collect(),
+                        values: c.weights.clone(),
+                    },
+                };
+                write_glb_with(
+                    &glb_path,
+                    &mesh,
+                    &[anim],
+                    TargetNormals::Given(&c.normal_offsets),
+                )
                 .with_context(|| format!("cannot write {}", glb_path.display()))?;
-            lines.push(format!(
-                "compact: {} principal-component morph targets; worst vertex error {:.6} (frame \
-                 {}, vertex {}), mean {:.6}, in the target mesh's units",
-                c.mesh.morph_targets.len(),
-                c.worst.0,
-                c.worst.1,
-                c.worst.2,
-                c.mean_error
-            ));
-        } else {
-            let animation = Animation {
-                name,
-                fps: source.fps,
-                data: AnimationData::Shapes {
-                    vertex_count: vo,
-                    positions: kept,
-                },
-            };
-            write_glb(&glb_path, &rest, &[animation])
-                .with_context(|| format!("cannot write {}", glb_path.display()))?;
-        }
-        lines.push(format!("wrote {}", glb_path.display()));
+                format!("compact: {} morph targets", c.targets.len())
+            }
+            (_, Form::Exact) => {
+                let mut rest = strip_parts(target.rest.clone());
+                rest.morph_targets.clear();
+                let anim = Animation {
+                    name: name.clone(),
+                    fps: source.fps,
+                    data: AnimationData::Shapes {
+                        vertex_count: vo,
+                        positions: std::mem::take(&mut kept),
+                    },
+                };
+                write_glb(&glb_path, &rest, &[anim])
+                    .with_context(|| format!("cannot write {}", glb_path.display()))?;
+                format!("exact: one morph target per frame ({n})")
+            }
+        };
+        lines.push(written);
+        lines.push(format!(
+            "wrote {} ({})",
+            glb_path.display(),
+            file_size(&glb_path)
+        ));
+    }
+    if let Some(csv) = &args.curves_out {
+        let fit = fit.as_ref().context("the rig fit is missing")?;
+        curves::write_livelink_csv(csv, &fit.target_names, &fit.weights, source.fps)?;
+        let arkit = fit
+            .target_names
+            .iter()
+            .filter(|t| curves::arkit_name(t).is_some())
+            .count();
+        lines.push(format!(
+            "wrote {} ({} frames; {arkit} of {} targets under ARKit names)",
+            csv.display(),
+            n,
+            fit.target_names.len()
+        ));
     }
     if let Some(dir) = &args.obj_seq {
         lines.push(format!("wrote {n} OBJ frames to {}", dir.display()));
@@ -537,137 +589,165 @@ pub fn run(args: &RunArgs) -> Result<()> {
     crate::emit(&(lines.join("\n") + "\n"))
 }
 
-/// One frame as OBJ text: the target's triangles with this frame's positions.
-fn obj_text(out: &mut String, mesh: &Mesh, positions: &[[f32; 3]], frame: usize) {
-    out.clear();
-    let _ = writeln!(out, "# faceret run: retargeted frame {frame}");
-    for p in positions {
-        let _ = writeln!(out, "v {} {} {}", p[0], p[1], p[2]);
-    }
-    for t in &mesh.triangles {
-        let _ = writeln!(out, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1);
-    }
+/// What the GLB's animation is.
+struct GlbAnimation<'a> {
+    name: &'a str,
+    fps: f32,
+    frames: usize,
+    rest: &'a Mesh,
 }
 
-/// The compact form of an animation.
-struct Compact {
-    /// The rest mesh with one morph target per component.
-    mesh: Mesh,
-    /// `frames × components` weights.
-    weights: Vec<f32>,
-    /// (distance, frame, vertex) of the worst reconstructed vertex.
-    worst: (f32, usize, usize),
-    mean_error: f32,
-}
-
-/// A rank-`k` approximation of the frames' offsets from the rest shape (randomized SVD with two
-/// power iterations, exact when there are few frames): morph targets are the top right singular
-/// vectors scaled so each weight curve peaks at ±1; weights are the least-squares projections.
-fn compact(rest: &Mesh, frames: &[[f32; 3]], n: usize, k: usize) -> Compact {
-    let v = rest.vertex_count();
-    let cols = 3 * v;
-    let d = DMatrix::<f32>::from_fn(n, cols, |f, c| {
-        frames[f * v + c / 3][c % 3] - rest.positions[c / 3][c % 3]
-    });
-    let sketch = (k + 10).min(n).min(cols);
-    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
-    let omega = DMatrix::<f32>::from_fn(cols, sketch, |_, _| gaussian(&mut rng));
-    let mut q = (&d * omega).qr().q();
-    for _ in 0..2 {
-        let z = (d.transpose() * &q).qr().q();
-        q = (&d * z).qr().q();
-    }
-    // B = Qᵀ D (sketch × cols); its right singular vectors from B Bᵀ in f64.
-    let b = q.transpose() * &d;
-    let b64 = b.map(f64::from);
-    let gram = &b64 * b64.transpose();
-    let eig = SymmetricEigen::new(gram);
-    let mut order: Vec<usize> = (0..eig.eigenvalues.len()).collect();
-    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
-    let mut basis: Vec<Vec<f64>> = Vec::new();
-    for &i in order.iter().take(k) {
-        let s2 = eig.eigenvalues[i];
-        if s2 <= 1e-18 {
-            break;
-        }
-        let u = eig.eigenvectors.column(i);
-        let row = u.transpose() * &b64; // 1 × cols, norm sqrt(s2)
-        let norm = s2.sqrt();
-        basis.push(row.iter().map(|x| x / norm).collect());
-    }
-    let kk = basis.len().max(1);
-    if basis.is_empty() {
-        basis.push(vec![0.0; cols]); // no motion at all: one zero target keeps the file valid
-    }
-    // Weights: D Cᵀ (C has orthonormal rows), then scale each component so |w| peaks at 1.
-    let c = DMatrix::<f64>::from_fn(kk, cols, |i, j| basis[i][j]);
-    let w = d.map(f64::from) * c.transpose(); // n × kk
-    let mut targets = Vec::with_capacity(kk);
-    let mut scale = vec![1.0f64; kk];
-    for (i, s) in scale.iter_mut().enumerate() {
-        let peak = w.column(i).iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        if peak > 0.0 {
-            *s = peak;
-        }
-    }
-    for (i, s) in scale.iter().enumerate() {
-        let deltas = (0..v)
-            .map(|j| {
-                [
-                    (c[(i, 3 * j)] * s) as f32,
-                    (c[(i, 3 * j + 1)] * s) as f32,
-                    (c[(i, 3 * j + 2)] * s) as f32,
-                ]
-            })
-            .collect();
-        targets.push(MorphTarget {
-            name: format!("pc{i}"),
-            deltas,
-        });
-    }
-    let mut weights = Vec::with_capacity(n * kk);
-    for f in 0..n {
-        for (i, s) in scale.iter().enumerate() {
-            weights.push((w[(f, i)] / s) as f32);
-        }
-    }
-    let mesh = Mesh {
-        morph_targets: targets,
-        ..rest.clone()
-    };
-    // The error a viewer shows: rest + Σ w t in f32, against the exact frames.
-    let mut worst = (0.0f32, 0usize, 0usize);
-    let mut total = 0.0f64;
-    let mut shape = Vec::with_capacity(v);
-    for f in 0..n {
-        mesh.blend_into(&weights[f * kk..(f + 1) * kk], &mut shape);
-        for (j, (p, q)) in shape.iter().zip(&frames[f * v..(f + 1) * v]).enumerate() {
-            let e = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
-            total += f64::from(e);
-            if e > worst.0 {
-                worst = (e, f, j);
+/// The GLB forms into the avatar.
+#[allow(clippy::too_many_arguments)]
+fn write_avatar(
+    avatar: &Avatar,
+    face: &FaceMesh,
+    animation: &GlbAnimation,
+    form: Form,
+    fit: Option<&RigFit>,
+    compacted: Option<&Compact>,
+    kept: &[[f32; 3]],
+    out: &Path,
+) -> Result<faceret::output::into::IntoReport> {
+    let exact_targets;
+    let exact_normals;
+    let exact_weights;
+    let into_form = match form {
+        Form::Rig => IntoForm::Rig {
+            weights: &fit.context("the rig fit is missing")?.weights,
+        },
+        Form::Compact => {
+            let c = compacted.context("the compact form is missing")?;
+            IntoForm::Targets {
+                targets: &c.targets,
+                normal_offsets: &c.normal_offsets,
+                weights: &c.weights,
+                step: false,
             }
         }
-    }
-    Compact {
-        mesh,
-        weights,
-        worst,
-        mean_error: (total / (n * v) as f64) as f32,
-    }
+        Form::Exact => {
+            let rest = &animation.rest;
+            let v = rest.vertex_count();
+            let rest_normals = vertex_normals(&rest.positions, &rest.triangles);
+            exact_targets = kept
+                .chunks_exact(v)
+                .enumerate()
+                .map(|(f, frame)| MorphTarget {
+                    name: format!("frame{f}"),
+                    deltas: frame
+                        .iter()
+                        .zip(&rest.positions)
+                        .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
+                        .collect(),
+                })
+                .collect::<Vec<_>>();
+            exact_normals = kept
+                .chunks_exact(v)
+                .map(|frame| normal_offsets(frame, &rest.triangles, &rest_normals))
+                .collect::<Vec<_>>();
+            let n = exact_targets.len();
+            let mut w = vec![0.0f32; n * n];
+            for f in 0..n {
+                w[f * n + f] = 1.0;
+            }
+            exact_weights = w;
+            IntoForm::Targets {
+                targets: &exact_targets,
+                normal_offsets: &exact_normals,
+                weights: &exact_weights,
+                step: true,
+            }
+        }
+    };
+    let anim = IntoAnimation {
+        name: animation.name,
+        fps: animation.fps,
+        frames: animation.frames,
+        form: into_form,
+    };
+    write_into(avatar, face, &anim, out).with_context(|| format!("cannot write {}", out.display()))
 }
 
-/// A standard normal sample (xorshift64* and Box–Muller), deterministic.
-fn gaussian(state: &mut u64) -> f32 {
-    let mut next = || {
-        *state ^= *state >> 12;
-        *state ^= *state << 25;
-        *state ^= *state >> 27;
-        let x = state.wrapping_mul(0x2545_f491_4f6c_dd1d);
-        ((x >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+/// B's rig: `--into`'s face mesh, `--target-rig`, or the bundle's target rest mesh.
+fn target_rig(args: &RunArgs, rest: &Mesh) -> Result<TargetRig> {
+    if let Some(path) = &args.into {
+        let avatar = Avatar::load(path)
+            .with_context(|| format!("cannot read the avatar {}", path.display()))?;
+        let face = avatar.find_face(&rest.positions, args.part.as_deref())?;
+        return Ok(TargetRig::Avatar(Box::new((avatar, face))));
+    }
+    let Some(path) = &args.target_rig else {
+        return Ok(TargetRig::Bundle(rest.clone()));
     };
-    let (u1, u2) = (next(), next());
-    ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
+    let mesh = faceret::io::load_mesh(path)
+        .with_context(|| format!("cannot read the target rig {}", path.display()))?;
+    if mesh.vertex_count() != rest.vertex_count() {
+        bail!(
+            "{}: the target rig has {} vertices but the bundle's target character has {}",
+            path.display(),
+            mesh.vertex_count(),
+            rest.vertex_count()
+        );
+    }
+    let fit = Similarity::fit(&rest.positions, &mesh.positions)
+        .with_context(|| format!("{}: cannot place the target rig", path.display()))?;
+    if fit.relative_residual() > faceret::output::into::MAX_RELATIVE_RESIDUAL {
+        bail!(
+            "{}: the target rig has B's {} vertices but not its shape (a vertex is {:.3}% of the \
+             mesh's size away after the best scale, rotation and translation)",
+            path.display(),
+            mesh.vertex_count(),
+            100.0 * fit.relative_residual()
+        );
+    }
+    let s = fit.similarity;
+    let in_b_space = mesh
+        .morph_targets
+        .iter()
+        .map(|t| MorphTarget {
+            name: t.name.clone(),
+            deltas: t.deltas.iter().map(|&d| s.offset_back(d)).collect(),
+        })
+        .collect();
+    Ok(TargetRig::File { mesh, in_b_space })
+}
+
+/// `dir/STEM{suffix}` beside `path` (a folder: beside it).
+fn sibling(path: &Path, suffix: &str) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "animation".into());
+    let dir = path.parent().unwrap_or(Path::new("."));
+    dir.join(format!("{stem}{suffix}"))
+}
+
+fn strip_parts(mut mesh: Mesh) -> Mesh {
+    mesh.parts.clear();
+    mesh
+}
+
+/// "mean 0.12 mm, p95 0.30 mm, p99 0.41 mm, max 0.93 mm (frame 41, vertex 812); units: cm (...)".
+fn in_mm(stats: &ErrorStats, units: &Units) -> String {
+    let mm = units.mm();
+    let (worst, f, v) = stats.worst();
+    format!(
+        "mean {:.4} mm, p95 {:.4} mm, p99 {:.4} mm, max {:.4} mm (frame {f}, vertex {v}); B's \
+         unit: {}",
+        stats.mean() * mm,
+        stats.quantile(0.95) * mm,
+        stats.quantile(0.99) * mm,
+        f64::from(worst) * mm,
+        units.describe()
+    )
+}
+
+fn file_size(path: &Path) -> String {
+    match std::fs::metadata(path) {
+        Ok(m) if m.len() >= 1 << 20 => format!("{:.1} MB", m.len() as f64 / 1e6),
+        Ok(m) => format!("{:.1} kB", m.len() as f64 / 1e3),
+        Err(_) => "size unknown".into(),
+    }
 }
 
 #[cfg(test)]
@@ -675,40 +755,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn compact_is_exact_for_low_rank_motion() {
-        // 3 vertices, 20 frames spanned by two motions: 2 components reproduce it.
-        let rest = Mesh {
-            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
-            triangles: vec![[0, 1, 2]],
-            ..Mesh::default()
-        };
-        let mut frames = Vec::new();
-        for f in 0..20 {
-            let (a, b) = ((f as f32 * 0.3).sin(), (f as f32 * 0.17).cos());
-            for (j, p) in rest.positions.iter().enumerate() {
-                let j = j as f32;
-                frames.push([p[0] + a * j, p[1] + b, p[2] + a * 0.5 - b * j]);
-            }
-        }
-        let c = compact(&rest, &frames, 20, 2);
-        assert_eq!(c.mesh.morph_targets.len(), 2);
-        assert!(c.worst.0 < 1e-4, "{:?}", c.worst);
-        let peak = c.weights.iter().fold(0.0f32, |m, w| m.max(w.abs()));
-        assert!((peak - 1.0).abs() < 1e-5);
-        // One component cannot: the error is reported, not hidden.
-        let c1 = compact(&rest, &frames, 20, 1);
-        assert!(c1.worst.0 > 1e-2, "{:?}", c1.worst);
-    }
-
-    #[test]
-    fn default_output_sits_next_to_the_input() {
+    fn default_outputs_sit_next_to_their_files() {
         assert_eq!(
-            default_output(Path::new("shots/take1.glb")),
+            sibling(Path::new("shots/take1.glb"), "_retargeted.glb"),
             PathBuf::from("shots/take1_retargeted.glb")
         );
         assert_eq!(
-            default_output(Path::new("frames")),
+            sibling(Path::new("frames"), "_retargeted.glb"),
             PathBuf::from("frames_retargeted.glb")
+        );
+        assert_eq!(
+            sibling(Path::new("me/avatar.glb"), "_animated.glb"),
+            PathBuf::from("me/avatar_animated.glb")
         );
     }
 }

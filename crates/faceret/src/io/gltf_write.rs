@@ -244,9 +244,12 @@ fn encode(
             TargetNormals::Given(given) => b.vec3(&given[t], false)?,
             TargetNormals::PerTarget => {
                 shape.clear();
-                shape.extend(mesh.positions.iter().zip(&target.deltas).map(|(p, d)| {
-                    [p[0] + d[0], p[1] + d[1], p[2] + d[2]]
-                }));
+                shape.extend(
+                    mesh.positions
+                        .iter()
+                        .zip(&target.deltas)
+                        .map(|(p, d)| [p[0] + d[0], p[1] + d[1], p[2] + d[2]]),
+                );
                 let moved = normal_offsets(&shape, &mesh.triangles, &rest_normals);
                 b.vec3(&moved, false)?
             }

@@ -103,7 +103,10 @@ pub fn compact(source: &mut dyn FrameSource, rest: &Mesh, components: usize) -> 
         ));
     }
     if components == 0 {
-        return Err(Error::invalid("compact", "at least one component is needed"));
+        return Err(Error::invalid(
+            "compact",
+            "at least one component is needed",
+        ));
     }
     let rest_pos = rest.positions.clone();
     let sketch = (components + OVERSAMPLE).min(n).min(cols);
@@ -427,7 +430,11 @@ mod tests {
             assert!(col.iter().any(|&w| w < 1e-6) && col.iter().any(|&w| w > 1.0 - 1e-6));
         }
         // The linear normals follow the bending closely.
-        assert!(c.normal_error.quantile(0.99) < 3.0, "{}", c.normal_error.quantile(0.99));
+        assert!(
+            c.normal_error.quantile(0.99) < 3.0,
+            "{}",
+            c.normal_error.quantile(0.99)
+        );
         // One component cannot reproduce two motions, and says so.
         let c1 = compact(&mut src, &rest, 1).unwrap();
         assert!(c1.error.worst().0 > 1e-2);

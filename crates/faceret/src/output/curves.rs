@@ -102,7 +102,10 @@ pub fn livelink_csv(names: &[String], weights: &[f32], fps: f32) -> Result<Strin
     if m == 0 || weights.is_empty() || weights.len() % m != 0 {
         return Err(Error::invalid(
             "Live Link Face CSV",
-            format!("{} weights are not whole frames of {m} curves", weights.len()),
+            format!(
+                "{} weights are not whole frames of {m} curves",
+                weights.len()
+            ),
         ));
     }
     if !(fps.is_finite() && fps > 0.0) {
@@ -274,8 +277,7 @@ mod tests {
         let header = text.lines().next().unwrap();
         assert!(header.starts_with("Timecode,BlendShapeCount,EyeBlinkLeft,"));
         assert!(header.contains(",TongueOut,browInnerUp_L,myShape,HeadYaw,"));
-        let anim =
-            crate::io::livelink::parse_livelink_csv(&text, Path::new("x.csv")).unwrap();
+        let anim = crate::io::livelink::parse_livelink_csv(&text, Path::new("x.csv")).unwrap();
         assert_eq!(anim.fps, 30.0);
         assert_eq!(anim.frame_count(), 90);
         let rig = Mesh {
@@ -327,7 +329,10 @@ mod tests {
         assert_eq!(r.undriven, vec!["cheekPuff_L".to_string()]);
         let text = r.lines().join("\n");
         assert!(text.contains("2 of 3"), "{text}");
-        assert!(text.contains("BrowInnerUp → browInnerUp_L + browInnerUp_R"), "{text}");
+        assert!(
+            text.contains("BrowInnerUp → browInnerUp_L + browInnerUp_R"),
+            "{text}"
+        );
         assert!(text.contains("JawOpen → jawOpen"), "{text}");
     }
 }

@@ -48,7 +48,10 @@ mod tests {
     fn long_takes_are_refused_with_the_numbers() {
         assert!(check_limits(1000, 3207, 30.0).is_ok());
         let e = check_limits(1913, 3207, 30.0).unwrap_err().to_string();
-        assert!(e.contains("1913 frames") && e.contains("limited to 1000"), "{e}");
+        assert!(
+            e.contains("1913 frames") && e.contains("limited to 1000"),
+            "{e}"
+        );
         assert!(check_limits(900, 60_000, 30.0).is_err(), "1.3 GB");
         assert_eq!(estimated_bytes(2, 10), 2 * 10 * 24 + 16 + 8);
     }

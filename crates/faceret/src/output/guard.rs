@@ -63,7 +63,9 @@ impl OutputGuard {
         if let Some(input) = self.inputs.get(&key) {
             return Err(Error::format(
                 path,
-                format!("the {what} would overwrite {input}, which this run reads; choose another path"),
+                format!(
+                    "the {what} would overwrite {input}, which this run reads; choose another path"
+                ),
             ));
         }
         if let Some(other) = self.outputs.get(&key) {
@@ -115,7 +117,9 @@ mod tests {
         std::fs::write(&model, b"x").unwrap();
         let mut g = OutputGuard::new();
         g.bundle(dir.path());
-        let e = g.output(&dir.path().join("./model.onnx"), "GLB").unwrap_err();
+        let e = g
+            .output(&dir.path().join("./model.onnx"), "GLB")
+            .unwrap_err();
         assert!(e.to_string().contains("the bundle's model.onnx"), "{e}");
         let out = dir.path().join("out.glb");
         g.output(&out, "GLB").unwrap();

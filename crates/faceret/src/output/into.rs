@@ -163,8 +163,8 @@ impl Avatar {
         for (i, b) in array(&json, "buffers").iter().enumerate() {
             let data = match b.get("uri").and_then(Value::as_str) {
                 Some(uri) => {
-                    let (data, file) =
-                        resolve_uri(&dir, uri).map_err(|m| Error::format(path, format!("buffer {i}: {m}")))?;
+                    let (data, file) = resolve_uri(&dir, uri)
+                        .map_err(|m| Error::format(path, format!("buffer {i}: {m}")))?;
                     files.extend(file);
                     Some(data)
                 }
@@ -177,8 +177,8 @@ impl Avatar {
         for (i, img) in array(&json, "images").iter().enumerate() {
             let embedded = match img.get("uri").and_then(Value::as_str) {
                 Some(uri) => {
-                    let (data, file) =
-                        resolve_uri(&dir, uri).map_err(|m| Error::format(path, format!("image {i}: {m}")))?;
+                    let (data, file) = resolve_uri(&dir, uri)
+                        .map_err(|m| Error::format(path, format!("image {i}: {m}")))?;
                     files.extend(file);
                     let mime = img
                         .get("mimeType")
@@ -229,7 +229,9 @@ impl Avatar {
             let name = mesh_name(mesh, m);
             let prims = array(mesh, "primitives");
             let triangles: Vec<usize> = (0..prims.len())
-                .filter(|&p| is_triangles(&prims[p]) && prims[p]["attributes"].get("POSITION").is_some())
+                .filter(|&p| {
+                    is_triangles(&prims[p]) && prims[p]["attributes"].get("POSITION").is_some()
+                })
                 .collect();
             let mut candidates: Vec<(String, Vec<usize>)> = vec![(name.clone(), triangles.clone())];
             if triangles.len() > 1 {
@@ -274,7 +276,11 @@ impl Avatar {
                     "no mesh {}has the bundle's target character's {n} vertices (it has: {}); \
                      pass --part MESH, or use the avatar the bundle was trained on",
                     part.map(|p| format!("named '{p}' ")).unwrap_or_default(),
-                    if seen.is_empty() { "no triangle meshes".into() } else { seen.join(", ") }
+                    if seen.is_empty() {
+                        "no triangle meshes".into()
+                    } else {
+                        seen.join(", ")
+                    }
                 )))
             }
             many => {
@@ -369,7 +375,11 @@ impl Avatar {
             .zip(targets)
             .map(|(name, deltas)| MorphTarget { name, deltas })
             .collect();
-        local.validate(&format!("{}: mesh '{}'", self.context(), mesh_name(mesh, m)))?;
+        local.validate(&format!(
+            "{}: mesh '{}'",
+            self.context(),
+            mesh_name(mesh, m)
+        ))?;
         let fit = Similarity::fit(b_rest, &local.positions).ok_or_else(|| {
             self.fail(format!(
                 "mesh '{}': the bundle's target character has no extent to fit",
@@ -403,13 +413,17 @@ impl Avatar {
         }
         let v = &indices;
         let n = v.len();
-        Ok(match prim.get("mode").and_then(Value::as_u64).unwrap_or(4) {
-            5 => (0..n.saturating_sub(2))
-                .map(|i| [v[i], v[i + 1 + i % 2], v[i + 2 - i % 2]])
-                .collect(),
-            6 => (1..n.saturating_sub(1)).map(|i| [v[i], v[i + 1], v[0]]).collect(),
-            _ => v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-        })
+        Ok(
+            match prim.get("mode").and_then(Value::as_u64).unwrap_or(4) {
+                5 => (0..n.saturating_sub(2))
+                    .map(|i| [v[i], v[i + 1 + i % 2], v[i + 2 - i % 2]])
+                    .collect(),
+                6 => (1..n.saturating_sub(1))
+                    .map(|i| [v[i], v[i + 1], v[0]])
+                    .collect(),
+                _ => v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            },
+        )
     }
 
     fn read_vec3(&self, accessor: Option<u64>) -> Result<Vec<[f32; 3]>> {
@@ -444,7 +458,10 @@ impl Avatar {
             other => return Err(bad(format!("unknown type {other:?}"))),
         };
         let size = component_size(kind).ok_or_else(|| bad(format!("component type {kind}")))?;
-        let normalized = a.get("normalized").and_then(Value::as_bool).unwrap_or(false);
+        let normalized = a
+            .get("normalized")
+            .and_then(Value::as_bool)
+            .unwrap_or(false);
         let total = count
             .checked_mul(components)
             .filter(|&t| t <= MAX_ACCESSOR_VALUES && count > 0)
@@ -473,10 +490,16 @@ impl Avatar {
             let n = sparse.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
             let ind = &sparse["indices"];
             let val = &sparse["values"];
-            let ikind = ind.get("componentType").and_then(Value::as_u64).unwrap_or(0);
+            let ikind = ind
+                .get("componentType")
+                .and_then(Value::as_u64)
+                .unwrap_or(0);
             let isize = component_size(ikind).ok_or_else(|| bad("sparse index type".into()))?;
             let range = |v: &Value, each: usize| -> Result<&[u8]> {
-                let view = v.get("bufferView").and_then(Value::as_u64).unwrap_or(u64::MAX);
+                let view = v
+                    .get("bufferView")
+                    .and_then(Value::as_u64)
+                    .unwrap_or(u64::MAX);
                 let (bytes, _) = self.view_bytes(view as usize).map_err(bad)?;
                 let offset = v.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
                 n.checked_mul(each)
@@ -522,7 +545,10 @@ impl Avatar {
             .checked_add(length)
             .and_then(|end| data.get(offset..end))
             .ok_or_else(|| format!("buffer view {view} is outside its buffer"))?;
-        let stride = v.get("byteStride").and_then(Value::as_u64).map(|s| s as usize);
+        let stride = v
+            .get("byteStride")
+            .and_then(Value::as_u64)
+            .map(|s| s as usize);
         Ok((bytes, stride))
     }
 }
@@ -641,7 +667,11 @@ pub fn into_bytes(
                 ));
             }
             if weights.iter().any(|x| !x.is_finite())
-                || targets.iter().flat_map(|x| &x.deltas).flatten().any(|c| !c.is_finite())
+                || targets
+                    .iter()
+                    .flat_map(|x| &x.deltas)
+                    .flatten()
+                    .any(|c| !c.is_finite())
             {
                 return Err(Error::invalid(&ctx, "the new morph targets are not finite"));
             }
@@ -678,7 +708,10 @@ pub fn into_bytes(
     if times.windows(2).any(|p| p[1] <= p[0]) || times.iter().any(|t| !t.is_finite()) {
         return Err(Error::invalid(
             &ctx,
-            format!("{frames} frames at {} fps do not give increasing key times", animation.fps),
+            format!(
+                "{frames} frames at {} fps do not give increasing key times",
+                animation.fps
+            ),
         ));
     }
     let input = w.scalars(&times, true)?;
@@ -749,8 +782,10 @@ fn add_targets(
             match span {
                 Some(sp) => {
                     let range = sp.first_vertex..sp.first_vertex + sp.vertex_count;
-                    let d: Vec<[f32; 3]> =
-                        target.deltas[range.clone()].iter().map(|&x| s.offset(x)).collect();
+                    let d: Vec<[f32; 3]> = target.deltas[range.clone()]
+                        .iter()
+                        .map(|&x| s.offset(x))
+                        .collect();
                     entry.insert("POSITION".into(), json!(w.vec3(&d, true)?));
                     if has_normals {
                         let n: Vec<[f32; 3]> = normal_offsets[t][range]
@@ -778,7 +813,12 @@ fn add_targets(
         }
     }
     // Names and default weights.
-    let mut names: Vec<String> = face.local.morph_targets.iter().map(|t| t.name.clone()).collect();
+    let mut names: Vec<String> = face
+        .local
+        .morph_targets
+        .iter()
+        .map(|t| t.name.clone())
+        .collect();
     let mut taken: std::collections::HashSet<String> = names.iter().cloned().collect();
     for t in targets {
         let mut name = t.name.clone();
@@ -821,7 +861,8 @@ impl Writer<'_> {
         if self.bin.len() > u32::MAX as usize {
             return Err(Error::invalid("glTF output", "the file would exceed 4 GiB"));
         }
-        let mut v = json!({ "buffer": 0, "byteOffset": offset, "byteLength": self.bin.len() - offset });
+        let mut v =
+            json!({ "buffer": 0, "byteOffset": offset, "byteLength": self.bin.len() - offset });
         if let Some(t) = target {
             v["target"] = json!(t);
         }
@@ -919,7 +960,9 @@ fn merge_buffers(avatar: &Avatar, json: &mut Value, bin: &mut Vec<u8>) -> Result
         }
     }
     for (i, embedded) in avatar.images.iter().enumerate() {
-        let Some((data, mime)) = embedded else { continue };
+        let Some((data, mime)) = embedded else {
+            continue;
+        };
         align(bin, 16);
         let offset = bin.len();
         bin.extend_from_slice(data);
@@ -936,7 +979,10 @@ fn merge_buffers(avatar: &Avatar, json: &mut Value, bin: &mut Vec<u8>) -> Result
         }
     }
     if bin.len() > u32::MAX as usize {
-        return Err(Error::invalid(avatar.context(), "the merged buffers exceed 4 GiB"));
+        return Err(Error::invalid(
+            avatar.context(),
+            "the merged buffers exceed 4 GiB",
+        ));
     }
     Ok(())
 }
@@ -994,7 +1040,11 @@ fn mesh_name(mesh: &Value, index: usize) -> String {
 /// A mesh's morph target names (`extras.targetNames`, else `target{i}`, made unique as
 /// [`crate::io::gltf`] does).
 fn target_names(mesh: &Value, prims: &[Value]) -> Vec<String> {
-    let count = prims.iter().map(|p| array(p, "targets").len()).max().unwrap_or(0);
+    let count = prims
+        .iter()
+        .map(|p| array(p, "targets").len())
+        .max()
+        .unwrap_or(0);
     let given = mesh
         .get("extras")
         .and_then(|e| e.get("targetNames"))
@@ -1027,7 +1077,10 @@ fn component_size(kind: u64) -> Option<usize> {
 }
 
 fn decode(kind: u64, normalized: bool, b: &[u8]) -> f64 {
-    let u = b.iter().rev().fold(0u32, |acc, &x| (acc << 8) | u32::from(x));
+    let u = b
+        .iter()
+        .rev()
+        .fold(0u32, |acc, &x| (acc << 8) | u32::from(x));
     match (kind, normalized) {
         (5126, _) => f64::from(f32::from_bits(u)),
         (5120, true) => (f64::from(u as u8 as i8) / 127.0).max(-1.0),
@@ -1101,9 +1154,7 @@ fn glb(mut json: Vec<u8>, mut bin: Vec<u8>, context: &str) -> Result<Vec<u8>> {
 /// the run can refuse to write over it).
 fn resolve_uri(dir: &Path, uri: &str) -> std::result::Result<(Vec<u8>, Option<PathBuf>), String> {
     if let Some(rest) = uri.strip_prefix("data:") {
-        let (header, data) = rest
-            .split_once(',')
-            .ok_or("a data URI without a comma")?;
+        let (header, data) = rest.split_once(',').ok_or("a data URI without a comma")?;
         if !header.ends_with(";base64") {
             return Err("a data URI that is not base64".into());
         }

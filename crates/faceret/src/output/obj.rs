@@ -20,7 +20,10 @@ pub fn obj_text(
     positions: &[[f32; 3]],
     frame: usize,
 ) -> Result<()> {
-    if let Some(v) = positions.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+    if let Some(v) = positions
+        .iter()
+        .position(|p| !p.iter().all(|c| c.is_finite()))
+    {
         return Err(Error::invalid(
             format!("OBJ frame {frame}"),
             format!(

@@ -76,7 +76,10 @@ impl RigSolver {
     pub fn new(rest: &[[f32; 3]], targets: &[MorphTarget], options: RigOptions) -> Result<Self> {
         let v = rest.len();
         if targets.is_empty() {
-            return Err(Error::invalid("rig fit", "the target rig has no morph targets"));
+            return Err(Error::invalid(
+                "rig fit",
+                "the target rig has no morph targets",
+            ));
         }
         if let Some(t) = targets.iter().find(|t| t.deltas.len() != v) {
             return Err(Error::invalid(
@@ -91,10 +94,7 @@ impl RigSolver {
         if !(options.smooth.is_finite() && options.smooth >= 0.0) {
             return Err(Error::invalid(
                 "rig fit",
-                format!(
-                    "the smoothing must be a number ≥ 0, not {}",
-                    options.smooth
-                ),
+                format!("the smoothing must be a number ≥ 0, not {}", options.smooth),
             ));
         }
         let m = targets.len();
@@ -386,7 +386,9 @@ mod tests {
         };
         let targets = vec![
             t("jawOpen", &|i| [0.0, if i < 15 { -1.0 } else { 0.0 }, 0.1]),
-            t("smile", &|i| [if i % 2 == 0 { 0.5 } else { -0.5 }, 0.2, 0.0]),
+            t("smile", &|i| {
+                [if i % 2 == 0 { 0.5 } else { -0.5 }, 0.2, 0.0]
+            }),
             t("blink", &|i| [0.0, 0.0, if i > 20 { 0.8 } else { 0.0 }]),
         ];
         (rest, targets)
@@ -416,7 +418,11 @@ mod tests {
         // 1.4 and -0.5 are out of the box: clamped, and the residual says so.
         assert!(w[3] == 1.0 && w[4] == 0.0, "{w:?}");
         assert!(fit.residual.worst().0 > 0.1);
-        assert_eq!(fit.residual.worst().1, 1, "the worst frame is the clamped one");
+        assert_eq!(
+            fit.residual.worst().1,
+            1,
+            "the worst frame is the clamped one"
+        );
         assert!((w[8] - 1.0).abs() < 1e-5);
     }
 

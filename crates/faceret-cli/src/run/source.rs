@@ -1,0 +1,222 @@
+//! The source take of `faceret run`: a glTF morph-target animation, a folder of OBJ frames, or
+//! a rig driven by a Live Link Face CSV, turned into frames of the bundle's source character.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use faceret::names::{bind_curves, CurveBinding};
+use faceret::output::curves::BindingReport;
+use faceret::{Animation, AnimationData, Mesh};
+
+use super::RunArgs;
+
+/// Where the source frames come from.
+enum Frames {
+    /// A rig driven by weight curves (glTF morph animation, Live Link Face CSV).
+    Weights {
+        rig: Mesh,
+        binding: CurveBinding,
+        curves: usize,
+        values: Vec<f32>,
+    },
+    /// Explicit positions (an OBJ sequence).
+    Shapes {
+        vertex_count: usize,
+        positions: Vec<[f32; 3]>,
+    },
+}
+
+/// The take, ready to be played frame by frame.
+pub struct Source {
+    pub name: String,
+    pub fps: f32,
+    pub count: usize,
+    pub vertex_count: usize,
+    /// Notes for the user (several animations in the file, ...).
+    pub notes: Vec<String>,
+    /// How the curves bound to the rig (weights animations).
+    pub binding: Option<BindingReport>,
+    frames: Frames,
+}
+
+impl Source {
+    /// Frame `f`'s positions into `out` (`weights` is scratch).
+    pub fn frame_into(&self, f: usize, weights: &mut Vec<f32>, out: &mut Vec<[f32; 3]>) {
+        match &self.frames {
+            Frames::Weights {
+                rig,
+                binding,
+                curves,
+                values,
+            } => {
+                weights.clear();
+                weights.resize(binding.target_count, 0.0);
+                let row = &values[f * curves..(f + 1) * curves];
+                for &(c, t) in &binding.pairs {
+                    weights[t] = row[c];
+                }
+                rig.blend_into(weights, out);
+            }
+            Frames::Shapes {
+                vertex_count,
+                positions,
+            } => {
+                out.clear();
+                out.extend_from_slice(&positions[f * vertex_count..(f + 1) * vertex_count]);
+            }
+        }
+    }
+}
+
+/// Reads the take named by `args` (`check` refuses a character of the wrong size early).
+pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Result<Source> {
+    let input = &args.input;
+    let fps = args.fps.unwrap_or(faceret::io::DEFAULT_FPS);
+    if !(fps.is_finite() && fps > 0.0) {
+        bail!("--fps must be a positive number, not {fps}");
+    }
+    if let Some(csv) = &args.curves {
+        let rig = faceret::io::load_mesh(input)
+            .with_context(|| format!("cannot read the rig {}", input.display()))?;
+        check(rig.vertex_count())?;
+        let anim = faceret::io::livelink::load_livelink_csv(csv)
+            .with_context(|| format!("cannot read the curves {}", csv.display()))?;
+        return weights_source(input, rig, anim, Vec::new());
+    }
+    if input.is_dir() {
+        let scene = faceret::io::objseq::load_obj_sequence_fps(input, fps)
+            .with_context(|| format!("cannot read the OBJ sequence {}", input.display()))?;
+        let mesh = scene
+            .mesh
+            .with_context(|| format!("{}: no frames", input.display()))?;
+        let anim = scene
+            .animations
+            .into_iter()
+            .next()
+            .with_context(|| format!("{}: no frames", input.display()))?;
+        let AnimationData::Shapes {
+            vertex_count,
+            positions,
+        } = anim.data
+        else {
+            bail!("{}: not an OBJ sequence", input.display());
+        };
+        check(mesh.vertex_count())?;
+        let count = positions.len() / vertex_count.max(1);
+        return Ok(Source {
+            name: anim.name,
+            fps: anim.fps,
+            frames: Frames::Shapes {
+                vertex_count,
+                positions,
+            },
+            count,
+            vertex_count,
+            notes: Vec::new(),
+            binding: None,
+        });
+    }
+    let scene = faceret::io::load_scene(input, fps)
+        .with_context(|| format!("cannot read {}", input.display()))?;
+    let mesh = scene.mesh.with_context(|| {
+        format!(
+            "{}: holds no mesh (a Live Link Face CSV goes with --curves and a rig)",
+            input.display()
+        )
+    })?;
+    check(mesh.vertex_count())?;
+    let total = scene.animations.len();
+    let chosen = match &args.animation {
+        Some(sel) => pick_animation(input, &scene.animations, sel)?,
+        None => 0,
+    };
+    let Some(anim) = scene.animations.into_iter().nth(chosen) else {
+        bail!(
+            "{}: holds no animation to retarget (a rig with morph targets needs --curves, an \
+             animation in the file, or use a folder of OBJ frames)",
+            input.display()
+        );
+    };
+    let mut notes = Vec::new();
+    if total > 1 && args.animation.is_none() {
+        notes.push(format!(
+            "{total} animations in the file: retargeting the first (--animation)"
+        ));
+    }
+    weights_source(input, mesh, anim, notes)
+}
+
+fn pick_animation(input: &Path, animations: &[Animation], sel: &str) -> Result<usize> {
+    let by_name = animations.iter().position(|a| a.name == sel);
+    let by_index = sel.parse::<usize>().ok().filter(|&i| i < animations.len());
+    by_name.or(by_index).with_context(|| {
+        let names: Vec<String> = animations
+            .iter()
+            .enumerate()
+            .map(|(i, a)| format!("{i} '{}'", a.name))
+            .collect();
+        format!(
+            "{}: no animation '{sel}' (it has: {})",
+            input.display(),
+            if names.is_empty() {
+                "none".to_string()
+            } else {
+                names.join(", ")
+            }
+        )
+    })
+}
+
+fn weights_source(input: &Path, rig: Mesh, anim: Animation, notes: Vec<String>) -> Result<Source> {
+    let count = anim.frame_count();
+    let vertex_count = rig.vertex_count();
+    if count == 0 {
+        bail!(
+            "{}: the animation '{}' has no frames",
+            input.display(),
+            anim.name
+        );
+    }
+    let mut report = None;
+    let frames = match anim.data {
+        AnimationData::Weights { names, values } => {
+            let binding = bind_curves(&names, &rig).with_context(|| {
+                format!(
+                    "{}: the animation's curves drive none of the rig's morph targets",
+                    input.display()
+                )
+            })?;
+            report = Some(BindingReport::new(&names, &binding, &rig));
+            Frames::Weights {
+                rig,
+                binding,
+                curves: names.len(),
+                values,
+            }
+        }
+        AnimationData::Shapes {
+            vertex_count: v,
+            positions,
+        } => {
+            if v != vertex_count {
+                bail!(
+                    "{}: the animation's frames have {v} vertices but the mesh has {vertex_count}",
+                    input.display()
+                );
+            }
+            Frames::Shapes {
+                vertex_count: v,
+                positions,
+            }
+        }
+    };
+    Ok(Source {
+        name: anim.name,
+        fps: anim.fps,
+        frames,
+        count,
+        vertex_count,
+        notes,
+        binding: report,
+    })
+}
