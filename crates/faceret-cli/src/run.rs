@@ -309,11 +309,11 @@ pub fn run(args: &RunArgs) -> Result<()> {
     });
     let mut guard = OutputGuard::new();
     guard.bundle(&model);
-    for c in [
-        engine.bundle().a.rest_path.clone(),
-        engine.bundle().b.rest_path.clone(),
-    ] {
-        guard.input(&c, format!("the bundle's {}", c.display()));
+    for c in [&engine.bundle().a, &engine.bundle().b] {
+        for path in [&c.rest_path, &c.landmarks_path] {
+            let name = path.file_name().unwrap_or_default().to_string_lossy();
+            guard.input(path, format!("the bundle's {name}"));
+        }
     }
     if args.input.is_dir() {
         guard.folder(&args.input, "the input frame");
@@ -439,7 +439,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     ));
     if let Some(fit) = &fit {
         lines.push(format!(
-            "rig fit: {} weights in [0, 1]{}; residual {}",
+            "rig fit to {}, weights in [0, 1]{}; residual {}",
             rig.describe(),
             if args.smooth > 0.0 {
                 format!(", smoothing {}", args.smooth)
@@ -487,7 +487,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
                 let driven: Vec<String> = report
                     .driven
                     .iter()
-                    .map(|(m, t)| format!("'{m}' ({t} targets)"))
+                    .map(|(m, t)| format!("'{m}' ({t} target{})", if *t == 1 { "" } else { "s" }))
                     .collect();
                 format!(
                     "into {}: the whole avatar kept; the animation drives {}{}",
@@ -727,19 +727,28 @@ fn strip_parts(mut mesh: Mesh) -> Mesh {
     mesh
 }
 
-/// "mean 0.12 mm, p95 0.30 mm, p99 0.41 mm, max 0.93 mm (frame 41, vertex 812); units: cm (...)".
+/// "mean 0.1203 mm, p95 0.3012 mm, p99 0.4100 mm, max 0.9312 mm (frame 41, vertex 812); B's
+/// unit: cm (...)".
 fn in_mm(stats: &ErrorStats, units: &Units) -> String {
     let mm = units.mm();
     let (worst, f, v) = stats.worst();
     format!(
-        "mean {:.4} mm, p95 {:.4} mm, p99 {:.4} mm, max {:.4} mm (frame {f}, vertex {v}); B's \
-         unit: {}",
-        stats.mean() * mm,
-        stats.quantile(0.95) * mm,
-        stats.quantile(0.99) * mm,
-        f64::from(worst) * mm,
+        "mean {} mm, p95 {} mm, p99 {} mm, max {} mm (frame {f}, vertex {v}); B's unit: {}",
+        significant(stats.mean() * mm),
+        significant(stats.quantile(0.95) * mm),
+        significant(stats.quantile(0.99) * mm),
+        significant(f64::from(worst) * mm),
         units.describe()
     )
+}
+
+/// Four significant digits, in plain decimals (0.07590, 4.290, 0.00001235).
+fn significant(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let digits = (3 - x.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    format!("{x:.digits$}")
 }
 
 fn file_size(path: &Path) -> String {
@@ -753,6 +762,15 @@ fn file_size(path: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn numbers_keep_four_significant_digits() {
+        assert_eq!(significant(0.0759), "0.07590");
+        assert_eq!(significant(4.2903), "4.290");
+        assert_eq!(significant(0.000012345), "0.00001235");
+        assert_eq!(significant(1234.5), "1234");
+        assert_eq!(significant(0.0), "0");
+    }
 
     #[test]
     fn default_outputs_sit_next_to_their_files() {

@@ -1,7 +1,8 @@
 //! `faceret run` and `faceret bench` as a user runs them, on the untrained test-fixture bundle
-//! tests/fixtures/engine_tiny: the output GLB plays the engine's frames at the source's times,
-//! passes the Khronos validator, the compact form stays within the error it prints, OBJ frames
-//! match, and mistakes (wrong character, output over an input) are errors that say so.
+//! tests/fixtures/engine_tiny: every output form plays the engine's frames at the source's times
+//! within the error it prints (the exact form exactly), passes the Khronos validator, OBJ frames
+//! match, outputs never replace what the run reads, and mistakes (wrong character, output over
+//! an input, a take too long for the exact form) are errors that say so.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -160,6 +161,7 @@ fn exact_output_plays_the_engines_frames_at_the_source_times() {
         "24",
         "--threads",
         "1",
+        "--exact",
     ]));
     assert!(
         text.contains(&format!("retargeted {FRAMES} frames at 24 fps")),
@@ -194,11 +196,22 @@ fn exact_output_plays_the_engines_frames_at_the_source_times() {
     }
 }
 
+/// The largest error a run printed for `what` ("rig fit" or "compact"), in mm.
+fn printed_max_mm(text: &str, what: &str) -> f32 {
+    text.lines()
+        .find(|l| l.starts_with(what))
+        .and_then(|l| l.split(", max ").nth(1))
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no {what} error printed: {text}"))
+}
+
 #[test]
 fn compact_output_stays_within_the_printed_error() {
     let dir = tempfile::tempdir().unwrap();
     let (input, rig, anim) = source_animation(dir.path());
     let out_glb = dir.path().join("compact.glb");
+    // --units mm: the printed millimetres are the mesh's units.
     let text = ok(&faceret(&[
         "run",
         input.to_str().unwrap(),
@@ -211,25 +224,108 @@ fn compact_output_stays_within_the_printed_error() {
         "3",
         "--fps",
         "24",
+        "--units",
+        "mm",
     ]));
-    let worst: f32 = text
-        .split("worst vertex error ")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no worst error printed: {text}"));
+    let worst = printed_max_mm(&text, "compact");
     let want = expected(&rig, &anim);
     let (mesh, frames) = sampled(&out_glb, FPS);
-    assert_eq!(mesh.morph_targets.len(), 3);
+    assert_eq!(
+        mesh.morph_targets.len(),
+        4,
+        "the offset and three components"
+    );
+    assert_eq!(mesh.morph_targets[0].name, "faceret_offset");
     let vo = mesh.vertex_count();
     let mut seen = 0.0f32;
     for (f, frame) in frames.iter().enumerate() {
         seen = seen.max(max_dist(frame, &want[f * vo..(f + 1) * vo]));
     }
     println!("printed worst {worst}, measured {seen}");
-    assert!(seen <= worst + 1e-5, "measured {seen} > printed {worst}");
+    assert!(
+        seen <= worst * 1.001 + 1e-7,
+        "measured {seen} > printed {worst}"
+    );
     // Two source motions: three components leave (almost) nothing out on this smooth model.
     assert!(worst < 0.05, "{worst}");
+    // Weights Blender plays as they are: in [0, 1], the offset always on.
+    let scene = load_gltf(&out_glb, FPS).unwrap();
+    let AnimationData::Weights { names, values } = &scene.animations[0].data else {
+        panic!("weights")
+    };
+    assert!(values.iter().all(|w| (0.0..=1.0).contains(w)), "{values:?}");
+    let offset = names.iter().position(|n| n == "faceret_offset").unwrap();
+    assert!(values.chunks(names.len()).all(|row| row[offset] == 1.0));
+    if validator_available() {
+        let report = validate(&out_glb);
+        assert_eq!(report["numErrors"], 0, "{report:#}");
+    }
+}
+
+#[test]
+fn the_default_is_b_rig_and_its_residual_is_printed_honestly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (input, rig, anim) = source_animation(dir.path());
+    let out_glb = dir.path().join("rig.glb");
+    let csv = dir.path().join("rig.csv");
+    let text = ok(&faceret(&[
+        "run",
+        input.to_str().unwrap(),
+        "--model",
+        fixture().to_str().unwrap(),
+        "-o",
+        out_glb.to_str().unwrap(),
+        "--fps",
+        "24",
+        "--units",
+        "mm",
+        "--curves-out",
+        csv.to_str().unwrap(),
+    ]));
+    assert!(
+        text.contains("rig fit to the bundle's target rig (2 morph targets)"),
+        "{text}"
+    );
+    let worst = printed_max_mm(&text, "rig fit");
+    let want = expected(&rig, &anim);
+    let (mesh, frames) = sampled(&out_glb, FPS);
+    let target = load_gltf(&fixture().join("b_rest.glb"), 30.0)
+        .unwrap()
+        .mesh
+        .unwrap();
+    // B's own targets and names, nothing else.
+    assert_eq!(mesh.morph_targets, target.morph_targets);
+    let vo = mesh.vertex_count();
+    let mut seen = 0.0f32;
+    for (f, frame) in frames.iter().enumerate() {
+        seen = seen.max(max_dist(frame, &want[f * vo..(f + 1) * vo]));
+    }
+    println!("printed residual {worst}, measured {seen}");
+    assert!(
+        seen <= worst * 1.001 + 1e-7,
+        "measured {seen} > printed {worst}"
+    );
+    assert!(seen > 0.0, "an untrained model's motion is not in B's span");
+    let scene = load_gltf(&out_glb, FPS).unwrap();
+    let AnimationData::Weights { values, .. } = &scene.animations[0].data else {
+        panic!("weights")
+    };
+    assert!(values.iter().all(|w| (0.0..=1.0).contains(w)));
+    // The CSV holds the same weights under ARKit names and drives B's rig to the same frames.
+    let header = std::fs::read_to_string(&csv).unwrap();
+    let header = header.lines().next().unwrap();
+    assert!(
+        header.contains(",JawOpen,") && header.contains(",EyeBlinkLeft,"),
+        "{header}"
+    );
+    let curves = faceret::io::livelink::load_livelink_csv(&csv).unwrap();
+    assert_eq!(curves.fps, FPS);
+    assert_eq!(curves.frame_count(), FRAMES);
+    let mut shape = Vec::new();
+    for f in [0, FRAMES / 2, FRAMES - 1] {
+        curves.frame_shape(&target, f, &mut shape).unwrap();
+        assert!(max_dist(&shape, &frames[f]) < 1e-4, "frame {f}");
+    }
     if validator_available() {
         let report = validate(&out_glb);
         assert_eq!(report["numErrors"], 0, "{report:#}");
@@ -301,7 +397,7 @@ fn mistakes_are_errors_that_say_what_is_wrong() {
         "-o",
         input.to_str().unwrap(),
     ]));
-    assert!(e.contains("is an input"), "{e}");
+    assert!(e.contains("which this run reads"), "{e}");
     assert!(load_gltf(&input, 30.0).is_ok(), "the input was damaged");
     // No such bundle, no such animation, a missing tract build.
     let e = failed(&faceret(&[
@@ -410,6 +506,7 @@ fn demo_bundle_retargets_its_test_take() {
         "models/demo/source_test_anim.glb",
         "-o",
         exact.to_str().unwrap(),
+        "--exact",
     ]));
     assert!(text.contains("onto 'target' (3207 vertices)"), "{text}");
     let source = load_gltf(&repo().join("models/demo/source_test_anim.glb"), 30.0).unwrap();
@@ -436,4 +533,55 @@ fn demo_bundle_retargets_its_test_take() {
         let report = validate(&exact);
         assert_eq!(report["numErrors"], 0, "{report:#}");
     }
+}
+
+/// On the demo, B's own rig (the default output) holds the retargeted take: its fit stays as
+/// close to the ground truth (the test take's weights on B) as the engine's raw frames do.
+#[test]
+fn demo_rig_output_is_as_close_to_the_ground_truth_as_the_engine() {
+    let demo = repo().join("models/demo");
+    if !demo.join("faceret.json").is_file() {
+        eprintln!("note: skipping: models/demo holds no bundle yet");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (rig, exact) = (dir.path().join("rig.glb"), dir.path().join("exact.glb"));
+    let text = ok(&faceret(&[
+        "run",
+        "models/demo/source_test_anim.glb",
+        "-o",
+        rig.to_str().unwrap(),
+    ]));
+    assert!(
+        text.contains("rig fit to the bundle's target rig (18 morph targets)"),
+        "{text}"
+    );
+    assert!(text.contains("B's unit: cm (guessed"), "{text}");
+    ok(&faceret(&[
+        "run",
+        "models/demo/source_test_anim.glb",
+        "-o",
+        exact.to_str().unwrap(),
+        "--exact",
+    ]));
+    let (_, gt) = sampled(&repo().join("models/demo/target_test_gt.glb"), 30.0);
+    let mean = |path: &Path| {
+        let (_, frames) = sampled(path, 30.0);
+        assert_eq!(frames.len(), gt.len());
+        let mut sum = 0.0f64;
+        let mut count = 0usize;
+        for (f, g) in frames.iter().zip(&gt) {
+            for (p, q) in f.iter().zip(g) {
+                sum += f64::from(max_dist(&[*p], &[*q]));
+                count += 1;
+            }
+        }
+        sum / count as f64
+    };
+    let (rig_error, exact_error) = (mean(&rig), mean(&exact));
+    println!("mean error against the ground truth: rig {rig_error}, engine {exact_error} (cm)");
+    assert!(
+        rig_error <= 1.25 * exact_error,
+        "rig {rig_error} vs engine {exact_error}"
+    );
 }
