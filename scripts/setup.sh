@@ -52,10 +52,35 @@ PY
 fi
 
 if command -v npm >/dev/null; then
-    echo "== installing the Khronos glTF validator (tests/node_modules)"
+    echo "== installing the Khronos glTF validator and three.js (tests/node_modules)"
     (cd tests && npm ci --silent --no-audit --no-fund)
 else
-    echo "npm not found: the glTF validator tests will be skipped" >&2
+    echo "npm not found: the glTF validator and three.js tests will be skipped" >&2
+fi
+
+# Blender's glTF importer for the client tests (crates/faceret-cli/tests/clients.rs): the bpy
+# wheel (Blender 5.0 as a Python module; a 375 MB download, about 45 s) needs Python 3.11 and
+# pins numpy < 2, so it gets its own venv beside the main one. FACERET_SETUP_BLENDER=0 skips it
+# (the Blender checks then skip too).
+BPY_VENV="${FACERET_BPY_VENV:-$VENV-bpy}"
+if [ "${FACERET_SETUP_BLENDER:-1}" = "1" ] \
+    && ! "$BPY_VENV/bin/python" -c "import bpy" >/dev/null 2>&1; then
+    PY311=""
+    for p in python3.11 python3; do
+        if command -v "$p" >/dev/null \
+            && [ "$("$p" -c 'import sys; print("%d.%d" % sys.version_info[:2])')" = "3.11" ]; then
+            PY311="$p"
+            break
+        fi
+    done
+    if [ -n "$PY311" ]; then
+        echo "== installing Blender as a Python module (bpy 5.0.1) into $BPY_VENV"
+        { "$PY311" -m venv "$BPY_VENV" \
+            && "$BPY_VENV/bin/pip" install --quiet --disable-pip-version-check bpy==5.0.1; } \
+            || echo "bpy could not be installed: the Blender checks will be skipped" >&2
+    else
+        echo "no Python 3.11 (bpy needs it): the Blender checks will be skipped" >&2
+    fi
 fi
 
 # The viewer runs under Xvfb with Mesa's software OpenGL (its screenshot test too); these are

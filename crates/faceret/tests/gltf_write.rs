@@ -356,3 +356,45 @@ fn khronos_validator_accepts_the_output() {
         assert_eq!(report["numWarnings"], 0, "{}: {report:#}", file.display());
     }
 }
+
+/// Every morph target carries `NORMAL` offsets: by default the smooth normals of
+/// `rest + target` minus the rest normals (exact for the exact form's frames), or the given ones.
+#[test]
+fn morph_targets_carry_normal_offsets() {
+    use faceret::io::gltf_write::{glb_bytes_with, vertex_normals, TargetNormals};
+    let (mesh, animations) = scene();
+    let bytes = glb_bytes(&mesh, &animations).unwrap();
+    let (doc, buffers, _) = gltf::import_slice(&bytes).unwrap();
+    let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+    let reader = prim.reader(|b| Some(&buffers[b.index()]));
+    let rest: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
+    let targets: Vec<(Vec<[f32; 3]>, Vec<[f32; 3]>)> = reader
+        .read_morph_targets()
+        .map(|(p, n, _)| (p.unwrap().collect(), n.expect("NORMAL offsets").collect()))
+        .collect();
+    assert_eq!(targets.len(), 2 + SHAPE_FRAMES);
+    for (t, (deltas, normals)) in targets.iter().enumerate() {
+        let moved: Vec<[f32; 3]> = mesh
+            .positions
+            .iter()
+            .zip(deltas)
+            .map(|(p, d)| [p[0] + d[0], p[1] + d[1], p[2] + d[2]])
+            .collect();
+        let truth = vertex_normals(&moved, &mesh.triangles);
+        for ((r, n), w) in rest.iter().zip(normals).zip(&truth) {
+            for k in 0..3 {
+                assert!((r[k] + n[k] - w[k]).abs() < 1e-5, "target {t}");
+            }
+        }
+    }
+    // Given offsets are written as given; a wrong count is an error.
+    let given = vec![vec![[0.0, 0.5, 0.0]; mesh.vertex_count()]; 2];
+    let bytes = glb_bytes_with(&mesh, &[], TargetNormals::Given(&given)).unwrap();
+    let (doc, buffers, _) = gltf::import_slice(&bytes).unwrap();
+    let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+    let reader = prim.reader(|b| Some(&buffers[b.index()]));
+    for (_, n, _) in reader.read_morph_targets() {
+        assert!(n.unwrap().all(|v| v == [0.0, 0.5, 0.0]));
+    }
+    assert!(glb_bytes_with(&mesh, &[], TargetNormals::Given(&given[..1])).is_err());
+}
