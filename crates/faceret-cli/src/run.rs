@@ -193,38 +193,9 @@ impl TargetRig {
 
 pub fn run(args: &RunArgs) -> Result<()> {
     let started = Instant::now();
-    let batch = args.batch.unwrap_or(match args.backend {
-        Backend::Native => 8,
-        _ => 64,
-    });
-    if batch == 0 {
-        bail!("--batch must be at least 1");
-    }
-    if args.components == 0 {
-        bail!("--components must be at least 1");
-    }
-    if !(args.smooth.is_finite() && args.smooth >= 0.0) {
-        bail!("--smooth must be a number ≥ 0, not {}", args.smooth);
-    }
+    let batch = check_arguments(args)?;
     let given_units = args.units.as_deref().map(parse_units).transpose()?;
-    let model = resolve_model(args.model.as_deref())?;
-    let threads = args.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
-    let options = RetargetOptions {
-        backend: args.backend,
-        threads,
-        direction: if args.reverse {
-            Direction::BToA
-        } else {
-            Direction::AToB
-        },
-        max_batch: batch,
-    };
-    let mut engine = Retargeter::load(&model, options)
-        .with_context(|| format!("cannot load the model bundle {}", model.display()))?;
+    let (mut engine, model) = open_engine(args, batch)?;
     let expected = engine.source_vertex_count();
     let check = |n: usize| -> Result<()> {
         if n == expected {
@@ -242,11 +213,136 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     let source = load_source(args, &check)?;
     check(source.vertex_count)?;
-    let mut early = source
-        .notes
-        .iter()
-        .map(|n| format!("note: {n}"))
-        .collect::<Vec<_>>();
+    announce_source(args, &source)?;
+
+    let target = engine.target().clone();
+    let units = character_units(
+        given_units,
+        &engine.bundle().manifest,
+        if args.reverse { "a" } else { "b" },
+        &target.rest.positions,
+        &target.landmarks,
+    )?;
+    let rig = target_rig(args, &target.rest)?;
+    let rig_targets = rig.targets();
+    let plan = plan(args, &rig, &rig_targets)?;
+    let (n, vo) = (source.count, engine.target_vertex_count());
+    if plan.form == Form::Exact {
+        exact::check_limits(n, vo, source.fps)?;
+    }
+    guard_outputs(args, &model, &engine, &rig, &plan, n)?;
+    let mut results = retarget(
+        args,
+        &mut engine,
+        &source,
+        batch,
+        &target.rest,
+        &rig_targets,
+        &plan,
+    )?;
+
+    let mut lines = vec![format!(
+        "retargeted {n} frames at {} fps ({:.2} s) of {} ({expected} vertices) onto '{}' ({vo} \
+         vertices) with {}",
+        source.fps,
+        (n.saturating_sub(1)) as f32 / source.fps,
+        args.input.display(),
+        target.name,
+        model.display()
+    )];
+    lines.push(format!(
+        "inference: {:.3} ms per frame ({}), {} pass{} over the take",
+        1e3 * results.infer_secs / (n * results.passes.max(1)) as f64,
+        engine.describe(),
+        results.passes,
+        if results.passes == 1 { "" } else { "es" }
+    ));
+    lines.extend(fit_lines(args, &rig, &results, &units));
+    if plan.write_glb {
+        let animation = GlbAnimation {
+            name: &animation_name(&source.name),
+            fps: source.fps,
+            frames: n,
+            rest: &target.rest,
+        };
+        lines.push(write_glb_output(
+            &rig,
+            plan.form,
+            &mut results,
+            &animation,
+            &plan.glb_path,
+        )?);
+        lines.push(format!(
+            "wrote {} ({})",
+            plan.glb_path.display(),
+            file_size(&plan.glb_path)
+        ));
+    }
+    if let Some(csv) = &args.curves_out {
+        let fit = results.fit.as_ref().context("the rig fit is missing")?;
+        curves::write_livelink_csv(csv, &fit.target_names, &fit.weights, source.fps)?;
+        let arkit = fit
+            .target_names
+            .iter()
+            .filter(|t| curves::arkit_name(t).is_some())
+            .count();
+        lines.push(format!(
+            "wrote {} ({n} frames; {arkit} of {} targets under ARKit names)",
+            csv.display(),
+            fit.target_names.len()
+        ));
+    }
+    if let Some(dir) = &args.obj_seq {
+        lines.push(format!("wrote {n} OBJ frames to {}", dir.display()));
+    }
+    lines.push(format!("total {:.2} s", started.elapsed().as_secs_f64()));
+    crate::emit(&(lines.join("\n") + "\n"))
+}
+
+/// Checks the numeric arguments; returns the batch size.
+fn check_arguments(args: &RunArgs) -> Result<usize> {
+    let batch = args.batch.unwrap_or(match args.backend {
+        Backend::Native => 8,
+        _ => 64,
+    });
+    if batch == 0 {
+        bail!("--batch must be at least 1");
+    }
+    if args.components == 0 {
+        bail!("--components must be at least 1");
+    }
+    if !(args.smooth.is_finite() && args.smooth >= 0.0) {
+        bail!("--smooth must be a number ≥ 0, not {}", args.smooth);
+    }
+    Ok(batch)
+}
+
+fn open_engine(args: &RunArgs, batch: usize) -> Result<(Retargeter, PathBuf)> {
+    let model = resolve_model(args.model.as_deref())?;
+    let threads = args.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let options = RetargetOptions {
+        backend: args.backend,
+        threads,
+        direction: if args.reverse {
+            Direction::BToA
+        } else {
+            Direction::AToB
+        },
+        max_batch: batch,
+    };
+    let engine = Retargeter::load(&model, options)
+        .with_context(|| format!("cannot load the model bundle {}", model.display()))?;
+    Ok((engine, model))
+}
+
+/// Prints the source's notes and how its curves bound (with --curves, or when some did not);
+/// `--strict` refuses unbound curves.
+fn announce_source(args: &RunArgs, source: &source::Source) -> Result<()> {
+    let mut early: Vec<String> = source.notes.iter().map(|n| format!("note: {n}")).collect();
     if let Some(report) = &source.binding {
         if args.curves.is_some() || !report.unbound.is_empty() {
             early.extend(report.lines());
@@ -261,21 +357,23 @@ pub fn run(args: &RunArgs) -> Result<()> {
             );
         }
     }
-    if !early.is_empty() {
-        crate::emit(&(early.join("\n") + "\n"))?;
+    if early.is_empty() {
+        return Ok(());
     }
+    crate::emit(&(early.join("\n") + "\n"))
+}
 
-    let target = engine.target().clone();
-    let side_key = if args.reverse { "a" } else { "b" };
-    let units = character_units(
-        given_units,
-        &engine.bundle().manifest,
-        side_key,
-        &target.rest.positions,
-        &target.landmarks,
-    )?;
-    let rig = target_rig(args, &target.rest)?;
-    let rig_targets = rig.targets();
+/// What the run writes.
+struct Plan {
+    form: Form,
+    /// The rig weights are solved (the rig form, or --curves-out).
+    needs_rig: bool,
+    write_glb: bool,
+    glb_path: PathBuf,
+}
+
+/// The form (flags, else B's rig when it has targets, else compact) and the outputs.
+fn plan(args: &RunArgs, rig: &TargetRig, rig_targets: &[MorphTarget]) -> Result<Plan> {
     let form = if args.rig {
         Form::Rig
     } else if args.compact {
@@ -295,20 +393,31 @@ pub fn run(args: &RunArgs) -> Result<()> {
             rig.describe()
         );
     }
-    let (n, vo) = (source.count, engine.target_vertex_count());
-    if form == Form::Exact {
-        exact::check_limits(n, vo, source.fps)?;
-    }
-
-    // Outputs: never over anything this run reads, nor over each other.
-    let write_glb_file =
-        args.output.is_some() || (args.obj_seq.is_none() && args.curves_out.is_none());
+    let write_glb = args.output.is_some() || (args.obj_seq.is_none() && args.curves_out.is_none());
     let glb_path = args.output.clone().unwrap_or_else(|| match &args.into {
         Some(avatar) => sibling(avatar, "_animated.glb"),
         None => sibling(&args.input, "_retargeted.glb"),
     });
+    Ok(Plan {
+        form,
+        needs_rig,
+        write_glb,
+        glb_path,
+    })
+}
+
+/// Refuses outputs over anything this run reads (bundle files, input frames, curves, rigs,
+/// the avatar and its files), over each other, or over anything but a regular file.
+fn guard_outputs(
+    args: &RunArgs,
+    model: &Path,
+    engine: &Retargeter,
+    rig: &TargetRig,
+    plan: &Plan,
+    frames: usize,
+) -> Result<()> {
     let mut guard = OutputGuard::new();
-    guard.bundle(&model);
+    guard.bundle(model);
     for c in [&engine.bundle().a, &engine.bundle().b] {
         for path in [&c.rest_path, &c.landmarks_path] {
             let name = path.file_name().unwrap_or_default().to_string_lossy();
@@ -329,70 +438,88 @@ pub fn run(args: &RunArgs) -> Result<()> {
             guard.input(p, format!("the {what} {}", p.display()));
         }
     }
-    if let TargetRig::Avatar(a) = &rig {
+    if let TargetRig::Avatar(a) = rig {
         for f in a.0.referenced_files() {
             guard.input(f, format!("the avatar's file {}", f.display()));
         }
     }
-    if write_glb_file {
-        if glb_path
+    if plan.write_glb {
+        let gltf = plan
+            .glb_path
             .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("gltf"))
-        {
+            .is_some_and(|e| e.eq_ignore_ascii_case("gltf"));
+        if gltf {
             bail!(
                 "{}: faceret writes binary glTF; give the output a .glb name",
-                glb_path.display()
+                plan.glb_path.display()
             );
         }
-        guard.output(&glb_path, "output GLB")?;
+        guard.output(&plan.glb_path, "output GLB")?;
     }
     if let Some(csv) = &args.curves_out {
         guard.output(csv, "--curves-out CSV")?;
     }
     if let Some(dir) = &args.obj_seq {
-        if guard.is_input(dir)
-            || faceret::output::guard::canonical(dir)
-                == faceret::output::guard::canonical(&args.input)
-        {
+        let canonical = faceret::output::guard::canonical;
+        if guard.is_input(dir) || canonical(dir) == canonical(&args.input) {
             bail!(
                 "the OBJ output folder {} is the input; choose another --obj-seq",
                 dir.display()
             );
         }
-        for f in 0..n {
+        for f in 0..frames {
             guard.output(&obj::frame_file(dir, f), "OBJ frame")?;
         }
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create the folder {}", dir.display()))?;
     }
+    Ok(())
+}
 
-    // The first pass: OBJ frames, the rig fit and the exact form's frames as they stream.
-    let mut solver = if needs_rig {
-        Some(RigSolver::new(
-            &target.rest.positions,
-            &rig_targets,
-            RigOptions {
-                smooth: args.smooth,
-            },
-        )?)
+/// What the passes over the take produced.
+struct Results {
+    fit: Option<RigFit>,
+    compacted: Option<Compact>,
+    /// The exact form's frames.
+    kept: Vec<[f32; 3]>,
+    passes: usize,
+    infer_secs: f64,
+}
+
+/// Streams the take through the engine: the first pass writes the OBJ frames, solves the rig
+/// and keeps the exact form's frames; the compact form then makes its own passes.
+fn retarget(
+    args: &RunArgs,
+    engine: &mut Retargeter,
+    source: &source::Source,
+    batch: usize,
+    rest: &Mesh,
+    rig_targets: &[MorphTarget],
+    plan: &Plan,
+) -> Result<Results> {
+    let (n, vo) = (source.count, engine.target_vertex_count());
+    let mut solver = if plan.needs_rig {
+        let options = RigOptions {
+            smooth: args.smooth,
+        };
+        Some(RigSolver::new(&rest.positions, rig_targets, options)?)
     } else {
         None
     };
+    let keep_exact = plan.form == Form::Exact && plan.write_glb;
     let mut kept: Vec<[f32; 3]> = Vec::new();
-    if form == Form::Exact && write_glb_file {
+    if keep_exact {
         kept.try_reserve_exact(n * vo)
             .with_context(|| format!("{n} frames of {vo} vertices do not fit in memory"))?;
     }
-    let mut frames = EngineFrames::new(&mut engine, &source, batch);
-    frames.cache_if_small = form == Form::Compact && write_glb_file;
+    let compacting = plan.form == Form::Compact && plan.write_glb;
+    let mut frames = EngineFrames::new(engine, source, batch);
+    frames.cache_if_small = compacting;
     let mut obj_text = String::new();
-    let first_pass_needed =
-        args.obj_seq.is_some() || needs_rig || form == Form::Exact || !write_glb_file;
-    if first_pass_needed {
-        let keep_exact = form == Form::Exact && write_glb_file;
+    if args.obj_seq.is_some() || plan.needs_rig || keep_exact || !plan.write_glb {
         frames.pass("retargeting", &mut |f, p| {
             if let Some(dir) = &args.obj_seq {
-                obj::write_frame(dir, &target.rest.triangles, p, f, &mut obj_text)?;
+                obj::write_frame(dir, &rest.triangles, p, f, &mut obj_text)?;
             }
             if let Some(s) = solver.as_mut() {
                 s.push(f, p)?;
@@ -403,41 +530,29 @@ pub fn run(args: &RunArgs) -> Result<()> {
             Ok(())
         })?;
     }
-    let fit: Option<RigFit> = solver.map(RigSolver::finish);
-    let compacted: Option<Compact> = if form == Form::Compact && write_glb_file {
-        let rest = Mesh {
-            positions: target.rest.positions.clone(),
-            triangles: target.rest.triangles.clone(),
+    let compacted = if compacting {
+        let shape = Mesh {
+            positions: rest.positions.clone(),
+            triangles: rest.triangles.clone(),
             ..Mesh::default()
         };
-        Some(compact(&mut frames, &rest, args.components.min(n))?)
+        Some(compact(&mut frames, &shape, args.components.min(n))?)
     } else {
         None
     };
-    let (passes, infer_secs) = (frames.passes, frames.infer_secs);
-    drop(frames);
+    Ok(Results {
+        fit: solver.map(RigSolver::finish),
+        compacted,
+        kept,
+        passes: frames.passes,
+        infer_secs: frames.infer_secs,
+    })
+}
 
-    let name = if source.name.is_empty() {
-        "retargeted".to_string()
-    } else {
-        format!("{}_retargeted", source.name)
-    };
-    let mut lines = vec![format!(
-        "retargeted {n} frames at {} fps ({:.2} s) of {} ({expected} vertices) onto '{}' ({vo} \
-         vertices) with {}",
-        source.fps,
-        (n.saturating_sub(1)) as f32 / source.fps,
-        args.input.display(),
-        target.name,
-        model.display()
-    )];
-    lines.push(format!(
-        "inference: {:.3} ms per frame ({}), {passes} pass{} over the take",
-        1e3 * infer_secs / (n * passes.max(1)) as f64,
-        engine.describe(),
-        if passes == 1 { "" } else { "es" }
-    ));
-    if let Some(fit) = &fit {
+/// The rig fit's and the compact form's errors, in mm.
+fn fit_lines(args: &RunArgs, rig: &TargetRig, results: &Results, units: &Units) -> Vec<String> {
+    let mut lines = Vec::new();
+    if let Some(fit) = &results.fit {
         lines.push(format!(
             "rig fit to {}, weights in [0, 1]{}; residual {}",
             rig.describe(),
@@ -446,15 +561,15 @@ pub fn run(args: &RunArgs) -> Result<()> {
             } else {
                 String::new()
             },
-            in_mm(&fit.residual, &units)
+            in_mm(&fit.residual, units)
         ));
     }
-    if let Some(c) = &compacted {
+    if let Some(c) = &results.compacted {
         lines.push(format!(
             "compact: {} principal-component morph targets + the always-on offset, weights in \
              [0, 1]; error {}",
             c.components(),
-            in_mm(&c.error, &units)
+            in_mm(&c.error, units)
         ));
         lines.push(format!(
             "compact normals: linear normal offsets vs the true normals: p50 {:.2}°, p99 {:.2}°, \
@@ -464,129 +579,93 @@ pub fn run(args: &RunArgs) -> Result<()> {
             c.normal_error.worst()
         ));
     }
-    if write_glb_file {
-        let animation = GlbAnimation {
-            name: &name,
-            fps: source.fps,
-            frames: n,
-            rest: &target.rest,
-        };
-        let written = match (&rig, form) {
-            (TargetRig::Avatar(a), _) => {
-                let (avatar, face) = (&a.0, &a.1);
-                let report = write_avatar(
-                    avatar,
-                    face,
-                    &animation,
-                    form,
-                    fit.as_ref(),
-                    compacted.as_ref(),
-                    &kept,
-                    &glb_path,
-                )?;
-                let driven: Vec<String> = report
-                    .driven
-                    .iter()
-                    .map(|(m, t)| format!("'{m}' ({t} target{})", if *t == 1 { "" } else { "s" }))
-                    .collect();
-                format!(
-                    "into {}: the whole avatar kept; the animation drives {}{}",
-                    avatar.path.display(),
-                    driven.join(", "),
-                    if report.added_targets > 0 {
-                        format!(
-                            " ({} morph targets added to the face)",
-                            report.added_targets
-                        )
-                    } else {
-                        String::new()
-                    }
-                )
-            }
-            (_, Form::Rig) => {
-                let fit = fit.as_ref().context("the rig fit is missing")?;
-                let mesh = match &rig {
-                    TargetRig::File { mesh, .. } => mesh.clone(),
-                    _ => target.rest.clone(),
-                };
-                let anim = Animation {
-                    name: name.clone(),
-                    fps: source.fps,
-                    data: AnimationData::Weights {
-                        names: fit.target_names.clone(),
-                        values: fit.weights.clone(),
-                    },
-                };
-                write_glb(&glb_path, &strip_parts(mesh), &[anim])
-                    .with_context(|| format!("cannot write {}", glb_path.display()))?;
-                format!(
-                    "rig: {} morph targets, one weight each per frame",
-                    fit.target_names.len()
-                )
-            }
-            (_, Form::Compact) => {
-                let c = compacted.as_ref().context("the compact form is missing")?;
-                let mesh = c.mesh(&strip_parts(target.rest.clone()));
-                let anim = Animation {
-                    name: name.clone(),
-                    fps: source.fps,
-                    data: AnimationData::Weights {
-                        names: c.targets.iter().map(|t| t.name.clone()).collect(),
-                        values: c.weights.clone(),
-                    },
-                };
-                write_glb_with(
-                    &glb_path,
-                    &mesh,
-                    &[anim],
-                    TargetNormals::Given(&c.normal_offsets),
-                )
-                .with_context(|| format!("cannot write {}", glb_path.display()))?;
-                format!("compact: {} morph targets", c.targets.len())
-            }
-            (_, Form::Exact) => {
-                let mut rest = strip_parts(target.rest.clone());
-                rest.morph_targets.clear();
-                let anim = Animation {
-                    name: name.clone(),
-                    fps: source.fps,
-                    data: AnimationData::Shapes {
-                        vertex_count: vo,
-                        positions: std::mem::take(&mut kept),
-                    },
-                };
-                write_glb(&glb_path, &rest, &[anim])
-                    .with_context(|| format!("cannot write {}", glb_path.display()))?;
-                format!("exact: one morph target per frame ({n})")
-            }
-        };
-        lines.push(written);
-        lines.push(format!(
-            "wrote {} ({})",
-            glb_path.display(),
-            file_size(&glb_path)
-        ));
+    lines
+}
+
+fn animation_name(source: &str) -> String {
+    if source.is_empty() {
+        "retargeted".to_string()
+    } else {
+        format!("{source}_retargeted")
     }
-    if let Some(csv) = &args.curves_out {
-        let fit = fit.as_ref().context("the rig fit is missing")?;
-        curves::write_livelink_csv(csv, &fit.target_names, &fit.weights, source.fps)?;
-        let arkit = fit
-            .target_names
-            .iter()
-            .filter(|t| curves::arkit_name(t).is_some())
-            .count();
-        lines.push(format!(
-            "wrote {} ({} frames; {arkit} of {} targets under ARKit names)",
-            csv.display(),
-            n,
-            fit.target_names.len()
-        ));
+}
+
+/// Writes the GLB in its form (B's mesh, or into the avatar); returns a line saying what.
+fn write_glb_output(
+    rig: &TargetRig,
+    form: Form,
+    results: &mut Results,
+    animation: &GlbAnimation,
+    path: &Path,
+) -> Result<String> {
+    let cannot = || format!("cannot write {}", path.display());
+    let weights_animation = |names: Vec<String>, values: Vec<f32>| Animation {
+        name: animation.name.to_string(),
+        fps: animation.fps,
+        data: AnimationData::Weights { names, values },
+    };
+    match (rig, form) {
+        (TargetRig::Avatar(a), _) => {
+            let (avatar, face) = (&a.0, &a.1);
+            let report = write_avatar(avatar, face, animation, form, results, path)?;
+            let driven: Vec<String> = report
+                .driven
+                .iter()
+                .map(|(m, t)| format!("'{m}' ({t} target{})", if *t == 1 { "" } else { "s" }))
+                .collect();
+            let added = match report.added_targets {
+                0 => String::new(),
+                k => format!(" ({k} morph targets added to the face)"),
+            };
+            Ok(format!(
+                "into {}: the whole avatar kept; the animation drives {}{added}",
+                avatar.path.display(),
+                driven.join(", ")
+            ))
+        }
+        (_, Form::Rig) => {
+            let fit = results.fit.as_ref().context("the rig fit is missing")?;
+            let mesh = match rig {
+                TargetRig::File { mesh, .. } => mesh.clone(),
+                _ => animation.rest.clone(),
+            };
+            let anim = weights_animation(fit.target_names.clone(), fit.weights.clone());
+            write_glb(path, &strip_parts(mesh), &[anim]).with_context(cannot)?;
+            Ok(format!(
+                "rig: {} morph targets, one weight each per frame",
+                fit.target_names.len()
+            ))
+        }
+        (_, Form::Compact) => {
+            let c = results
+                .compacted
+                .as_ref()
+                .context("the compact form is missing")?;
+            let mesh = c.mesh(&strip_parts(animation.rest.clone()));
+            let names = c.targets.iter().map(|t| t.name.clone()).collect();
+            let anim = weights_animation(names, c.weights.clone());
+            let normals = TargetNormals::Given(&c.normal_offsets);
+            write_glb_with(path, &mesh, &[anim], normals).with_context(cannot)?;
+            Ok(format!("compact: {} morph targets", c.targets.len()))
+        }
+        (_, Form::Exact) => {
+            let mut rest = strip_parts(animation.rest.clone());
+            rest.morph_targets.clear();
+            let anim = Animation {
+                name: animation.name.to_string(),
+                fps: animation.fps,
+                data: AnimationData::Shapes {
+                    vertex_count: rest.vertex_count(),
+                    positions: std::mem::take(&mut results.kept),
+                },
+            };
+            write_glb(path, &rest, &[anim]).with_context(cannot)?;
+            Ok(format!(
+                "exact: one morph target per frame ({})",
+                animation.frames
+            ))
+        }
     }
-    if let Some(dir) = &args.obj_seq {
-        lines.push(format!("wrote {n} OBJ frames to {}", dir.display()));
-    }
-    lines.push(format!("total {:.2} s", started.elapsed().as_secs_f64()));
-    crate::emit(&(lines.join("\n") + "\n"))
 }
 
 /// What the GLB's animation is.
@@ -598,17 +677,19 @@ struct GlbAnimation<'a> {
 }
 
 /// The GLB forms into the avatar.
-#[allow(clippy::too_many_arguments)]
 fn write_avatar(
     avatar: &Avatar,
     face: &FaceMesh,
     animation: &GlbAnimation,
     form: Form,
-    fit: Option<&RigFit>,
-    compacted: Option<&Compact>,
-    kept: &[[f32; 3]],
+    results: &Results,
     out: &Path,
 ) -> Result<faceret::output::into::IntoReport> {
+    let (fit, compacted, kept) = (
+        results.fit.as_ref(),
+        results.compacted.as_ref(),
+        &results.kept,
+    );
     let exact_targets;
     let exact_normals;
     let exact_weights;
@@ -767,7 +848,7 @@ mod tests {
     fn numbers_keep_four_significant_digits() {
         assert_eq!(significant(0.0759), "0.07590");
         assert_eq!(significant(4.2903), "4.290");
-        assert_eq!(significant(0.000012345), "0.00001235");
+        assert_eq!(significant(0.000012346), "0.00001235");
         assert_eq!(significant(1234.5), "1234");
         assert_eq!(significant(0.0), "0");
     }

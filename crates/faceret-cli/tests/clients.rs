@@ -135,11 +135,16 @@ fn blender_python() -> Option<PathBuf> {
     found
 }
 
+/// Weights by target name.
+type Weights = HashMap<String, f32>;
+/// Frames of positions.
+type Frames = Vec<Vec<[f32; 3]>>;
+
 /// What faceret's own reader says a file shows at frame `f`: per glTF mesh name, the weights by
 /// target name, and the face mesh's world positions.
 struct Expected {
-    weights: Vec<HashMap<String, HashMap<String, f32>>>,
-    face: Vec<Vec<[f32; 3]>>,
+    weights: Vec<HashMap<String, Weights>>,
+    face: Frames,
     face_mesh: String,
 }
 
@@ -214,7 +219,7 @@ fn avatar_target_names(avatar: &Avatar, mesh: &str) -> Vec<String> {
 }
 
 /// Weights by target name and positions of `mesh` at the sampled frames of `anim`.
-fn sample(mesh: &Mesh, anim: &Animation) -> (Vec<HashMap<String, f32>>, Vec<Vec<[f32; 3]>>) {
+fn sample(mesh: &Mesh, anim: &Animation) -> (Vec<Weights>, Frames) {
     let AnimationData::Weights { names, .. } = &anim.data else {
         panic!("weights expected")
     };

@@ -368,7 +368,8 @@ fn morph_targets_carry_normal_offsets() {
     let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
     let reader = prim.reader(|b| Some(&buffers[b.index()]));
     let rest: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
-    let targets: Vec<(Vec<[f32; 3]>, Vec<[f32; 3]>)> = reader
+    type Offsets = Vec<[f32; 3]>;
+    let targets: Vec<(Offsets, Offsets)> = reader
         .read_morph_targets()
         .map(|(p, n, _)| (p.unwrap().collect(), n.expect("NORMAL offsets").collect()))
         .collect();

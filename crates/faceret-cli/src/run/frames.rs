@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use faceret::output::FrameSource;
+use faceret::output::{FrameSource, FrameVisitor};
 use faceret::{Error, Retargeter};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -59,11 +59,7 @@ impl FrameSource for EngineFrames<'_> {
         self.engine.target_vertex_count()
     }
 
-    fn pass(
-        &mut self,
-        what: &str,
-        visit: &mut dyn FnMut(usize, &[[f32; 3]]) -> faceret::Result<()>,
-    ) -> faceret::Result<()> {
+    fn pass(&mut self, what: &str, visit: &mut FrameVisitor) -> faceret::Result<()> {
         let (vi, vo) = (self.engine.source_vertex_count(), self.vertex_count());
         let n = self.source.count;
         if let Some(cache) = &self.cache {

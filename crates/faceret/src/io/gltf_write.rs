@@ -631,7 +631,7 @@ fn too_big() -> Error {
 
 /// The GLB container: 12-byte header, JSON chunk padded with spaces, BIN chunk padded with
 /// zeros, both to 4 bytes.
-fn assemble(mut json: Vec<u8>, mut bin: Vec<u8>, context: &str) -> Result<Vec<u8>> {
+pub(crate) fn assemble(mut json: Vec<u8>, mut bin: Vec<u8>, context: &str) -> Result<Vec<u8>> {
     while json.len() % 4 != 0 {
         json.push(b' ');
     }

@@ -147,3 +147,34 @@ fn create_temporary(dir: &Path) -> std::io::Result<(std::path::PathBuf, std::fs:
     }
     Err(last.unwrap_or_else(|| std::io::Error::other("no free temporary file name")))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Only checks (nothing is written): device nodes and the symlinks to them are refused.
+    #[cfg(unix)]
+    #[test]
+    fn device_nodes_and_symlinks_are_not_replaceable() {
+        for p in ["/dev/null", "/dev/stdout"] {
+            let e = check_replaceable(Path::new(p)).unwrap_err().to_string();
+            assert!(e.contains("not a regular file"), "{p}: {e}");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        assert!(check_replaceable(&dir.path().join("new.glb")).is_ok());
+        assert!(check_replaceable(dir.path()).is_err());
+        let file = dir.path().join("old.glb");
+        std::fs::write(&file, b"x").unwrap();
+        assert!(check_replaceable(&file).is_ok());
+    }
+
+    #[test]
+    fn atomic_writes_leave_no_temporary_and_work_at_the_name_limit() {
+        let dir = tempfile::tempdir().unwrap();
+        let long = dir.path().join("y".repeat(255));
+        write_atomic(&long, b"one").unwrap();
+        write_atomic(&long, b"two").unwrap();
+        assert_eq!(std::fs::read(&long).unwrap(), b"two");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+}

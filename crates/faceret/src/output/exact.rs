@@ -9,8 +9,8 @@ use crate::error::{Error, Result};
 
 /// The most frames the exact form stores (33 s at 30 fps).
 pub const MAX_FRAMES: usize = 1000;
-/// The largest exact-form file.
-pub const MAX_BYTES: u64 = 1 << 30;
+/// The largest exact-form file (the writer holds it in memory about twice while assembling).
+pub const MAX_BYTES: u64 = 512 << 20;
 
 /// The size of an exact-form file of `frames` frames of `vertices` vertices (targets with
 /// positions and normals, one weight per target per key), without the rest mesh.
@@ -52,7 +52,7 @@ mod tests {
             e.contains("1913 frames") && e.contains("limited to 1000"),
             "{e}"
         );
-        assert!(check_limits(900, 60_000, 30.0).is_err(), "1.3 GB");
+        assert!(check_limits(900, 30_000, 30.0).is_err(), "650 MB");
         assert_eq!(estimated_bytes(2, 10), 2 * 10 * 24 + 16 + 8);
     }
 }

@@ -743,7 +743,7 @@ pub fn into_bytes(
     }
     let text = serde_json::to_vec(&json)
         .map_err(|e| Error::invalid(&ctx, format!("cannot encode the glTF JSON: {e}")))?;
-    let bytes = glb(text, bin, &ctx)?;
+    let bytes = crate::io::gltf_write::assemble(text, bin, &ctx)?;
     Ok((
         bytes,
         IntoReport {
@@ -1126,28 +1126,6 @@ fn split_container(bytes: &[u8]) -> std::result::Result<(Value, Option<Vec<u8>>)
         at = end;
     }
     Ok((json.ok_or("the GLB has no JSON chunk")?, blob))
-}
-
-/// The GLB container of `json` and `bin`.
-fn glb(mut json: Vec<u8>, mut bin: Vec<u8>, context: &str) -> Result<Vec<u8>> {
-    while json.len() % 4 != 0 {
-        json.push(b' ');
-    }
-    align(&mut bin, 4);
-    let total = 12 + 8 + json.len() + 8 + bin.len();
-    let total32 = u32::try_from(total)
-        .map_err(|_| Error::invalid(context, format!("{total} bytes exceed the 4 GiB of a GLB")))?;
-    let mut out = Vec::with_capacity(total);
-    for word in [GLB_MAGIC, 2, total32] {
-        out.extend_from_slice(&word.to_le_bytes());
-    }
-    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-    out.extend_from_slice(&CHUNK_JSON.to_le_bytes());
-    out.extend_from_slice(&json);
-    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    out.extend_from_slice(&CHUNK_BIN.to_le_bytes());
-    out.extend_from_slice(&bin);
-    Ok(out)
 }
 
 /// The bytes behind a URI: a `data:` URI decoded, else a file relative to `dir` (returned so

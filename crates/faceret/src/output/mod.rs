@@ -31,6 +31,9 @@ pub mod units;
 
 use crate::error::Result;
 
+/// What a pass calls for every frame: `(frame index, positions)`.
+pub type FrameVisitor<'a> = dyn FnMut(usize, &[[f32; 3]]) -> Result<()> + 'a;
+
 /// Frames of one character that can be visited more than once, in order.
 pub trait FrameSource {
     /// Frames in the take.
@@ -39,11 +42,7 @@ pub trait FrameSource {
     fn vertex_count(&self) -> usize;
     /// Calls `visit(frame, positions)` for every frame in order; `what` names the pass (for a
     /// progress display). Every pass gives the same frames.
-    fn pass(
-        &mut self,
-        what: &str,
-        visit: &mut dyn FnMut(usize, &[[f32; 3]]) -> Result<()>,
-    ) -> Result<()>;
+    fn pass(&mut self, what: &str, visit: &mut FrameVisitor) -> Result<()>;
 }
 
 /// Frames already in memory (`frames × vertex_count` positions, frame-major).
@@ -65,11 +64,7 @@ impl FrameSource for FramesInMemory<'_> {
         self.vertex_count
     }
 
-    fn pass(
-        &mut self,
-        _what: &str,
-        visit: &mut dyn FnMut(usize, &[[f32; 3]]) -> Result<()>,
-    ) -> Result<()> {
+    fn pass(&mut self, _what: &str, visit: &mut FrameVisitor) -> Result<()> {
         if self.vertex_count == 0 {
             return Ok(());
         }
