@@ -15,6 +15,12 @@
 //! exactly by a primal active-set method ([`solve_box_qp`]) warm-started from the previous
 //! frame, which usually needs one or two linear solves. The residual `‖A w − d‖` per vertex is
 //! what the fit loses; [`RigFit::residual`] sums it up over the take.
+//!
+//! Why not a solver crate: `clarabel` 0.11 (an interior-point conic solver, maintained) solves
+//! the same box QPs 12× slower at 18 targets (1.06 ms vs 0.09 ms a frame) and 5× slower at 52
+//! (6.3 ms vs 1.3 ms; independent random frames without warm starts, a 2-core machine under
+//! load) and to about 1e-4 in the weights, where the active set meets the KKT conditions to
+//! rounding (tests below).
 
 use nalgebra::{DMatrix, DVector};
 
