@@ -75,6 +75,24 @@ def cmd_make_ict(args: argparse.Namespace) -> None:
     make_ict_command(args)
 
 
+def cmd_landmarks(args: argparse.Namespace) -> None:
+    from .landmarks_auto import landmarks_command
+
+    landmarks_command(args)
+
+
+def cmd_make_template(args: argparse.Namespace) -> None:
+    from .landmarks_auto import make_template_command
+
+    make_template_command(args)
+
+
+def cmd_landmarks_eval(args: argparse.Namespace) -> None:
+    from .landmarks_eval import eval_command
+
+    eval_command(args)
+
+
 _ANIMS = "Live Link Face .csv, glTF weight animations or OBJ-sequence folders"
 
 
@@ -147,12 +165,40 @@ def build_parser() -> argparse.ArgumentParser:
     mi.add_argument("--out", type=Path, required=True, help="DIR/NAME (with --pair: DIR)")
     mi.set_defaults(run=cmd_make_ict)
 
+    la = sub.add_parser("landmarks", help="place the 68 ibug landmarks on a face, no clicks")
+    la.add_argument("mesh", type=Path, help="the face (.glb/.gltf/.obj)")
+    la.add_argument("--part", help="the face's part, material or glTF mesh name")
+    la.add_argument("-o", "--out", type=Path, required=True, help="the landmark file to write")
+    la.add_argument("--picture", type=Path, help="also a PNG: front and side with the 68")
+    la.add_argument("--up", help="the mesh's up axis (+y, -z, ...; default +y, glTF's)")
+    la.add_argument("--forward", help="the axis the face looks along (default +z, glTF's)")
+    la.add_argument("--template", type=Path, help="another template .npz (make-template)")
+    la.set_defaults(run=cmd_landmarks)
+
+    from .landmarks_auto import DEFAULT_TEMPLATE, TEMPLATE_VERTICES
+
+    mt = sub.add_parser("make-template", help="the landmark template from ICT-FaceKit")
+    mt.add_argument("--npz", type=Path, default=DEFAULT_NPZ, help="ict_face.npz")
+    mt.add_argument("--vertices", type=int, default=TEMPLATE_VERTICES)
+    mt.add_argument("--out", type=Path, default=DEFAULT_TEMPLATE)
+    mt.set_defaults(run=cmd_make_template)
+
+    le = sub.add_parser("landmarks-eval", help="automatic vs true landmarks on test faces")
+    le.add_argument("--npz", type=Path, help="ict_face.npz (default: ../shared's, if present)")
+    le.add_argument("--pictures", type=Path, help="a folder for one picture per face")
+    le.add_argument("--json", type=Path, help="write the table as JSON")
+    le.set_defaults(run=cmd_landmarks_eval)
+
     ft = sub.add_parser("fit", help="train a retargeting model, export its bundle")
     ft.add_argument("--source", type=Path, required=True, help="character A's rig (.glb/.obj)")
-    ft.add_argument("--source-landmarks", type=Path, required=True)
+    ft.add_argument(
+        "--source-landmarks", type=Path, help="A's landmark file (default: placed for you)"
+    )
     ft.add_argument("--source-anim", type=Path, nargs="+", required=True, help=_ANIMS)
     ft.add_argument("--target", type=Path, required=True, help="character B's rig")
-    ft.add_argument("--target-landmarks", type=Path, required=True)
+    ft.add_argument(
+        "--target-landmarks", type=Path, help="B's landmark file (default: placed for you)"
+    )
     ft.add_argument("--target-anim", type=Path, nargs="+", required=True, help=_ANIMS)
     ft.add_argument("--out", type=Path, required=True, help="the bundle folder, models/NAME")
     ft.add_argument(

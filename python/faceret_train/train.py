@@ -850,9 +850,19 @@ def _characters_of(args: Any) -> tuple[Character, Character]:
 
     inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
     inputs += list(args.source_anim) + list(args.target_anim)
+    inputs = [p for p in inputs if p is not None]
     _check_outputs_spare_inputs(Path(args.out), inputs)
-    source = load_character("source", args.source, args.source_landmarks)
-    target = load_character("target", args.target, args.target_landmarks)
+    landmarks = {}
+    for side in ("source", "target"):
+        given = getattr(args, f"{side}_landmarks")
+        if given is None:  # placed for you, written into OUT for checking in the viewer
+            from .landmarks_auto import landmarks_for_fit
+
+            part = getattr(args, f"{side}_part", None)
+            given = landmarks_for_fit(side, getattr(args, side), Path(args.out), part, inputs)
+        landmarks[side] = given
+    source = load_character("source", args.source, landmarks["source"])
+    target = load_character("target", args.target, landmarks["target"])
     return source, target
 
 

@@ -1,0 +1,244 @@
+"""`faceret-train landmarks-eval`: how far the automatic landmarks are from the true ones.
+
+Faces the template was not made from: faceret's procedural demo pair (another face design
+entirely), the demo at metre scale and turned Z-up, and — with the ICT-FaceKit model in
+../shared — ICT characters of other identities, stylised, re-meshed to other vertex counts,
+the full face area, a closed-mouth variant, a metre-scale copy and the original full head OBJ
+(every part: eyes, teeth, lashes, mouth socket). Prints mean and max distance in mm per face
+(all 68, and the inner 51 without the jaw line, whose definition differs most between designs)
+and the time each placement took; `--json` writes the table, `--pictures DIR` one picture per
+face (automatic blue, true green).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import FaceretError
+from .mesh import Mesh
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEMO = REPO_ROOT / "models" / "demo"
+
+
+@dataclass
+class Face:
+    name: str
+    mesh: Mesh
+    truth: NDArray[np.int64]  # (68,) true ibug vertex indices
+    mm_per_unit: float
+    part: str | None = None
+    up: str | None = None
+    forward: str | None = None
+
+
+def turned_z_up(mesh: Mesh, offset: tuple[float, float, float]) -> Mesh:
+    """The mesh as a Z-up, −Y-forward tool (Blender) exports it, moved by `offset`."""
+    p = mesh.positions.astype(np.float64)
+    turned = np.stack([p[:, 0], -p[:, 2], p[:, 1]], axis=1) + np.asarray(offset)
+    return Mesh(positions=turned.astype(np.float32), triangles=mesh.triangles, parts=mesh.parts)
+
+
+def scaled(mesh: Mesh, factor: float) -> Mesh:
+    return Mesh(
+        positions=(mesh.positions * np.float32(factor)).astype(np.float32),
+        triangles=mesh.triangles,
+        parts=mesh.parts,
+    )
+
+
+def capped(mesh: Mesh, loop: list[int]) -> Mesh:
+    """The mesh with a boundary loop closed by a fan around its centroid: lips touching as one
+    connected surface."""
+    from .remesh import boundary_edges
+
+    p = mesh.positions.astype(np.float64)
+    centre = p[loop].mean(axis=0)
+    edges = boundary_edges(mesh.triangles, mesh.vertex_count)
+    on_loop = np.isin(edges, loop).all(axis=1)
+    c = mesh.vertex_count
+    fan = np.stack([edges[on_loop, 1], edges[on_loop, 0], np.full(int(on_loop.sum()), c)], 1)
+    return Mesh(
+        positions=np.concatenate([p, centre[None]]).astype(np.float32),
+        triangles=np.concatenate([mesh.triangles, fan]).astype(np.int64),
+    )
+
+
+def demo_faces() -> Iterator[Face]:
+    from .data import load_mesh
+    from .landmarks import LandmarkFile
+
+    for key, name in (("source", "demo A (grid)"), ("target", "demo B (rings)")):
+        rig = DEMO / f"{key}_rig.glb"
+        truth = np.asarray(LandmarkFile.load(DEMO / f"{key}_landmarks.json").indices, np.int64)
+        mesh = load_mesh(rig)
+        yield Face(name, mesh, truth, 10.0)
+        if key == "target":
+            yield Face("demo B ×0.01 (metres)", scaled(mesh, 0.01), truth, 1000.0)
+        else:
+            yield Face("demo A Z-up, moved", turned_z_up(mesh, (30.0, -5.0, 120.0)), truth, 10.0)
+
+
+def _ict_face(
+    arrays: dict[str, Any],
+    name: str,
+    seed: int,
+    *,
+    area: str = "narrow",
+    stylise: tuple[tuple[str, float], ...] = (),
+    vertices: int | None = None,
+    remesh_seed: int | None = None,
+) -> tuple[str, Mesh, NDArray[np.int64]]:
+    """An ICT character's rest mesh (re-meshed over the rest shape only: quicker than make-ict,
+    which also weighs the 53 expressions) and its true landmarks."""
+    from .characters import CharacterSpec, build_character
+    from .remesh import decimate
+
+    ch = build_character(arrays, CharacterSpec(identity_seed=seed, area=area, stylise=stylise))
+    mesh, truth = ch.mesh, ch.landmarks
+    if vertices is not None:
+        dec = decimate(
+            mesh.positions.astype(np.float64),
+            mesh.triangles,
+            vertices,
+            protected=truth,
+            seed=remesh_seed,
+        )
+        index = np.full(mesh.vertex_count, -1, np.int64)
+        index[dec.kept] = np.arange(dec.kept.size)
+        mesh = Mesh(positions=mesh.positions[dec.kept], triangles=dec.triangles)
+        truth = index[truth]
+    return name, Mesh(positions=mesh.positions, triangles=mesh.triangles), truth
+
+
+STRONG_STYLE = (("wide-mouth", 0.5), ("big-eyes", 0.4), ("long-chin", 0.5))
+
+
+def ict_faces(npz: Path) -> Iterator[Face]:
+    from .ict import load_packed
+    from .io_obj import load_obj
+    from .remesh import boundary_loops
+
+    arrays = load_packed(npz)
+    specs: list[tuple[str, dict[str, Any]]] = [
+        ("ICT id 3, 2500 v", {"seed": 3, "vertices": 2500, "remesh_seed": 5}),
+        (
+            "ICT id 4, strong stylise, 3000 v",
+            {"seed": 4, "stylise": STRONG_STYLE, "vertices": 3000, "remesh_seed": 5},
+        ),
+        (
+            "ICT id 5, full area, 4000 v",
+            {"seed": 5, "area": "full", "vertices": 4000, "remesh_seed": 7},
+        ),
+        ("ICT id 6, native 6706 v", {"seed": 6}),
+        (
+            "ICT id 8, stylise, 2000 v",
+            {
+                "seed": 8,
+                "stylise": (("wide-mouth", 0.3), ("big-eyes", 0.3), ("long-chin", 0.3)),
+                "vertices": 2000,
+                "remesh_seed": 2,
+            },
+        ),
+    ]
+    for label, kw in specs:
+        name, mesh, truth = _ict_face(arrays, label, **kw)
+        yield Face(name, mesh, truth, 10.0)
+    name, mesh, truth = _ict_face(arrays, "", 7, vertices=2500, remesh_seed=5)
+    yield Face("ICT id 7, 2500 v, ×0.01 (metres)", scaled(mesh, 0.01), truth, 1000.0)
+    loops = boundary_loops(mesh.triangles, mesh.vertex_count)
+    mouth = min(loops[1:], key=lambda loop: float(mesh.positions[loop, 1].mean()))
+    yield Face("ICT id 7, 2500 v, mouth closed", capped(mesh, mouth), truth, 10.0)
+    head = npz.parent / "obj" / "identity000.obj"
+    if head.is_file():
+        full = load_obj(head)
+        truth = np.asarray(arrays["landmarks68"], np.int64)
+        yield Face("ICT identity000 full head OBJ, all parts", full, truth, 10.0)
+
+
+def evaluate_face(face: Face) -> dict[str, Any]:
+    from .landmarks_auto import place_landmarks
+
+    t0 = time.perf_counter()
+    placement = place_landmarks(face.mesh, part=face.part, up=face.up, forward=face.forward)
+    seconds = time.perf_counter() - t0
+    p = face.mesh.positions.astype(np.float64)
+    err = np.linalg.norm(p[placement.indices] - p[face.truth], axis=1) * face.mm_per_unit
+    return {
+        "face": face.name,
+        "vertices": face.mesh.vertex_count,
+        "mean_mm": float(err.mean()),
+        "max_mm": float(err.max()),
+        "inner_mean_mm": float(err[17:].mean()),
+        "inner_max_mm": float(err[17:].max()),
+        "residual": placement.residual,
+        "matched": placement.matched,
+        "poor": placement.poor,
+        "seconds": seconds,
+        "orientation": placement.orientation_note,
+        "errors_mm": err.round(3).tolist(),
+        "_placement": placement,
+    }
+
+
+def eval_command(args: Any) -> None:
+    from .characters import DEFAULT_NPZ
+    from .landmarks_auto import landmark_picture
+
+    sources: list[Callable[[], Iterator[Face]]] = [demo_faces]
+    npz = Path(args.npz) if args.npz is not None else DEFAULT_NPZ
+    if npz.is_file():
+        sources.append(lambda: ict_faces(npz))
+    elif args.npz is not None:
+        raise FaceretError(f"{npz}: no such file")
+    else:
+        print(f"({npz} not found: ICT-FaceKit faces skipped)")
+    rows = []
+    header = (
+        f"{'face':<40} {'verts':>6} {'mean mm':>8} {'max mm':>7} {'inner mean':>10} "
+        f"{'inner max':>9} {'resid %':>7} {'match %':>7} {'s':>5}"
+    )
+    print(header)
+    for source in sources:
+        for face in source():
+            row = evaluate_face(face)
+            placement = row.pop("_placement")
+            rows.append(row)
+            print(
+                f"{row['face']:<40} {row['vertices']:>6} {row['mean_mm']:>8.2f} "
+                f"{row['max_mm']:>7.2f} {row['inner_mean_mm']:>10.2f} {row['inner_max_mm']:>9.2f} "
+                f"{100 * row['residual']:>7.2f} {100 * row['matched']:>7.0f} {row['seconds']:>5.1f}"
+                + (f"  {row['orientation']}" if row["orientation"] else "")
+            )
+            if args.pictures is not None:
+                slug = "".join(c if c.isalnum() else "_" for c in face.name).strip("_")
+                out = Path(args.pictures) / f"{slug}.png"
+                positions = face.mesh.positions.astype(np.float64) @ placement.rotation.T
+                landmark_picture(
+                    positions,
+                    face.mesh.triangles,
+                    placement.indices,
+                    out,
+                    f"{face.name}: automatic (blue) vs true (green)",
+                    truth=face.truth,
+                )
+    if rows:
+        mean = np.mean([r["mean_mm"] for r in rows])
+        inner = np.mean([r["inner_mean_mm"] for r in rows])
+        print(f"{'average over the faces':<40} {'':>6} {mean:>8.2f} {'':>7} {inner:>10.2f}")
+    if args.json is not None:
+        from .atomic import write_text_atomic
+
+        write_text_atomic(Path(args.json), json.dumps(rows, indent=1) + "\n")
+        print(f"wrote {args.json}")
+
+
+__all__ = ["Face", "capped", "demo_faces", "eval_command", "evaluate_face", "ict_faces"]
