@@ -103,9 +103,22 @@ class Template:
         }
         if kept is not None:
             arrays["source_vertices"] = kept.astype(np.int32)
-        buffer = io.BytesIO()
-        np.savez_compressed(buffer, **arrays)
-        write_bytes_atomic(Path(path), buffer.getvalue())
+        write_bytes_atomic(Path(path), _npz_bytes(arrays))
+
+
+def _npz_bytes(arrays: dict[str, Any]) -> bytes:
+    """A compressed .npz with fixed time stamps: the same arrays give the same bytes."""
+    import zipfile
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, value in arrays.items():
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, member.getvalue())
+    return buffer.getvalue()
 
 
 def make_template(npz: str | Path, vertices: int = TEMPLATE_VERTICES) -> tuple[Template, I64]:
@@ -928,7 +941,7 @@ def landmark_picture(
     axes[0].set_title(title)
     axes[1].set_title("side (subject's right)")
     fig.tight_layout()
-    save_png(fig, Path(out), dpi=100)
+    save_png(fig, Path(out), dpi=80)
 
 
 # --------------------------------------------------------------------------- the command

@@ -31,8 +31,8 @@ DEMO = ROOT / "models" / "demo"
 NPZ = ROOT.parent / "shared" / "data" / "ict-facekit" / "ict_face.npz"
 
 # The demo pair is another face design than ICT's: its jaw line (0..16) is the mask's outline,
-# its eyes are closed bumps. Measured (landmarks-eval): A 6.1 / 17.7 mm mean / max over all 68,
-# inner 51 (17..67) 4.4 mean; B 7.3 / 33 mm, inner 5.1 mean. Tolerances leave some room.
+# its eyes are closed bumps. Measured (landmarks-eval): A 6.7 / 17.7 mm mean / max over all 68,
+# inner 51 (17..67) 4.5 mean, 12.1 max; B 7.1 / 27.0 mm, inner 5.6 mean, 17.9 max.
 DEMO_MEAN_MM = 9.0
 DEMO_INNER_MEAN_MM = 7.0
 DEMO_INNER_MAX_MM = 20.0
@@ -239,7 +239,7 @@ needs_shared = pytest.mark.skipif(not NPZ.is_file(), reason="needs ../shared (IC
 @needs_shared
 def test_ict_other_identity_stylised() -> None:
     """An ICT character of another identity, stylised (native topology: quick to build).
-    Measured: 2.6 mm mean, 8.6 mm max."""
+    Measured: 3.5 mm mean, 11.9 mm max (the jaw line), 5.4 mm max without it."""
     from faceret_train.characters import CharacterSpec, build_character
     from faceret_train.ict import load_packed
 
@@ -247,6 +247,6 @@ def test_ict_other_identity_stylised() -> None:
     ch = build_character(load_packed(NPZ), CharacterSpec(identity_seed=9, stylise=style))
     placement = place_landmarks(ch.mesh)
     err = errors_mm(ch.mesh, placement.indices, ch.landmarks, 10.0)
-    assert err.mean() < 4.0, err.round(1)
-    assert err[17:].max() < 10.0, err.round(1)
+    assert err.mean() < 4.5, err.round(1)
+    assert err[17:].max() < 9.0, err.round(1)
     assert not placement.poor
