@@ -59,6 +59,9 @@ LOWER = frozenset((40, 41, 46, 47, 55, 56, 57, 58, 59, 65, 66, 67))
 # residual / face size and matched share past which the result is reported as poor
 POOR_RESIDUAL = 0.03
 POOR_MATCHED = 0.6
+# how far the template bent away from its best similarity, / face size: faces (realistic,
+# stylised, the demo masks) measured 0.02..0.07, a sphere 0.58, a face turned wrongly 0.14
+POOR_BEND = 0.12
 # components smaller than this share of the largest one's area are not the face
 MIN_COMPONENT_AREA = 0.1
 
@@ -767,6 +770,7 @@ class Placement:
     residual: float  # registration mean residual / face size
     matched: float  # share of template vertices that found the mesh
     snap: float  # mean landmark snap distance / face size
+    bend: float  # mean distance of the deformed template from its best similarity / face size
     face_size: float  # outer eye corners' distance on the mesh, in the mesh's unit
     rotation: F64  # file axes → faceret's (+Y up, +Z forward)
     orientation_note: str = ""
@@ -776,15 +780,24 @@ class Placement:
 
     @property
     def poor(self) -> bool:
-        return self.residual > POOR_RESIDUAL or self.matched < POOR_MATCHED
+        return self.residual > POOR_RESIDUAL or self.matched < POOR_MATCHED or self.bend > POOR_BEND
 
     def summary(self) -> str:
         verdict = "POOR: check and correct them" if self.poor else "good"
         return (
             f"registration residual {100 * self.residual:.2f}% of the face size, "
-            f"{100 * self.matched:.0f}% of the template matched, landmarks snapped "
-            f"{100 * self.snap:.2f}% away on average: {verdict}"
+            f"{100 * self.matched:.0f}% of the template matched, bent {100 * self.bend:.1f}% "
+            f"from its best similarity, landmarks snapped {100 * self.snap:.2f}% away on "
+            f"average: {verdict}"
         )
+
+
+def bend_of(rest: F64, deformed: F64, face_size: float) -> float:
+    """Mean distance of the deformed template from the similarity that best fits it to its
+    rest shape, relative to the face size (in the deformed template's scale)."""
+    s, r, t = similarity(rest, deformed, np.ones(len(rest)))
+    fitted = s * rest @ r.T + t
+    return float(np.linalg.norm(deformed - fitted, axis=1).mean()) / (s * face_size)
 
 
 def _template_frame(template: Template) -> tuple[F64, F64, float]:
@@ -874,6 +887,7 @@ def place_landmarks(
         residual=fit.residual,
         matched=fit.matched,
         snap=float(snap.mean()) / tpl_face,
+        bend=bend_of(tp, fit.positions, tpl_face),
         face_size=face_size,
         rotation=rotation,
         orientation_note=note,

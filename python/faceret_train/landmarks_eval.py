@@ -97,25 +97,20 @@ def _ict_face(
     vertices: int | None = None,
     remesh_seed: int | None = None,
 ) -> tuple[str, Mesh, NDArray[np.int64]]:
-    """An ICT character's rest mesh (re-meshed over the rest shape only: quicker than make-ict,
-    which also weighs the 53 expressions) and its true landmarks."""
+    """An ICT character's rest mesh and its true landmarks. A re-mesh (over the rest shape only:
+    quicker than make-ict, which also weighs the 53 expressions) does not keep the landmark
+    vertices, as an artist's mesh would not have them: the truth is then the vertex nearest to
+    each landmark (make-ict keeps them, which would favour snapping onto them)."""
     from .characters import CharacterSpec, build_character
-    from .remesh import decimate
+    from .remesh import decimate, nearest_distinct
 
     ch = build_character(arrays, CharacterSpec(identity_seed=seed, area=area, stylise=stylise))
     mesh, truth = ch.mesh, ch.landmarks
     if vertices is not None:
-        dec = decimate(
-            mesh.positions.astype(np.float64),
-            mesh.triangles,
-            vertices,
-            protected=truth,
-            seed=remesh_seed,
-        )
-        index = np.full(mesh.vertex_count, -1, np.int64)
-        index[dec.kept] = np.arange(dec.kept.size)
+        rest = mesh.positions.astype(np.float64)
+        dec = decimate(rest, mesh.triangles, vertices, seed=remesh_seed)
         mesh = Mesh(positions=mesh.positions[dec.kept], triangles=dec.triangles)
-        truth = index[truth]
+        truth = nearest_distinct(rest[truth], rest[dec.kept])
     return name, Mesh(positions=mesh.positions, triangles=mesh.triangles), truth
 
 
@@ -181,6 +176,7 @@ def evaluate_face(face: Face) -> dict[str, Any]:
         "inner_max_mm": float(err[17:].max()),
         "residual": placement.residual,
         "matched": placement.matched,
+        "bend": placement.bend,
         "poor": placement.poor,
         "seconds": seconds,
         "orientation": placement.orientation_note,
@@ -204,7 +200,7 @@ def eval_command(args: Any) -> None:
     rows = []
     header = (
         f"{'face':<40} {'verts':>6} {'mean mm':>8} {'max mm':>7} {'inner mean':>10} "
-        f"{'inner max':>9} {'resid %':>7} {'match %':>7} {'s':>5}"
+        f"{'inner max':>9} {'resid %':>7} {'match %':>7} {'bend %':>6} {'s':>5}"
     )
     print(header)
     for source in sources:
@@ -215,7 +211,8 @@ def eval_command(args: Any) -> None:
             print(
                 f"{row['face']:<40} {row['vertices']:>6} {row['mean_mm']:>8.2f} "
                 f"{row['max_mm']:>7.2f} {row['inner_mean_mm']:>10.2f} {row['inner_max_mm']:>9.2f} "
-                f"{100 * row['residual']:>7.2f} {100 * row['matched']:>7.0f} {row['seconds']:>5.1f}"
+                f"{100 * row['residual']:>7.2f} {100 * row['matched']:>7.0f} "
+                f"{100 * row['bend']:>6.1f} {row['seconds']:>5.1f}"
                 + (f"  {row['orientation']}" if row["orientation"] else "")
             )
             if args.pictures is not None:

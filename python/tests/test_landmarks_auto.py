@@ -151,6 +151,26 @@ def test_closed_mouth_and_floating_pieces(demo_a: tuple[Mesh, np.ndarray, Placem
     assert err[17:].mean() < DEMO_INNER_MEAN_MM
 
 
+def uv_sphere(rings: int = 30, radius: float = 10.0) -> Mesh:
+    theta = np.linspace(0.05, np.pi - 0.05, rings)
+    phi = np.linspace(0.0, 2.0 * np.pi, 2 * rings, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    xyz = np.stack([np.sin(t) * np.cos(p), np.cos(t), np.sin(t) * np.sin(p)], -1) * radius
+    idx = np.arange(rings * 2 * rings).reshape(rings, 2 * rings)
+    a, b = idx[:-1], np.roll(idx[:-1], -1, axis=1)
+    c, d = np.roll(idx[1:], -1, axis=1), idx[1:]
+    tris = np.concatenate([np.stack([a, c, b], -1), np.stack([a, d, c], -1)]).reshape(-1, 3)
+    return Mesh(positions=xyz.reshape(-1, 3).astype(np.float32), triangles=tris.astype(np.int64))
+
+
+def test_not_a_face_is_reported_poor(demo_b: tuple[Mesh, np.ndarray, Placement]) -> None:
+    """A sphere takes the template's shape only by bending it far from any similarity."""
+    placement = place_landmarks(uv_sphere())
+    assert placement.poor and placement.bend > 3 * demo_b[2].bend
+    assert "POOR" in placement.summary()
+    assert "good" in demo_b[2].summary()
+
+
 def test_part_selection() -> None:
     mesh, _ = demo("source")
     t = mesh.triangle_count
