@@ -14,15 +14,19 @@ landmark is snapped to the nearest suitable vertex of the mesh:
    forward points) put together, then several starts of a symmetric, truncated similarity ICP,
    the best kept;
 4. non-rigid ICP (Amberg, Romdhani & Vetter 2007, optimal-step NICP: an affine transform per
-   template vertex, stiffness decreasing), correspondences point-to-plane and rejected by
-   distance, normal angle and on the mesh's boundary, so a full head against the face-only
-   template, open or closed slits and floating pieces do not pull it;
+   template vertex, stiffness decreasing), correspondences point-to-plane, both ways (template
+   → mesh and mesh → template, which moves features onto features), rejected by distance,
+   normal angle and on the mesh's boundary, so a full head against the face-only template,
+   open or closed slits and floating pieces do not pull it; the template's mouth and eye slits
+   are drawn onto the mesh's open slits, corner to corner, in the front view;
 5. each deformed template landmark snapped, in ibug order, to the nearest vertex not taken whose
-   normal agrees; a lip or eyelid landmark stays on its side of an open slit (the vertex's
-   direction away from the nearest slit rim agrees with the template's).
+   normal agrees; an upper lip or lid landmark never to a vertex on the lower side of an open
+   slit of the mesh, a lower one never to the upper side (`slit_sides`).
 
-The quality figures are the registration's mean residual (relative to the face size, the
-outer eye corners' distance) and the share of template vertices that found the mesh.
+The quality figures: the registration's mean residual (relative to the face size, the outer eye
+corners' distance), the share of template vertices that found the mesh, and how far the
+template had to bend away from a similarity (`bend_of`: a non-face takes the template's shape
+only by bending it far).
 """
 
 from __future__ import annotations
@@ -722,9 +726,7 @@ def slit_sides(surface: Surface) -> I64:
     return side
 
 
-def snap_landmarks(
-    deformed: F64, template: Template, target: Surface, face_size: float
-) -> tuple[I64, F64]:
+def snap_landmarks(deformed: F64, template: Template, target: Surface) -> tuple[I64, F64]:
     """Each deformed template landmark (in ibug order) to the nearest target vertex not taken
     whose normal agrees; a landmark of an upper lip or lid snaps to no vertex below an open
     slit of the target (`slit_sides`), a lower one to none above. `target` is in the
@@ -807,6 +809,41 @@ def _template_frame(template: Template) -> tuple[F64, F64, float]:
     return p, p[lm[30]], face
 
 
+def _choose_orientation(
+    tcloud: _Cloud,
+    nose: F64,
+    face: float,
+    surface: Surface,
+    rotation: F64,
+    fixed: bool,
+    check: bool,
+) -> tuple[F64, Surface, Coarse, str]:
+    """The coarse fit in the given axes; with `check`, also in the other 23 axis-aligned
+    turns: one that fits clearly better (truncated chamfer under 0.7×) is used when the axes
+    were not `fixed` by the caller, and named in the note either way."""
+    chosen = surface.rotated(rotation)
+    coarse = coarse_align(tcloud, nose, face, chosen)
+    if not check:
+        return rotation, chosen, coarse, ""
+    best_r, best_score = rotation, coarse.score
+    for r in all_orientations():
+        if not np.allclose(r, rotation):
+            c = coarse_align(tcloud, nose, face, surface.rotated(r), thorough=False)
+            if c.score < best_score:
+                best_r, best_score = r, c.score
+    if not best_score < 0.7 * coarse.score:
+        return rotation, chosen, coarse, ""
+    hint = f"--up {axis_name(best_r[1])} --forward {axis_name(best_r[2])}"
+    if fixed:
+        return rotation, chosen, coarse, f"warning: the face fits better with {hint}"
+    trial = surface.rotated(best_r)
+    c = coarse_align(tcloud, nose, face, trial)
+    if not c.score < 0.7 * coarse.score:
+        return rotation, chosen, coarse, ""
+    note = f"note: the mesh is not +Y up, +Z forward; it fits as {hint} (used; --up/--forward)"
+    return best_r, trial, c, note
+
+
 def place_landmarks(
     mesh: Mesh,
     *,
@@ -835,30 +872,9 @@ def place_landmarks(
     timings["prepare"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    chosen = surface.rotated(rotation)
-    coarse = coarse_align(tcloud, nose, tpl_face, chosen)
-    note = ""
-    if check_orientation:
-        best_r, best_score = rotation, coarse.score
-        for r in all_orientations():
-            if np.allclose(r, rotation):
-                continue
-            c = coarse_align(tcloud, nose, tpl_face, surface.rotated(r), thorough=False)
-            if c.score < best_score:
-                best_r, best_score = r, c.score
-        if best_score < 0.7 * coarse.score and not np.allclose(best_r, rotation):
-            hint = f"--up {axis_name(best_r[1])} --forward {axis_name(best_r[2])}"
-            if fixed:
-                note = f"warning: the face fits better with {hint} than with the axes given"
-            else:
-                trial = surface.rotated(best_r)
-                c = coarse_align(tcloud, nose, tpl_face, trial)
-                if c.score < 0.7 * coarse.score:
-                    note = (
-                        f"note: the mesh is not +Y up, +Z forward; it fits as {hint} "
-                        "(used; pass --up/--forward to choose)"
-                    )
-                    rotation, chosen, coarse = best_r, trial, c
+    rotation, chosen, coarse, note = _choose_orientation(
+        tcloud, nose, tpl_face, surface, rotation, fixed, check_orientation
+    )
     timings["rigid"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -877,7 +893,7 @@ def place_landmarks(
     timings["nonrigid"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    welded, snap = snap_landmarks(fit.positions, tpl, in_template, tpl_face)
+    welded, snap = snap_landmarks(fit.positions, tpl, in_template)
     indices = chosen.to_file[welded]
     timings["snap"] = time.perf_counter() - t0
     lm = chosen.positions[welded]

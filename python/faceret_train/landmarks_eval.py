@@ -157,6 +157,8 @@ def ict_faces(npz: Path) -> Iterator[Face]:
         full = load_obj(head)
         truth = np.asarray(arrays["landmarks68"], np.int64)
         yield Face("ICT identity000 full head OBJ, all parts", full, truth, 10.0)
+        # its own face part: ICT's topology, which holds the template's vertices
+        yield Face("ICT identity000 head OBJ, --part M_Face", full, truth, 10.0, part="M_Face")
 
 
 def evaluate_face(face: Face) -> dict[str, Any]:

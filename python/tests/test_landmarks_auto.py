@@ -110,6 +110,10 @@ def test_turned_and_moved_copy(demo_a: tuple[Mesh, np.ndarray, Placement]) -> No
     assert np.mean(given.indices == found.indices) > 0.9
     err = errors_mm(turned, given.indices, truth, 10.0)
     assert err[17:].mean() < DEMO_INNER_MEAN_MM
+    # wrong axes given: kept, but said (and the fit reported poor)
+    wrong = place_landmarks(mesh, up="+z", forward="-y")
+    assert "warning: the face fits better with --up +y --forward +z" in wrong.orientation_note
+    assert wrong.poor
 
 
 def test_axis_rotation() -> None:
@@ -221,6 +225,16 @@ def test_cli_refuses_to_overwrite_its_input(tmp_path: Path) -> None:
     r = run_cli("landmarks", str(mesh), "-o", str(tmp_path / "l.json"), "--part", "Nope")
     assert r.returncode == 1 and "no part or material named 'Nope'" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_fit_arguments_make_landmarks_optional() -> None:
+    from faceret_train.cli import build_parser
+
+    args = build_parser().parse_args(
+        ["fit", "--source", "a.glb", "--source-anim", "a.csv", "--target", "b.glb"]
+        + ["--target-anim", "b.csv", "--out", "m"]
+    )
+    assert args.source_landmarks is None and args.target_landmarks is None
 
 
 def test_fit_places_missing_landmarks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
