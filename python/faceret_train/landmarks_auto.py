@@ -479,6 +479,7 @@ def nicp(
     symmetric: float = 1.0,
     rim_weight: float = 5.0,
     far: float = 0.3,
+    normal_min: float = 0.5,
 ) -> Nicp:
     """Optimal-step non-rigid ICP (Amberg et al. 2007) of the (already aligned) template onto
     the target: one affine 3×4 per template vertex, Σ data + α² Σ_edges |X_i − X_j|²_G."""
@@ -512,7 +513,7 @@ def nicp(
             deformed = np.asarray(d @ x)
             dn = vertex_normals(deformed, template_triangles)
             dist, j = tree.query(deformed)
-            ok = (nrm[j] * dn).sum(axis=1) > 0.5
+            ok = (nrm[j] * dn).sum(axis=1) > normal_min
             ok &= ~(on_boundary[j] & ~template_boundary)  # a rim matches only a rim
             limit = max(3.0 * float(np.median(dist[ok])) if ok.any() else 0.0, 0.04)
             ok &= dist < limit
@@ -532,7 +533,7 @@ def nicp(
                 back_d, back_i = cKDTree(deformed).query(pts, distance_upper_bound=back_limit)
                 back = np.isfinite(back_d) & ~on_boundary
                 back[back] &= ~template_boundary[back_i[back]]
-                back[back] &= (nrm[back] * dn[back_i[back]]).sum(axis=1) > 0.5
+                back[back] &= (nrm[back] * dn[back_i[back]]).sum(axis=1) > normal_min
                 bi = back_i[back]
                 if bi.size:
                     weight = symmetric * n / bi.size
