@@ -170,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--part", help="the face's part, material or glTF mesh name")
     la.add_argument("-o", "--out", type=Path, required=True, help="the landmark file to write")
     la.add_argument("--picture", type=Path, help="also a PNG: front and side with the 68")
-    la.add_argument("--up", help="the mesh's up axis (+y, -z, ...; default +y, glTF's)")
+    la.add_argument("--up", help="the mesh's up axis: --up=+z, --up=-y... (default +y, glTF's)")
     la.add_argument("--forward", help="the axis the face looks along (default +z, glTF's)")
     la.add_argument("--template", type=Path, help="another template .npz (make-template)")
     la.set_defaults(run=cmd_landmarks)

@@ -834,7 +834,7 @@ def _choose_orientation(
                 best_r, best_score = r, c.score
     if not best_score < 0.7 * coarse.score:
         return rotation, chosen, coarse, ""
-    hint = f"--up {axis_name(best_r[1])} --forward {axis_name(best_r[2])}"
+    hint = f"--up={axis_name(best_r[1])} --forward={axis_name(best_r[2])}"
     if fixed:
         return rotation, chosen, coarse, f"warning: the face fits better with {hint}"
     trial = surface.rotated(best_r)

@@ -102,7 +102,7 @@ def test_turned_and_moved_copy(demo_a: tuple[Mesh, np.ndarray, Placement]) -> No
     mesh, truth, placement = demo_a
     turned = turned_z_up(mesh, (30.0, -5.0, 120.0))
     found = place_landmarks(turned)
-    assert "--up +z --forward -y" in found.orientation_note
+    assert "--up=+z --forward=-y" in found.orientation_note
     assert np.mean(found.indices == placement.indices) > 0.9
     # given explicitly: the same result, no note
     given = place_landmarks(turned, up="+z", forward="-y", check_orientation=False)
@@ -112,7 +112,7 @@ def test_turned_and_moved_copy(demo_a: tuple[Mesh, np.ndarray, Placement]) -> No
     assert err[17:].mean() < DEMO_INNER_MEAN_MM
     # wrong axes given: kept, but said (and the fit reported poor)
     wrong = place_landmarks(mesh, up="+z", forward="-y")
-    assert "warning: the face fits better with --up +y --forward +z" in wrong.orientation_note
+    assert "warning: the face fits better with --up=+y --forward=+z" in wrong.orientation_note
     assert wrong.poor
 
 
