@@ -179,9 +179,11 @@ def test_part_selection() -> None:
     mesh, _ = demo("source")
     t = mesh.triangle_count
     mesh.parts = [Part("Face#0", "skin", 0, t - 10), Part("Other#0", None, t - 10, 10)]
-    assert select_part(mesh, "Face").mesh.triangle_count == t - 10  # glTF mesh name, no #k
+    assert select_part(mesh, "Face#0").mesh.triangle_count == t - 10
     assert select_part(mesh, "skin").mesh.triangle_count == t - 10
-    with pytest.raises(FaceretError, match="no part or material named 'Head'.*'Face#0'"):
+    with pytest.raises(
+        FaceretError, match="no mesh, node, part or material named 'Head'.*'Face#0'"
+    ):
         select_part(mesh, "Head")
 
 
@@ -223,7 +225,7 @@ def test_cli_refuses_to_overwrite_its_input(tmp_path: Path) -> None:
     r = run_cli("landmarks", str(mesh), "-o", str(tmp_path / "l.json"), "--picture", str(mesh))
     assert r.returncode == 1 and "refusing" in r.stderr
     r = run_cli("landmarks", str(mesh), "-o", str(tmp_path / "l.json"), "--part", "Nope")
-    assert r.returncode == 1 and "no part or material named 'Nope'" in r.stderr
+    assert r.returncode == 1 and "part or material named 'Nope'" in r.stderr
     assert "Traceback" not in r.stderr
 
 
