@@ -75,6 +75,24 @@ def cmd_make_ict(args: argparse.Namespace) -> None:
     make_ict_command(args)
 
 
+def cmd_landmarks(args: argparse.Namespace) -> None:
+    from .landmarks_auto import landmarks_command
+
+    landmarks_command(args)
+
+
+def cmd_make_template(args: argparse.Namespace) -> None:
+    from .landmarks_auto import make_template_command
+
+    make_template_command(args)
+
+
+def cmd_landmarks_eval(args: argparse.Namespace) -> None:
+    from .landmarks_eval import eval_command
+
+    eval_command(args)
+
+
 _ANIMS = "Live Link Face .csv, glTF weight animations or OBJ-sequence folders"
 
 
@@ -93,6 +111,12 @@ def cmd_eval(args: argparse.Namespace) -> None:
     from .evaluate import eval_command
 
     eval_command(args)
+
+
+def cmd_make_avatar(args: argparse.Namespace) -> None:
+    from .avatar import make_avatar_command
+
+    make_avatar_command(args.out, args.face, args.face_scale)
 
 
 def cmd_export(args: argparse.Namespace) -> None:
@@ -152,13 +176,50 @@ def build_parser() -> argparse.ArgumentParser:
     mi.add_argument("--out", type=Path, required=True, help="DIR/NAME (with --pair: DIR)")
     mi.set_defaults(run=cmd_make_ict)
 
+    la = sub.add_parser("landmarks", help="place the 68 ibug landmarks on a face, no clicks")
+    la.add_argument("mesh", type=Path, help="the face (.glb/.gltf/.obj)")
+    la.add_argument("--part", help="the face's part, material or glTF mesh name")
+    la.add_argument("-o", "--out", type=Path, required=True, help="the landmark file to write")
+    la.add_argument("--picture", type=Path, help="also a PNG: front and side with the 68")
+    la.add_argument("--up", help="the mesh's up axis: --up=+z, --up=-y... (default +y, glTF's)")
+    la.add_argument("--forward", help="the axis the face looks along (default +z, glTF's)")
+    la.add_argument("--template", type=Path, help="another template .npz (make-template)")
+    la.set_defaults(run=cmd_landmarks)
+
+    from .landmarks_auto import DEFAULT_TEMPLATE, TEMPLATE_VERTICES
+
+    mt = sub.add_parser("make-template", help="the landmark template from ICT-FaceKit")
+    mt.add_argument("--npz", type=Path, default=DEFAULT_NPZ, help="ict_face.npz")
+    mt.add_argument("--vertices", type=int, default=TEMPLATE_VERTICES)
+    mt.add_argument("--out", type=Path, default=DEFAULT_TEMPLATE)
+    mt.set_defaults(run=cmd_make_template)
+
+    le = sub.add_parser("landmarks-eval", help="automatic vs true landmarks on test faces")
+    le.add_argument("--npz", type=Path, help="ict_face.npz (default: ../shared's, if present)")
+    le.add_argument("--pictures", type=Path, help="a folder for one picture per face")
+    le.add_argument("--json", type=Path, help="write the table as JSON")
+    le.set_defaults(run=cmd_landmarks_eval)
+
     ft = sub.add_parser("fit", help="train a retargeting model, export its bundle")
     ft.add_argument("--source", type=Path, required=True, help="character A's rig (.glb/.obj)")
-    ft.add_argument("--source-landmarks", type=Path, required=True)
+    ft.add_argument(
+        "--source-landmarks", type=Path, help="A's landmark file (default: placed for you)"
+    )
     ft.add_argument("--source-anim", type=Path, nargs="+", required=True, help=_ANIMS)
     ft.add_argument("--target", type=Path, required=True, help="character B's rig")
-    ft.add_argument("--target-landmarks", type=Path, required=True)
+    ft.add_argument(
+        "--target-landmarks", type=Path, help="B's landmark file (default: placed for you)"
+    )
     ft.add_argument("--target-anim", type=Path, nargs="+", required=True, help=_ANIMS)
+    for role in ("source", "target"):
+        ft.add_argument(
+            f"--{role}-part",
+            action="append",
+            metavar="NAME",
+            help=f"the {role} character is this part of its file: a glTF mesh or node, an OBJ "
+            "object or group, or a material (repeatable); default: the mesh with the morph "
+            "targets",
+        )
     ft.add_argument("--out", type=Path, required=True, help="the bundle folder, models/NAME")
     ft.add_argument(
         "--config",
@@ -185,6 +246,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_eval_arguments(sub.add_parser("eval", help="evaluate a bundle against ground truth"))
     sub.choices["eval"].set_defaults(run=cmd_eval)
+
+    av = sub.add_parser(
+        "make-avatar", help="a procedural multi-mesh, skinned, metre-sized avatar around a face"
+    )
+    av.add_argument("--out", type=Path, required=True, help="folder for avatar.glb / avatar.gltf")
+    av.add_argument("--face", type=Path, help="the face (GLB with morph targets; default: demo B)")
+    av.add_argument("--face-scale", type=float, default=0.01, help="metres per face unit")
+    av.set_defaults(run=cmd_make_avatar)
 
     ex = sub.add_parser("export", help="write the model bundle of a training checkpoint")
     ex.add_argument("checkpoint", type=Path)

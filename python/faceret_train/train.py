@@ -850,9 +850,31 @@ def _characters_of(args: Any) -> tuple[Character, Character]:
 
     inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
     inputs += list(args.source_anim) + list(args.target_anim)
+    inputs = [p for p in inputs if p is not None]
     _check_outputs_spare_inputs(Path(args.out), inputs)
-    source = load_character("source", args.source, args.source_landmarks)
-    target = load_character("target", args.target, args.target_landmarks)
+    parts = {
+        "source": getattr(args, "source_part", None),
+        "target": getattr(args, "target_part", None),
+    }
+    landmarks = {}
+    for side in ("source", "target"):
+        given = getattr(args, f"{side}_landmarks")
+        if given is None:  # placed for you, written into OUT for checking in the viewer
+            from .landmarks_auto import landmarks_for_fit
+
+            given = landmarks_for_fit(
+                side, getattr(args, side), Path(args.out), parts[side], inputs
+            )
+        landmarks[side] = given
+    source = load_character(
+        "source", args.source, landmarks["source"], parts["source"], "--source-part"
+    )
+    target = load_character(
+        "target", args.target, landmarks["target"], parts["target"], "--target-part"
+    )
+    if int(os.environ.get("RANK", "0")) == 0:
+        for character in (source, target):
+            print(f"{character.name}: {character.part_description}")
     return source, target
 
 
