@@ -13,12 +13,13 @@ matrix product:
 - `moments` (closed form): the similarity, then the smallest rotation taking the span of A's
   turned codes onto the span of B's codes (principal vectors between the two subspaces, up to
   `span_energy` of each one's second moment), then along each of those aligned directions the
-  ratio of B's to A's root-mean-square code (clipped to [1/`max_scale`, `max_scale`]). It
-  matches what an unpaired character reliably shows — the span (which shapes it has, in which
-  directions) and each direction's amplitude — and nothing finer. Full covariance matching
-  (whitening by A's covariance, colouring by B's) was measured worse: two performances differ
-  in how often they use each shape, and matching the whole covariance turns that into style
-  (see README, Training).
+  ratio of B's to A's root-mean-square code (clipped to [1/`max_scale`, `max_scale`]); each
+  direction of that correction is kept only as far as two independent halves of the training
+  frames agree on it (split-half reliability). It matches what an unpaired character reliably
+  shows — the span (which shapes it has, in which directions) and each direction's amplitude —
+  and nothing finer. Full covariance matching (whitening by A's covariance, colouring by B's)
+  was measured worse: two performances differ in how often they use each shape, and matching
+  the whole covariance turns that into style (see README, Training).
 - `adversarial`: the paper's loss on the latents: starting from `moments`, T_AB and T_BA are
   trained with least-squares discriminators on B's and A's codes (sigmoid outputs), the cycle
   T_BA(T_AB(z)) ≈ z, and a term holding each map near its closed-form start in place of the
@@ -45,6 +46,7 @@ class AlignConfig:
     method: str = "moments"
     span_energy: float = 0.9999  # share of each character's code energy whose span is aligned
     max_scale: float = 2.0  # amplitude ratios are clipped to [1/max_scale, max_scale]
+    block: int = 30  # frames per block of the split-half reliability check
     # adversarial refinement (the paper's weights and optimiser settings)
     iterations: int = 3000
     batch_size: int = 32
@@ -109,8 +111,9 @@ def principal_rotation(basis_a: F64, basis_b: F64) -> tuple[F64, F64]:
     return rot, b
 
 
-def moments_map(codes_a: F64, codes_b: F64, cfg: AlignConfig) -> tuple[F64, dict[str, Any]]:
-    """The closed-form map (D, D) from `codes_a` (already in B's frame) to B's codes."""
+def rotate_and_scale(codes_a: F64, codes_b: F64, cfg: AlignConfig) -> tuple[F64, dict[str, Any]]:
+    """The principal rotation between the two spans, then each aligned direction scaled by
+    the ratio of B's to A's root-mean-square code (`codes_a` already in B's frame)."""
     ba = span_basis(codes_a, cfg.span_energy)
     bb = span_basis(codes_b, cfg.span_energy)
     rot, dirs = principal_rotation(ba, bb)
@@ -126,6 +129,45 @@ def moments_map(codes_a: F64, codes_b: F64, cfg: AlignConfig) -> tuple[F64, dict
         "amplitude_ratio_range": [float(ratio.min()), float(ratio.max())],
     }
     return scale @ rot, report
+
+
+def split_halves(n: int, block: int, seed: int) -> NDArray[np.bool_] | None:
+    """Two halves of n consecutive frames, by whole blocks (seeded); None when too few."""
+    blocks = np.arange(n) // max(block, 1)
+    count = int(blocks.max()) + 1 if n else 0
+    if count < 4:
+        return None
+    first = np.zeros(count, bool)
+    first[np.random.default_rng(seed).permutation(count)[: count // 2]] = True
+    return first[blocks]
+
+
+def moments_map(codes_a: F64, codes_b: F64, cfg: AlignConfig) -> tuple[F64, dict[str, Any]]:
+    """The closed-form map (D, D) from `codes_a` (already in B's frame) to B's codes, each
+    direction of its correction kept only as far as two independent halves of the frames
+    agree on it (split-half reliability: the correction's energy along a direction against a
+    quarter of the two halves' disagreement there, the variance of the whole-data estimate).
+    So a correction the frames do not support — short takes, takes of other expressions —
+    shrinks back to the similarity."""
+    full, report = rotate_and_scale(codes_a, codes_b, cfg)
+    eye = np.eye(full.shape[0])
+    half_a = split_halves(codes_a.shape[0], cfg.block, cfg.seed)
+    half_b = split_halves(codes_b.shape[0], cfg.block, cfg.seed + 1)
+    if half_a is None or half_b is None:
+        report["kept"] = 0.0
+        report["note"] = "too few frames to check the correction: the similarity is used"
+        return eye, report
+    t1, _ = rotate_and_scale(codes_a[half_a], codes_b[half_b], cfg)
+    t2, _ = rotate_and_scale(codes_a[~half_a], codes_b[~half_b], cfg)
+    correction = codes_a @ (full - eye).T
+    disagreement = codes_a @ (t1 - t2).T
+    _, _, directions = np.linalg.svd(correction, full_matrices=False)
+    move = ((correction @ directions.T) ** 2).mean(axis=0)
+    noise = ((disagreement @ directions.T) ** 2).mean(axis=0) / 4.0
+    keep = np.clip(1.0 - noise / np.maximum(move, 1e-30), 0.0, 1.0)
+    shrunk = eye + directions.T @ np.diag(keep) @ directions @ (full - eye)
+    report["kept"] = float((keep * move).sum() / max(float(move.sum()), 1e-30))
+    return shrunk, report
 
 
 def fit_alignment(
@@ -240,6 +282,7 @@ __all__ = [
     "fit_alignment",
     "moments_map",
     "principal_rotation",
+    "rotate_and_scale",
     "similarity_matrix",
     "span_basis",
 ]

@@ -224,13 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument(
         "--config",
         default="anchored",
-        choices=["anchored", "paper"],
-        help="anchored (default): landmark-anchored decoders, closed form; paper: the paper's GCN",
+        choices=["anchored", "gcn", "paper"],
+        help="anchored (default): landmark-anchored decoders, closed form; gcn: the paper's "
+        "graph convolutions on the anchored latent; paper: the paper's GCN as published",
     )
     ft.add_argument(
         "--align",
         choices=["similarity", "moments", "adversarial"],
-        help="anchored: how A's latent codes are mapped to B's (default: moments)",
+        help="anchored, gcn: how A's latent codes are mapped to B's (default: moments)",
     )
     ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")
     ft.add_argument("--frames", type=int, help="frames per character, largest deformation")

@@ -21,13 +21,27 @@ from .units import infer_units
 OPSET = 18
 
 
-def bundle_graph(state: dict[str, Any]) -> tuple[BundleGraph, CharacterState, CharacterState]:
-    """The exportable module (inference mode, CPU) of a checkpoint."""
-    if state.get("kind") == "anchored":
+def _method_graph(kind: str) -> tuple[type[torch.nn.Module], str] | None:
+    """(graph class, normalisation text) of a checkpoint kind other than the paper's."""
+    if kind == "anchored":
+        from .anchored import NORMALISATION as ANCHORED_NORM
         from .anchored import AnchoredGraph
 
+        return AnchoredGraph, ANCHORED_NORM
+    if kind == "gcn":
+        from .gcn import NORMALISATION as GCN_NORM
+        from .gcn import GcnGraph
+
+        return GcnGraph, GCN_NORM
+    return None
+
+
+def bundle_graph(state: dict[str, Any]) -> tuple[BundleGraph, CharacterState, CharacterState]:
+    """The exportable module (inference mode, CPU) of a checkpoint."""
+    method = _method_graph(str(state.get("kind", "paper")))
+    if method is not None:
         a, b = CharacterState.from_json(state["a"]), CharacterState.from_json(state["b"])
-        return AnchoredGraph(state).eval(), a, b  # type: ignore[return-value]
+        return method[0](state).eval(), a, b  # type: ignore[return-value]
     config = TrainConfig.from_json(state["config"])
     net = Retargeter(config.net_shape)
     net.load_state_dict(state["net"])
@@ -101,11 +115,8 @@ def export_bundle(
 ) -> Path:
     """Write the bundle of a checkpoint (a loaded `state` dict) into `out_dir`."""
     graph, a, b = bundle_graph(state)
-    normalisation = "per-vertex standardisation"
-    if state.get("kind") == "anchored":
-        from .anchored import NORMALISATION
-
-        normalisation = NORMALISATION
+    method = _method_graph(str(state.get("kind", "paper")))
+    normalisation = "per-vertex standardisation" if method is None else method[1]
     extra = {**state.get("summary", {}), **(training_extra or {})}
     return write_exported(
         out_dir, export_onnx(graph, a, b), state, a, b, normalisation, extra, metrics

@@ -795,6 +795,9 @@ def fit_command(args: Any) -> None:
     if args.config == "anchored":
         _fit_anchored_command(args)
         return
+    if args.config == "gcn":
+        _fit_gcn_command(args)
+        return
     config = get_config(args.config)
     overrides: dict[str, Any] = {}
     if args.iterations is not None:
@@ -912,6 +915,39 @@ def _fit_anchored_command(args: Any) -> None:
         )
     print(f"alignment: {config.align}")
     print(f"{args.out}: fitted in {s['fit_seconds']:.1f} s")
+
+
+def _fit_gcn_command(args: Any) -> None:
+    """`faceret-train fit --config gcn ...`: one process, no resume."""
+    from .gcn import GcnConfig, fit_gcn
+
+    if args.resume:
+        raise FaceretError("--config gcn does not resume: run it again from the start")
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        raise FaceretError("--config gcn runs in one process: run it without torchrun")
+    overrides = _data_overrides(args)
+    if getattr(args, "align", None):
+        overrides["align"] = args.align
+    if args.iterations is not None:
+        overrides["iterations"] = args.iterations
+    config = replace(GcnConfig(), **overrides)
+    torch.set_num_threads(args.threads or 1)  # one thread was measured faster here (paper)
+    source, target = _characters_of(args)
+    s = fit_gcn(
+        source=source,
+        source_anims=list(args.source_anim),
+        target=target,
+        target_anims=list(args.target_anim),
+        out_dir=args.out,
+        config=config,
+        progress=not args.quiet,
+        export=not args.no_export,
+    )
+    print(
+        f"{args.out}: {config.iterations} iterations, {s['ms_per_iteration']:.1f} ms per "
+        f"iteration, plateau near iteration {s['plateau_iteration']}, fitted in "
+        f"{s['fit_seconds']:.1f} s"
+    )
 
 
 OUTPUT_FILES = (

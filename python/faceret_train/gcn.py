@@ -1,0 +1,458 @@
+"""The `gcn` configuration: the paper's graph-convolution decoders with landmark unpooling and
+its three losses, on the anchored latent, with the two terms the paper names as future work.
+
+Why not the paper's free latent: nothing but the adversarial term ties E_A's codes to E_B's, so
+`--config paper` retargets nothing (README, Training). Here the pooled latent of each character
+*is* its anchored code — the 88 landmarks' motion from the rest pose, on the pooled graph's 88
+nodes (the anchored latent as input) — mapped from A to B by the learned alignment T_AB
+(`align.py`, `moments` by default). What the networks learn is each decoder:
+
+    D_c(z) = RBF_c(z) + σ_c · G_c(z / ζ_c)
+
+the RBF through the character's rest landmarks (the closed-form prior of `anchored`) plus a
+graph-convolution decoder G_c of the paper's shape (pooled graph convolutions, unpooling to the
+mesh by the landmark regions, mesh graph convolutions, batch normalisation, ELU), with σ_c, ζ_c
+the root-mean-square training displacement and code. Losses per step, on a batch of 32 frames
+of A and of B (x; z = the code; T = T_AB or T_BA):
+
+- L_rec = |D_A(z_a) − x_a|² + |D_B(z_b) − x_b|²                  (each on its own frames)
+- L_cyc = |D_A(T_BA E_B(D_B(T_AB z_a))) − x_a|² + the same from B  (E_c: the landmarks' motion)
+- L_adv = (C_B(D_B(T_AB z_a)) − 1)² + (C_A(D_A(T_BA z_b)) − 1)²   (least squares, sigmoid C)
+- L_lap = |(I − Â) σ G(·)|² on every decoder output: a Laplacian smoothness term
+- L_temp = |G(t+1) − 2 G(t) + G(t−1)|² on triples of consecutive A frames decoded on B: the
+  learned part adds no frame-to-frame jitter
+
+weighted 1 / 1 / 0.25 / `w_lap` / `w_temp`, every length divided by σ_c; Adam 1e-3 (decoders)
+and 1e-4 (the paper's encoder-shaped discriminators), one discriminator step per five. The
+exported graph is D_B(T_AB E_A(x)) and D_A(T_BA E_B(x)) on the bundle's table inputs, with the
+anchored decoder's vertex bound.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from .align import AlignConfig, fit_alignment, similarity_matrix
+from .anchored import bound_lengths, frame_between, landmark_motion, rbf_weights
+from .data import Character, CharacterData, prepare_character
+from .errors import FaceretError, config_from_json
+from .model import (
+    Decoder,
+    Discriminator,
+    GatherOps,
+    NetShape,
+    SparseOps,
+    batch_norms,
+    set_statistics_tracking,
+)
+
+NAME = "gcn"
+NORMALISATION = "none (landmark codes and displacements in units of their training rms)"
+
+
+@dataclass(frozen=True)
+class GcnConfig:
+    name: str = NAME
+    align: str = "moments"
+    mesh_channels: tuple[int, ...] = (16,)
+    pooled_channels: tuple[int, ...] = (64, 64)
+    activation: str = "elu"
+    batch_size: int = 32
+    lr_generator: float = 1e-3
+    lr_discriminator: float = 1e-4
+    discriminator_every: int = 5
+    w_rec: float = 1.0
+    w_cyc: float = 1.0
+    w_adv: float = 0.25
+    w_lap: float = 0.1
+    w_temp: float = 0.1
+    iterations: int = 2000
+    log_every: int = 50
+    displacement_bound: float = 2.0
+    calibration_frames: int = 1024
+    frames: int | None = None
+    test_fraction: float = 0.2
+    std_floor: float = 0.01
+    seed: int = 0
+
+    @property
+    def net_shape(self) -> NetShape:
+        return NetShape(self.mesh_channels, self.pooled_channels, 3, self.activation)
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
+        return d
+
+    @staticmethod
+    def from_json(d: dict[str, Any]) -> GcnConfig:
+        return config_from_json(GcnConfig, d, "gcn configuration")
+
+
+class CharacterDecoder(nn.Module):
+    """D_c(z) = RBF_c(z) + σ_c · G_c(z / ζ_c) on node-major codes (88, B, 3) → (V, B, 3)."""
+
+    def __init__(self, ch: Character, shape: NetShape, sigma: float, zeta: float) -> None:
+        super().__init__()
+        self.net = Decoder(shape)
+        self.register_buffer("rbf", torch.from_numpy(rbf_weights(ch).astype(np.float32)))
+        self.sigma, self.zeta = float(sigma), float(zeta)
+
+    def prior(self, z: Tensor) -> Tensor:
+        k, b, c = z.shape
+        return (self.rbf @ z.reshape(k, b * c)).reshape(-1, b, c)
+
+    def learned(self, z: Tensor, ops: Any) -> Tensor:
+        return self.net(z / self.zeta, ops) * self.sigma
+
+    def forward(self, z: Tensor, ops: Any) -> tuple[Tensor, Tensor]:
+        """(displacement, its learned part)."""
+        g = self.learned(z, ops)
+        return self.prior(z) + g, g
+
+
+def _codes_node_major(codes: np.ndarray) -> Tensor:
+    """(F, 264) → (88, F, 3) float32."""
+    f = codes.shape[0]
+    return torch.from_numpy(codes.reshape(f, -1, 3).transpose(1, 0, 2).astype(np.float32))
+
+
+def _motion_node_major(frames: np.ndarray, rest: np.ndarray) -> Tensor:
+    return torch.from_numpy((frames - rest[None]).transpose(1, 0, 2).astype(np.float32))
+
+
+def _rms_length(x: np.ndarray) -> float:
+    """Root-mean-square length of the 3-vectors along the last axis."""
+    return float(np.sqrt((np.asarray(x, np.float64) ** 2).sum(axis=-1).mean()))
+
+
+def _lap(y: Tensor, ops: SparseOps) -> Tensor:
+    return y - ops.mesh_conv(y)
+
+
+def _ls(p: Tensor, target: float) -> Tensor:
+    return ((p - target) ** 2).mean()
+
+
+def _map(z: Tensor, t: Tensor) -> Tensor:
+    """Codes (88, B, 3) mapped by a (264, 264) matrix (column convention)."""
+    k, b, _ = z.shape
+    flat = z.permute(1, 0, 2).reshape(b, k * 3) @ t.T
+    return flat.reshape(b, k, 3).permute(1, 0, 2)
+
+
+class GcnTrainer:
+    """One gcn run: both decoders and discriminators, the fixed alignment maps."""
+
+    def __init__(
+        self,
+        cfg: GcnConfig,
+        data_a: CharacterData,
+        data_b: CharacterData,
+        t_ab: np.ndarray,
+        t_ba: np.ndarray,
+    ) -> None:
+        torch.manual_seed(cfg.seed)
+        self.cfg = cfg
+        self.chars = (data_a.character, data_b.character)
+        self.ops = tuple(SparseOps(ch.tables) for ch in self.chars)
+        self.rest = tuple(ch.mesh.positions.astype(np.float64) for ch in self.chars)
+        self.codes = [landmark_motion(d.train, d.character) for d in (data_a, data_b)]
+        self.motion = [
+            _motion_node_major(d.train, r) for d, r in zip((data_a, data_b), self.rest, strict=True)
+        ]
+        sig = [float(np.sqrt((m.numpy() ** 2).sum(axis=2).mean())) for m in self.motion]
+        zet = [
+            float(np.sqrt((c**2).reshape(c.shape[0], -1, 3).sum(axis=2).mean())) for c in self.codes
+        ]
+        self.sigma = [max(s, 1e-12) for s in sig]
+        self.decoders = nn.ModuleList(
+            CharacterDecoder(ch, cfg.net_shape, s, max(z, 1e-12))
+            for ch, s, z in zip(self.chars, self.sigma, zet, strict=True)
+        )
+        self.discs = nn.ModuleList(Discriminator(cfg.net_shape) for _ in range(2))
+        # the discriminators read standardised displacement fields: 3 channels in
+        set_statistics_tracking(self.decoders, False)
+        self.t = (torch.from_numpy(t_ab).float(), torch.from_numpy(t_ba).float())
+        self.z = [_codes_node_major(c) for c in self.codes]
+        self.order_a = data_a.train_idx  # consecutive frames for the temporal term
+        self.opt_g = torch.optim.Adam(self.decoders.parameters(), lr=cfg.lr_generator)
+        self.opt_d = torch.optim.Adam(self.discs.parameters(), lr=cfg.lr_discriminator)
+        self.sampler = torch.Generator().manual_seed(cfg.seed + 1)
+        self.iteration = 0
+        self.log: list[dict[str, float]] = []
+        triples = np.flatnonzero(
+            (self.order_a[2:] == self.order_a[1:-1] + 1)
+            & (self.order_a[1:-1] == self.order_a[:-2] + 1)
+        )
+        self.triples = triples  # positions p: train frames p, p+1, p+2 are consecutive
+
+    def _pick(self, n: int) -> Tensor:
+        return torch.randint(0, n, (self.cfg.batch_size,), generator=self.sampler)
+
+    def step(self) -> dict[str, float]:
+        c, (da, db), (oa, ob) = self.cfg, self.decoders, self.ops
+        ia, ib = self._pick(self.z[0].shape[1]), self._pick(self.z[1].shape[1])
+        za, zb = self.z[0][:, ia], self.z[1][:, ib]
+        xa, xb = self.motion[0][:, ia], self.motion[1][:, ib]
+        sa, sb = self.sigma
+        rec_a, ga = da(za, oa)
+        rec_b, gb = db(zb, ob)
+        rec = ((rec_a - xa) / sa).pow(2).mean() + ((rec_b - xb) / sb).pow(2).mean()
+        zab, zba = _map(za, self.t[0]), _map(zb, self.t[1])
+        ab, gab = db(zab, ob)
+        ba, gba = da(zba, oa)
+        lm_a = torch.from_numpy(self.chars[0].landmarks)
+        lm_b = torch.from_numpy(self.chars[1].landmarks)
+        back_a, _ = da(_map(ab.index_select(0, lm_b), self.t[1]), oa)
+        back_b, _ = db(_map(ba.index_select(0, lm_a), self.t[0]), ob)
+        cyc = ((back_a - xa) / sa).pow(2).mean() + ((back_b - xb) / sb).pow(2).mean()
+        for p in self.discs.parameters():
+            p.requires_grad_(False)
+        adv = _ls(self.discs[1](ab / sb, ob), 1.0) + _ls(self.discs[0](ba / sa, oa), 1.0)
+        for p in self.discs.parameters():
+            p.requires_grad_(True)
+        lap = sum(
+            (_lap(g, o) / s).pow(2).mean()
+            for g, o, s in ((ga, oa, sa), (gb, ob, sb), (gab, ob, sb), (gba, oa, sa))
+        )
+        temp = self._temporal()
+        loss = c.w_rec * rec + c.w_cyc * cyc + c.w_adv * adv + c.w_lap * lap + c.w_temp * temp
+        self.opt_g.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt_g.step()
+        out = {
+            "loss_g": float(loss.detach()),
+            "rec": float(rec),
+            "cyc": float(cyc),
+            "adv_g": float(adv),
+            "lap": float(lap),
+            "temp": float(temp),
+        }
+        self.iteration += 1
+        if self.iteration % c.discriminator_every == 0:
+            real = (
+                _ls(self.discs[1](xb / sb, ob), 1.0)
+                + _ls(self.discs[0](xa / sa, oa), 1.0)
+                + _ls(self.discs[1](ab.detach() / sb, ob), 0.0)
+                + _ls(self.discs[0](ba.detach() / sa, oa), 0.0)
+            )
+            loss_d = 0.5 * real
+            self.opt_d.zero_grad(set_to_none=True)
+            loss_d.backward()
+            self.opt_d.step()
+            out["loss_d"] = float(loss_d)
+        return out
+
+    def _temporal(self) -> Tensor:
+        if self.triples.size == 0:
+            return torch.zeros(())
+        n = min(self.cfg.batch_size, int(self.triples.size))
+        pick = self.triples[torch.randint(0, self.triples.size, (n,), generator=self.sampler)]
+        z = self.z[0]
+        seq = [_map(z[:, torch.from_numpy(pick + k)], self.t[0]) for k in range(3)]
+        g = [self.decoders[1].learned(s, self.ops[1]) for s in seq]
+        return ((g[2] - 2 * g[1] + g[0]) / self.sigma[1]).pow(2).mean()
+
+    @torch.no_grad()
+    def calibrate(self) -> None:
+        """Batch-norm statistics for inference on the paths the bundle runs (D_B on A's
+        mapped codes, D_A on B's), averaged over fixed batches."""
+        pairs = ((1, _map(self.z[0], self.t[0])), (0, _map(self.z[1], self.t[1])))
+        for i, z in pairs:
+            dec = self.decoders[i]
+            for bn in batch_norms(dec):
+                bn.reset_statistics(None)
+            set_statistics_tracking(dec, True)
+            dec.train()
+            n = min(int(z.shape[1]), self.cfg.calibration_frames)
+            idx = torch.linspace(0, z.shape[1] - 1, n, dtype=torch.float64).round().long()
+            for s in range(0, n, self.cfg.batch_size):
+                dec.learned(z[:, idx[s : s + self.cfg.batch_size]], self.ops[i])
+            set_statistics_tracking(dec, False)
+            dec.eval()
+
+
+class GcnGraph(nn.Module):
+    """The exported graph (docs/bundle.md): landmarks → code → T → D_other on the bundle's
+    table inputs (GatherOps) → the vertex bound → absolute positions."""
+
+    def __init__(self, state: dict[str, Any]) -> None:
+        super().__init__()
+        cfg = GcnConfig.from_json(state["config"])
+        self.decoders = nn.ModuleList()
+        self.bounds: list[float] = []
+        for key in ("a", "b"):
+            dec = Decoder(cfg.net_shape)
+            dec.load_state_dict(state[f"{key}_decoder"])
+            self.decoders.append(dec.eval())
+            self.register_buffer(f"{key}_rbf", state[f"{key}_rbf"].float())
+            self.register_buffer(f"{key}_landmarks", state[f"{key}_landmarks"].long())
+            self.register_buffer(f"{key}_rest", state[f"{key}_rest"].float())
+            self.bounds.append(float(state[f"{key}_bound"]))
+        self.sigma = [float(s) for s in state["sigma"]]
+        self.zeta = [float(s) for s in state["zeta"]]
+        self.register_buffer("a_to_b", state["a_to_b"].float().T.contiguous())
+        self.register_buffer("b_to_a", state["b_to_a"].float().T.contiguous())
+
+    def _map(self, x: Tensor, src: str, dst: int, turn: Tensor, ops: GatherOps) -> Tensor:
+        f = x.shape[0]
+        lm: Tensor = getattr(self, f"{src}_landmarks")
+        rest_in: Tensor = getattr(self, f"{src}_rest")
+        key = "ab"[dst]
+        rest: Tensor = getattr(self, f"{key}_rest")
+        rbf: Tensor = getattr(self, f"{key}_rbf")
+        k, v = lm.shape[0], rest.shape[0]
+        z = (x.index_select(1, lm) - rest_in.index_select(0, lm)).reshape(f, k * 3) @ turn
+        zn = z.reshape(f, k, 3).transpose(0, 1)  # (88, F, 3)
+        prior = (rbf @ zn.reshape(k, f * 3)).reshape(v, f, 3)
+        g = self.decoders[dst](zn / self.zeta[dst], ops) * self.sigma[dst]
+        motion = (prior + g).transpose(0, 1)
+        return rest + bound_lengths(motion, self.bounds[dst])
+
+    def forward(
+        self,
+        a_vertices: Tensor,
+        b_vertices: Tensor,
+        a_mesh_nbr_idx: Tensor,
+        a_mesh_nbr_w: Tensor,
+        a_assign: Tensor,
+        a_pool_w: Tensor,
+        a_pooled_nbr_idx: Tensor,
+        a_pooled_nbr_w: Tensor,
+        b_mesh_nbr_idx: Tensor,
+        b_mesh_nbr_w: Tensor,
+        b_assign: Tensor,
+        b_pool_w: Tensor,
+        b_pooled_nbr_idx: Tensor,
+        b_pooled_nbr_w: Tensor,
+    ) -> tuple[Tensor, Tensor]:
+        ops_a = GatherOps(
+            a_mesh_nbr_idx, a_mesh_nbr_w, a_assign, a_pool_w, a_pooled_nbr_idx, a_pooled_nbr_w
+        )
+        ops_b = GatherOps(
+            b_mesh_nbr_idx, b_mesh_nbr_w, b_assign, b_pool_w, b_pooled_nbr_idx, b_pooled_nbr_w
+        )
+        return (
+            self._map(a_vertices, "a", 1, self.a_to_b, ops_b),
+            self._map(b_vertices, "b", 0, self.b_to_a, ops_a),
+        )
+
+
+def plateau(log: list[dict[str, float]], key: str = "rec", tol: float = 0.02) -> int:
+    """The first logged iteration after which the smoothed loss never falls more than `tol`
+    (relative) below its value there."""
+    from .train import plateau_iteration
+
+    return plateau_iteration(log, key, tol)
+
+
+def fit_gcn(
+    *,
+    source: Character,
+    source_anims: list[str | Path],
+    target: Character,
+    target_anims: list[str | Path],
+    out_dir: str | Path,
+    config: GcnConfig,
+    progress: bool = True,
+    export: bool = True,
+    callback: Callable[[int, dict[str, float]], None] | None = None,
+) -> dict[str, Any]:
+    """Train the gcn configuration, write OUT/checkpoint.pt and (with `export`) the bundle."""
+    from tqdm import tqdm
+
+    from .anchored import save_checkpoint
+    from .train import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CharacterState
+
+    if config.iterations < 1:
+        raise FaceretError("--iterations must be ≥ 1 for --config gcn")
+    out = Path(out_dir)
+    started = time.perf_counter()
+    datas = [
+        prepare_character(
+            ch,
+            list(anims),
+            frame_count=config.frames,
+            test_fraction=config.test_fraction,
+            std_floor_rel=config.std_floor,
+            seed=config.seed + i,
+        )
+        for i, (ch, anims) in enumerate(((source, source_anims), (target, target_anims)))
+    ]
+    s, r = frame_between(source, target)
+    k = source.landmarks.size
+    alignment = fit_alignment(
+        landmark_motion(datas[0].train, source),
+        landmark_motion(datas[1].train, target),
+        similarity_matrix(s, r, k),
+        similarity_matrix(1.0 / s, r.T, k),
+        AlignConfig(method=config.align, seed=config.seed),
+    )
+    trainer = GcnTrainer(config, datas[0], datas[1], alignment.a_to_b, alignment.b_to_a)
+    bar = tqdm(range(config.iterations), desc="gcn", disable=not progress)
+    train_started = time.perf_counter()
+    for it in bar:
+        losses = trainer.step()
+        if (it + 1) % config.log_every == 0 or it == config.iterations - 1:
+            row = {"iteration": float(it + 1), "elapsed_s": time.perf_counter() - train_started}
+            row.update(losses)
+            trainer.log.append(row)
+            bar.set_postfix(rec=f"{losses['rec']:.4f}", adv=f"{losses['adv_g']:.3f}")
+            if callback is not None:
+                callback(it + 1, losses)
+    train_seconds = time.perf_counter() - train_started
+    trainer.calibrate()
+    bounds = [
+        config.displacement_bound * float(np.sqrt((m.numpy() ** 2).sum(axis=2)).max())
+        for m in trainer.motion
+    ]
+    summary = {
+        "fit_seconds": round(time.perf_counter() - started, 3),
+        "train_seconds": round(train_seconds, 3),
+        "ms_per_iteration": round(train_seconds / config.iterations * 1e3, 3),
+        "plateau_iteration": plateau(trainer.log),
+        "alignment": alignment.report,
+        "final": trainer.log[-1] if trainer.log else {},
+    }
+    state: dict[str, Any] = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "kind": NAME,
+        "config": config.to_json(),
+        "iteration": trainer.iteration,
+        "a": CharacterState.of(datas[0]).to_json(),
+        "b": CharacterState.of(datas[1]).to_json(),
+        "a_to_b": torch.from_numpy(alignment.a_to_b),
+        "b_to_a": torch.from_numpy(alignment.b_to_a),
+        "sigma": list(trainer.sigma),
+        "zeta": [d.zeta for d in trainer.decoders],
+        "summary": summary,
+        "log": trainer.log,
+    }
+    for key, ch, dec, bound in zip("ab", trainer.chars, trainer.decoders, bounds, strict=True):
+        state[f"{key}_decoder"] = dec.net.state_dict()
+        state[f"{key}_rbf"] = dec.rbf.clone()
+        state[f"{key}_landmarks"] = torch.from_numpy(ch.landmarks.astype(np.int64))
+        state[f"{key}_rest"] = torch.from_numpy(ch.mesh.positions.astype(np.float32))
+        state[f"{key}_bound"] = bound
+    out.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, state)
+    if export:
+        from .export import export_bundle
+
+        export_bundle(state, out)
+    return summary
+
+
+__all__ = ["GcnConfig", "GcnGraph", "GcnTrainer", "fit_gcn"]
