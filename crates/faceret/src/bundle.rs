@@ -4,8 +4,6 @@
 
 use std::path::{Component, Path, PathBuf};
 
-use serde::Deserialize;
-
 use crate::error::{Error, Result};
 use crate::landmarks::{LandmarkFile, LANDMARK_COUNT};
 use crate::mesh::Mesh;
@@ -18,28 +16,215 @@ pub const BUNDLE_VERSION: u64 = 1;
 /// The manifest's file name inside a bundle folder.
 pub const MANIFEST: &str = "faceret.json";
 
-#[derive(Debug, Deserialize)]
-struct RawManifest {
-    format: Option<String>,
-    version: Option<u64>,
-    model: Option<String>,
-    landmark_count: Option<u64>,
-    characters: Option<RawCharacters>,
+/// The most characters of a manifest value an error message quotes.
+const QUOTE_MAX: usize = 60;
+
+/// A manifest's fields as docs/bundle.md defines them, checked from its text alone: what
+/// [`Bundle::load`] knows before it opens any other file of the bundle.
+#[derive(Debug, Clone)]
+pub struct Manifest {
+    /// The ONNX file's name inside the bundle folder.
+    pub model: String,
+    pub a: CharacterEntry,
+    pub b: CharacterEntry,
+    /// The whole manifest as written (normalisation, training configuration, metrics, ...).
+    pub value: serde_json::Value,
 }
 
-#[derive(Debug, Deserialize)]
-struct RawCharacters {
-    a: Option<RawCharacter>,
-    b: Option<RawCharacter>,
+/// `characters.a` or `characters.b` of a manifest.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CharacterEntry {
+    /// May be empty (absent from the manifest).
+    pub name: String,
+    /// The rest mesh's file name inside the bundle folder.
+    pub rest: String,
+    /// The landmark file's name inside the bundle folder.
+    pub landmarks: String,
+    pub vertices: u64,
 }
 
-#[derive(Debug, Deserialize)]
-struct RawCharacter {
-    #[serde(default)]
-    name: String,
-    rest: String,
-    landmarks: String,
-    vertices: u64,
+impl Manifest {
+    /// Parses and checks manifest text; `path` names it in errors. Refuses anything but a JSON
+    /// object with the known `format` and `version`, a `landmark_count` other than 88 (when
+    /// given), and file names that are not plain names inside the bundle folder (absolute,
+    /// `..`, empty). `python/faceret_train/bundle.py` refuses exactly the same.
+    pub fn parse(text: &str, path: &Path) -> Result<Manifest> {
+        let value: serde_json::Value = serde_json::from_str(text)
+            .map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;
+        let bad = |message: String| Error::format(path, message);
+        let top = value.as_object().ok_or_else(|| {
+            bad(format!(
+                "not a faceret bundle manifest: the top level is {}, not an object",
+                kind(&value)
+            ))
+        })?;
+        match field(top, "format") {
+            Some(serde_json::Value::String(f)) if f == BUNDLE_FORMAT => {}
+            Some(serde_json::Value::String(f)) => {
+                return Err(bad(format!(
+                    "unknown format '{}' (expected '{BUNDLE_FORMAT}')",
+                    f.escape_debug()
+                )))
+            }
+            Some(other) => {
+                return Err(bad(format!(
+                    "unknown format {} (expected '{BUNDLE_FORMAT}')",
+                    quote(other)
+                )))
+            }
+            None => return Err(bad(format!("no 'format' (expected '{BUNDLE_FORMAT}')"))),
+        }
+        match field(top, "version").map(|v| (v.as_u64(), v)) {
+            Some((Some(BUNDLE_VERSION), _)) => {}
+            Some((Some(v), _)) => {
+                return Err(bad(format!(
+                    "bundle version {v} is not known to this faceret (it reads version \
+                     {BUNDLE_VERSION})"
+                )))
+            }
+            Some((None, v)) => {
+                return Err(bad(format!(
+                    "'version' must be a whole number, not {}",
+                    quote(v)
+                )))
+            }
+            None => return Err(bad("no 'version'".into())),
+        }
+        if let Some(v) = field(top, "landmark_count") {
+            match v.as_u64() {
+                Some(k) if k == LANDMARK_COUNT as u64 => {}
+                Some(k) => {
+                    return Err(bad(format!(
+                        "landmark_count is {k}; faceret pools over {LANDMARK_COUNT} landmarks"
+                    )))
+                }
+                None => {
+                    return Err(bad(format!(
+                        "'landmark_count' must be a whole number, not {}",
+                        quote(v)
+                    )))
+                }
+            }
+        }
+        let model =
+            file_name_field(top, "model", "model", " (the ONNX file's name)").map_err(bad)?;
+        let chars = match field(top, "characters") {
+            Some(serde_json::Value::Object(c)) => c,
+            Some(other) => {
+                return Err(bad(format!(
+                    "'characters' must be an object, not {}",
+                    kind(other)
+                )))
+            }
+            None => return Err(bad("no 'characters'".into())),
+        };
+        let a = character_entry(chars, Side::A).map_err(bad)?;
+        let b = character_entry(chars, Side::B).map_err(bad)?;
+        Ok(Manifest { model, a, b, value })
+    }
+
+    pub fn character(&self, side: Side) -> &CharacterEntry {
+        match side {
+            Side::A => &self.a,
+            Side::B => &self.b,
+        }
+    }
+}
+
+type Object = serde_json::Map<String, serde_json::Value>;
+
+/// A field that is present and not `null`.
+fn field<'a>(object: &'a Object, name: &str) -> Option<&'a serde_json::Value> {
+    object.get(name).filter(|v| !v.is_null())
+}
+
+fn character_entry(chars: &Object, side: Side) -> std::result::Result<CharacterEntry, String> {
+    let key = format!("characters.{}", side.key());
+    let c = match field(chars, side.key()) {
+        Some(serde_json::Value::Object(c)) => c,
+        Some(other) => return Err(format!("'{key}' must be an object, not {}", kind(other))),
+        None => return Err(format!("no '{key}'")),
+    };
+    let name = match c.get("name") {
+        None => String::new(),
+        Some(serde_json::Value::String(n)) => n.clone(),
+        Some(other) => {
+            return Err(format!(
+                "'{key}.name' must be a string, not {}",
+                kind(other)
+            ))
+        }
+    };
+    let rest = file_name_field(c, "rest", &format!("{key}.rest"), "")?;
+    let landmarks = file_name_field(c, "landmarks", &format!("{key}.landmarks"), "")?;
+    let vertices = match field(c, "vertices") {
+        Some(v) => v
+            .as_u64()
+            .ok_or_else(|| format!("'{key}.vertices' must be a whole number, not {}", quote(v)))?,
+        None => return Err(format!("no '{key}.vertices'")),
+    };
+    Ok(CharacterEntry {
+        name,
+        rest,
+        landmarks,
+        vertices,
+    })
+}
+
+/// A string field naming a file inside the bundle folder.
+fn file_name_field(
+    object: &Object,
+    name: &str,
+    label: &str,
+    what: &str,
+) -> std::result::Result<String, String> {
+    let value = match field(object, name) {
+        Some(serde_json::Value::String(s)) => s,
+        Some(other) => {
+            return Err(format!(
+                "'{label}' must be a file name (a string), not {}",
+                kind(other)
+            ))
+        }
+        None => return Err(format!("no '{label}'{what}")),
+    };
+    let rel = Path::new(value);
+    if value.is_empty()
+        || value.contains('\0')
+        || rel.is_absolute()
+        || rel
+            .components()
+            .any(|c| !matches!(c, Component::Normal(_) | Component::CurDir))
+    {
+        return Err(format!(
+            "'{label}' = '{}' must be a file name inside the bundle folder",
+            value.escape_debug()
+        ));
+    }
+    Ok(value.clone())
+}
+
+/// What kind of JSON value this is, for messages.
+fn kind(value: &serde_json::Value) -> &'static str {
+    match value {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "a list",
+        serde_json::Value::Object(_) => "an object",
+    }
+}
+
+/// A value as JSON text, cut to [`QUOTE_MAX`] characters.
+fn quote(value: &serde_json::Value) -> String {
+    let text = value.to_string();
+    if text.chars().count() <= QUOTE_MAX {
+        text
+    } else {
+        let cut: String = text.chars().take(QUOTE_MAX).collect();
+        format!("{cut}...")
+    }
 }
 
 /// Which character of a bundle: `a` (the source of `b_from_a`) or `b`.
@@ -122,59 +307,13 @@ impl Bundle {
                 Error::io(&manifest_path, e)
             }
         })?;
-        let value: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| Error::format(&manifest_path, format!("not valid JSON: {e}")))?;
-        let raw: RawManifest = serde_json::from_value(value.clone()).map_err(|e| {
-            Error::format(
-                &manifest_path,
-                format!("not a faceret bundle manifest: {e}"),
-            )
-        })?;
-        let bad = |message: String| Error::format(&manifest_path, message);
-        match raw.format.as_deref() {
-            Some(BUNDLE_FORMAT) => {}
-            Some(other) => {
-                return Err(bad(format!(
-                    "unknown format '{other}' (expected '{BUNDLE_FORMAT}')"
-                )))
-            }
-            None => return Err(bad(format!("no 'format' (expected '{BUNDLE_FORMAT}')"))),
-        }
-        match raw.version {
-            Some(BUNDLE_VERSION) => {}
-            Some(v) => {
-                return Err(bad(format!(
-                    "bundle version {v} is not known to this faceret (it reads version \
-                     {BUNDLE_VERSION})"
-                )))
-            }
-            None => return Err(bad("no 'version'".into())),
-        }
-        if let Some(k) = raw.landmark_count {
-            if k != LANDMARK_COUNT as u64 {
-                return Err(bad(format!(
-                    "landmark_count is {k}; faceret pools over {LANDMARK_COUNT} landmarks"
-                )));
-            }
-        }
-        let model = raw
-            .model
-            .ok_or_else(|| bad("no 'model' (the ONNX file's name)".into()))?;
-        let model_path = member(dir, &manifest_path, "model", &model)?;
-        let chars = raw
-            .characters
-            .ok_or_else(|| bad("no 'characters'".into()))?;
-        let a = chars
-            .a
-            .ok_or_else(|| bad("no 'characters.a'".into()))
-            .and_then(|c| load_character(dir, &manifest_path, Side::A, c))?;
-        let b = chars
-            .b
-            .ok_or_else(|| bad("no 'characters.b'".into()))
-            .and_then(|c| load_character(dir, &manifest_path, Side::B, c))?;
+        let manifest = Manifest::parse(&text, &manifest_path)?;
+        let model_path = member(dir, &manifest_path, "model", &manifest.model)?;
+        let a = load_character(dir, &manifest_path, Side::A, &manifest.a)?;
+        let b = load_character(dir, &manifest_path, Side::B, &manifest.b)?;
         Ok(Bundle {
             dir: dir.to_path_buf(),
-            manifest: value,
+            manifest: manifest.value,
             model_path,
             a,
             b,
@@ -189,21 +328,9 @@ impl Bundle {
     }
 }
 
-/// A file named by the manifest: a relative path inside the bundle folder that exists.
+/// A file named by the manifest (its name checked by [`Manifest::parse`]) that exists.
 fn member(dir: &Path, manifest: &Path, field: &str, name: &str) -> Result<PathBuf> {
-    let rel = Path::new(name);
-    if name.is_empty()
-        || rel.is_absolute()
-        || rel
-            .components()
-            .any(|c| !matches!(c, Component::Normal(_) | Component::CurDir))
-    {
-        return Err(Error::format(
-            manifest,
-            format!("'{field}' = '{name}' must be a file name inside the bundle folder"),
-        ));
-    }
-    let path = dir.join(rel);
+    let path = dir.join(name);
     if !path.is_file() {
         return Err(Error::format(
             &path,
@@ -213,7 +340,12 @@ fn member(dir: &Path, manifest: &Path, field: &str, name: &str) -> Result<PathBu
     Ok(path)
 }
 
-fn load_character(dir: &Path, manifest: &Path, side: Side, raw: RawCharacter) -> Result<Character> {
+fn load_character(
+    dir: &Path,
+    manifest: &Path,
+    side: Side,
+    raw: &CharacterEntry,
+) -> Result<Character> {
     let key = side.key();
     let rest_path = member(dir, manifest, &format!("characters.{key}.rest"), &raw.rest)?;
     let landmarks_path = member(
@@ -248,7 +380,7 @@ fn load_character(dir: &Path, manifest: &Path, side: Side, raw: RawCharacter) ->
         },
     )?;
     Ok(Character {
-        name: raw.name,
+        name: raw.name.clone(),
         rest_path,
         landmarks_path,
         rest,

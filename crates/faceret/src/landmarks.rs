@@ -98,8 +98,17 @@ impl LandmarkFile {
     }
 
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
-        let file: LandmarkFile = serde_json::from_str(text)
-            .map_err(|e| Error::format(path, format!("not a landmark file: {e}")))?;
+        let not_landmarks =
+            |e: serde_json::Error| Error::format(path, format!("not a landmark file: {e}"));
+        let value: serde_json::Value = serde_json::from_str(text).map_err(not_landmarks)?;
+        // serde would take a list as the fields in order; the format is an object
+        if !value.is_object() {
+            return Err(Error::format(
+                path,
+                "not a landmark file: the top level is not an object",
+            ));
+        }
+        let file: LandmarkFile = serde_json::from_value(value).map_err(not_landmarks)?;
         if file.scheme != SCHEME_IBUG68 {
             return Err(Error::format(
                 path,

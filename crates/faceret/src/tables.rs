@@ -29,14 +29,38 @@ pub struct NeighborTable {
     pub weights: Vec<f32>,
 }
 
+/// The most neighbours one vertex may have. Real face meshes stay far below it (the
+/// ICT-FaceKit head: 32, faceret's demo pair: 8). The padded tables hold `nodes × (most
+/// neighbours + 1)` entries, so without a limit one huge polygon (fan-split, its first corner
+/// joins every other) would make them quadratic in the mesh: 26,719 corners, over 4 GB.
+pub const MAX_NEIGHBOURS: usize = 256;
+
 impl NeighborTable {
     pub fn node_count(&self) -> usize {
         self.indices.len().checked_div(self.width).unwrap_or(0)
     }
 
-    /// Builds the table from sorted, unique undirected edges (low, high) on `n` nodes.
-    pub fn from_edges(n: usize, edges: &[(u32, u32)]) -> Self {
-        let mut neighbors: Vec<Vec<u32>> = vec![Vec::new(); n];
+    /// Builds the table from sorted, unique undirected edges (low, high) on `n` nodes. Fails
+    /// when an edge is not a pair of nodes or a node has more than [`MAX_NEIGHBOURS`].
+    pub fn from_edges(n: usize, edges: &[(u32, u32)]) -> Result<Self> {
+        if let Some(&(a, b)) = edges
+            .iter()
+            .find(|&&(a, b)| a as usize >= n || b as usize >= n)
+        {
+            return Err(Error::invalid(
+                "neighbour table",
+                format!("edge ({a}, {b}) is not a pair of the {n} nodes"),
+            ));
+        }
+        let mut degree = vec![0usize; n];
+        for &(a, b) in edges {
+            degree[a as usize] += 1;
+            degree[b as usize] += 1;
+        }
+        if let Some(v) = degree.iter().position(|&d| d > MAX_NEIGHBOURS) {
+            return Err(too_many_neighbours(v, degree[v]));
+        }
+        let mut neighbors: Vec<Vec<u32>> = degree.iter().map(|&d| Vec::with_capacity(d)).collect();
         for &(a, b) in edges {
             neighbors[a as usize].push(b);
             neighbors[b as usize].push(a);
@@ -61,12 +85,24 @@ impl NeighborTable {
                 weights.push(0.0);
             }
         }
-        NeighborTable {
+        Ok(NeighborTable {
             width,
             indices,
             weights,
-        }
+        })
     }
+}
+
+/// The error for a vertex past [`MAX_NEIGHBOURS`] (the same words as the Python side's).
+fn too_many_neighbours(vertex: usize, degree: usize) -> Error {
+    Error::invalid(
+        "pooling tables",
+        format!(
+            "vertex {vertex} has {degree} neighbours, more than the {MAX_NEIGHBOURS} faceret \
+             takes (the neighbour tables are padded to the most neighbours of any vertex): \
+             split the huge polygon it is a corner of into smaller faces"
+        ),
+    )
 }
 
 /// Everything the network needs about one character's mesh.
@@ -114,6 +150,8 @@ impl PoolingTables {
                 format!("edge ({a}, {b}) is not a (low, high) pair of mesh vertices"),
             ));
         }
+        // before the assignment: a vertex with too many neighbours fails fast and first
+        let mesh_neighbors = NeighborTable::from_edges(v_count, edges)?;
         let assignment = assign_regions(positions, edges, landmarks);
         let mut region_sizes = vec![0u32; landmarks.len()];
         for &k in &assignment {
@@ -140,8 +178,8 @@ impl PoolingTables {
             .collect();
         Ok(PoolingTables {
             landmarks: landmarks.to_vec(),
-            mesh_neighbors: NeighborTable::from_edges(v_count, edges),
-            pooled_neighbors: NeighborTable::from_edges(landmarks.len(), &pooled_edges),
+            mesh_neighbors,
+            pooled_neighbors: NeighborTable::from_edges(landmarks.len(), &pooled_edges)?,
             assignment,
             region_sizes,
             pool_weights,

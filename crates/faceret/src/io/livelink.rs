@@ -24,7 +24,13 @@ const ROTATION_PREFIXES: [&str; 5] = ["HeadYaw", "HeadPitch", "HeadRoll", "LeftE
 /// file (and line).
 pub fn load_livelink_csv(path: &Path) -> Result<Animation> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_livelink_csv(&String::from_utf8_lossy(&bytes), path)
+    parse_livelink_bytes(&bytes, path)
+}
+
+/// Parses the bytes of a Live Link Face CSV file as [`load_livelink_csv`] does (bytes that are
+/// not UTF-8 replaced); `path` names the source in errors and the animation.
+pub fn parse_livelink_bytes(bytes: &[u8], path: &Path) -> Result<Animation> {
+    parse_livelink_csv(&String::from_utf8_lossy(bytes), path)
 }
 
 /// Parses Live Link Face CSV text; `path` names the source in errors and the animation.

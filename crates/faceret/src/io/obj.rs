@@ -15,7 +15,13 @@ use crate::mesh::{Mesh, Part};
 /// replaced rather than rejected: they can only matter in names.
 pub fn load_obj(path: &Path) -> Result<Mesh> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_obj(&String::from_utf8_lossy(&bytes), path)
+    parse_obj_bytes(&bytes, path)
+}
+
+/// Parses the bytes of an OBJ file as [`load_obj`] does (bytes that are not UTF-8 replaced);
+/// `path` only names the source in errors.
+pub fn parse_obj_bytes(bytes: &[u8], path: &Path) -> Result<Mesh> {
+    parse_obj(&String::from_utf8_lossy(bytes), path)
 }
 
 /// Parses OBJ text; `path` only names the source in errors.
