@@ -10,6 +10,11 @@ from numpy.typing import NDArray
 
 from .errors import FaceretError
 
+# The most neighbours one vertex may have (MAX_NEIGHBOURS in tables.rs, which explains it):
+# real face meshes stay far below (the ICT-FaceKit head: 32, the demo pair: 8), while one huge
+# fan-split polygon would make the padded tables quadratic in the mesh.
+MAX_NEIGHBOURS = 256
+
 
 @dataclass
 class NeighborTable:
@@ -24,12 +29,24 @@ class NeighborTable:
 
     @staticmethod
     def from_edges(n: int, edges: NDArray[np.int64]) -> NeighborTable:
-        """From unique undirected (low, high) edges; Kipf weights 1/sqrt((d_i+1)(d_j+1))."""
+        """From unique undirected (low, high) edges; Kipf weights 1/sqrt((d_i+1)(d_j+1)).
+        Refuses a node with more than `MAX_NEIGHBOURS` neighbours (before allocating)."""
         e = np.asarray(edges, np.int64).reshape(-1, 2)
+        if e.size and (e.min() < 0 or e.max() >= n):
+            raise FaceretError(f"neighbour table: an edge is not a pair of the {n} nodes")
+        degree = np.bincount(e.ravel(), minlength=n)
+        over = np.flatnonzero(degree > MAX_NEIGHBOURS)
+        if over.size:
+            v = int(over[0])
+            raise FaceretError(
+                f"pooling tables: vertex {v} has {int(degree[v])} neighbours, more than the "
+                f"{MAX_NEIGHBOURS} faceret takes (the neighbour tables are padded to the most "
+                "neighbours of any vertex): split the huge polygon it is a corner of into "
+                "smaller faces"
+            )
         directed = np.concatenate([e, e[:, ::-1]])
         order = np.lexsort((directed[:, 1], directed[:, 0]))
         directed = directed[order]
-        degree = np.bincount(directed[:, 0], minlength=n)
         width = 1 + (int(degree.max()) if n else 0)
         indices = np.repeat(np.arange(n, dtype=np.int64)[:, None], width, axis=1)
         weights = np.zeros((n, width), np.float32)
@@ -69,6 +86,8 @@ class PoolingTables:
         e = np.asarray(edges, np.int64).reshape(-1, 2)
         if e.size and (e.min() < 0 or e.max() >= n or (e[:, 0] >= e[:, 1]).any()):
             raise FaceretError("pooling tables: edges must be (low, high) pairs of mesh vertices")
+        # before the assignment, as in Rust: a vertex with too many neighbours fails fast
+        mesh_neighbors = NeighborTable.from_edges(n, e)
         assignment = assign_regions(positions, e, lm)
         sizes = np.bincount(assignment, minlength=lm.size)
         empty = np.flatnonzero(sizes == 0)
@@ -87,7 +106,7 @@ class PoolingTables:
             region_sizes=sizes.astype(np.int64),
             pool_weights=pool_weights,
             pooled_adjacency=adjacency,
-            mesh_neighbors=NeighborTable.from_edges(n, e),
+            mesh_neighbors=mesh_neighbors,
             pooled_neighbors=NeighborTable.from_edges(lm.size, upper),
         )
 
