@@ -25,7 +25,6 @@ Retargeting is still D_B(E_A(x)), exported as the same ONNX bundle (docs/bundle.
 
 from __future__ import annotations
 
-import io
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -38,7 +37,6 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor, nn
 
-from .atomic import write_bytes_atomic
 from .baselines import rbf_matrix, similarity_fit
 from .data import Character, CharacterData, prepare_character
 from .errors import config_from_json
@@ -300,7 +298,13 @@ def fit_anchored(
     the training summary."""
     from tqdm import tqdm
 
-    from .train import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION, CharacterState
+    from .checkpoint import (
+        CHECKPOINT_FORMAT,
+        CHECKPOINT_NAME,
+        CHECKPOINT_VERSION,
+        save_checkpoint,
+    )
+    from .train import CharacterState
 
     out = Path(out_dir)
     started = time.perf_counter()
@@ -354,9 +358,7 @@ def fit_anchored(
         state[f"{key}_u"] = _tensor(dec.u)
         state[f"{key}_vt"] = _tensor(dec.vt)
     out.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    torch.save(state, buf)
-    write_bytes_atomic(out / CHECKPOINT_NAME, buf.getvalue())
+    save_checkpoint(out / CHECKPOINT_NAME, state)
     if export:
         from .export import export_bundle
 

@@ -7,11 +7,27 @@ import os
 import tempfile
 from pathlib import Path
 
+from .errors import file_error
+
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+    """Write `data` to `path` atomically; a failure is a one-line `FaceretError` naming
+    `path` (not the temporary file) and why."""
     target = Path(path)
+    try:
+        _write(target, data)
+    except OSError as e:
+        raise file_error(target, f"cannot write the file ({e.strerror or e})") from None
+
+
+def _write(target: Path, data: bytes) -> None:
     folder = target.parent if str(target.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise NotADirectoryError(20, f"{folder} is a file, not a folder") from None
+    if target.is_dir():
+        raise IsADirectoryError(21, "it is a folder")
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
     try:
         umask = os.umask(0)

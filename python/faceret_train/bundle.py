@@ -5,17 +5,19 @@ landmark files, as the Rust engine does)."""
 from __future__ import annotations
 
 import json
+import tempfile
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .atomic import write_bytes_atomic, write_text_atomic
-from .data import Character, load_character
+from .data import Character, load_mesh
 from .errors import FaceretError, file_error
 from .gltf_write import write_glb
+from .jsonfile import read_json
 from .landmarks import IBUG_COUNT, LANDMARK_COUNT, LandmarkFile
 from .mesh import Mesh
 
@@ -57,7 +59,7 @@ def write_bundle(
     """Write every bundle file; `characters` maps "a"/"b" to (name, rest mesh, 88 landmarks).
     The manifest is written last, so a half-written bundle has none."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    make_output_folder(out)
     write_bytes_atomic(out / MODEL, onnx_bytes)
     chars: dict[str, Any] = {}
     for key in ("a", "b"):
@@ -84,6 +86,31 @@ def write_bundle(
     return out
 
 
+def make_output_folder(out: Path) -> None:
+    """Create `out` (and its parents) for writing, or a one-line error saying why not."""
+    if out.exists() and not out.is_dir():
+        raise file_error(out, "exists and is not a folder (the output names a folder)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise file_error(out, f"cannot create the folder ({e.strerror or e})") from None
+
+
+def check_writable_folder(out: Path) -> None:
+    """Fail now, before any work, when `out` could not be created or written: the nearest
+    folder that exists must take a new file (tried, not guessed from permission bits)."""
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise file_error(existing, "exists and is not a folder (the output names a folder)")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as e:
+        raise file_error(out, f"cannot write there ({e.strerror or e})") from None
+
+
 def write_manifest(out_dir: Path, manifest: dict[str, Any]) -> None:
     text = json.dumps(manifest, indent=2, allow_nan=False, default=_json_default) + "\n"
     write_text_atomic(Path(out_dir) / MANIFEST, text)
@@ -97,6 +124,16 @@ def _json_default(o: Any) -> Any:
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+@dataclass(frozen=True)
+class CharacterEntry:
+    """`characters.a` or `characters.b` of a manifest, checked."""
+
+    name: str
+    rest: str
+    landmarks: str
+    vertices: int
 
 
 @dataclass
@@ -113,46 +150,177 @@ class Bundle:
         return self.path / self.manifest["model"]
 
 
-def read_manifest(path: str | Path) -> dict[str, Any]:
-    p = Path(path) / MANIFEST
+QUOTE_MAX = 60  # the most characters of a manifest value an error message quotes
+
+
+def _kind(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, int | float):
+        return "a number"
+    if isinstance(v, str):
+        return "a string"
+    return "a list" if isinstance(v, list) else "an object"
+
+
+def _quote(v: Any) -> str:
+    text = json.dumps(v, ensure_ascii=False, separators=(",", ":"))
+    return text if len(text) <= QUOTE_MAX else text[:QUOTE_MAX] + "..."
+
+
+def _escaped(text: str) -> str:
+    """Control characters escaped (`\\0`, `\\n`), as Rust's `escape_debug` shows them."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
+
+
+def _u64(v: Any) -> int | None:
+    """A JSON whole number Rust reads as u64 (`1.0`, `"1"`, `true` are not)."""
+    return v if type(v) is int and 0 <= v < 2**64 else None
+
+
+def _field(d: dict[str, Any], name: str) -> Any:
+    """A field that is present and not null (null counts as absent, as in Rust)."""
+    return d.get(name)
+
+
+def _file_name(d: dict[str, Any], name: str, label: str, what: str = "") -> str:
+    """A string field naming a file inside the bundle folder: not empty, not absolute, no
+    `..` (the check of bundle.rs's `Manifest::parse`)."""
+    v = _field(d, name)
+    if v is None:
+        raise ValueError(f"no '{label}'{what}")
+    if not isinstance(v, str):
+        raise ValueError(f"'{label}' must be a file name (a string), not {_kind(v)}")
+    rel = PurePosixPath(v)
+    if not v or "\0" in v or rel.is_absolute() or any(part == ".." for part in rel.parts):
+        raise ValueError(
+            f"'{label}' = '{_escaped(v)}' must be a file name inside the bundle folder"
+        )
+    return v
+
+
+def _character_entry(chars: dict[str, Any], key: str) -> CharacterEntry:
+    label = f"characters.{key}"
+    c = _field(chars, key)
+    if c is None:
+        raise ValueError(f"no '{label}'")
+    if not isinstance(c, dict):
+        raise ValueError(f"'{label}' must be an object, not {_kind(c)}")
+    name = c.get("name", "")
+    if "name" in c and not isinstance(name, str):
+        raise ValueError(f"'{label}.name' must be a string, not {_kind(name)}")
+    rest = _file_name(c, "rest", f"{label}.rest")
+    landmarks = _file_name(c, "landmarks", f"{label}.landmarks")
+    v = _field(c, "vertices")
+    if v is None:
+        raise ValueError(f"no '{label}.vertices'")
+    vertices = _u64(v)
+    if vertices is None:
+        raise ValueError(f"'{label}.vertices' must be a whole number, not {_quote(v)}")
+    return CharacterEntry(name, rest, landmarks, vertices)
+
+
+def check_manifest(m: Any, p: Path) -> dict[str, CharacterEntry]:
+    """Check a parsed manifest exactly as crates/faceret/src/bundle.rs's `Manifest::parse`
+    does (same order, same refusals): a JSON object, the known format and version, a
+    `landmark_count` of 88 when given, plain file names inside the folder, whole-number
+    vertex counts. Returns both character entries."""
+
+    def bad(message: str) -> FaceretError:
+        return file_error(p, message)
+
+    if not isinstance(m, dict):
+        raise bad(f"not a faceret bundle manifest: the top level is {_kind(m)}, not an object")
+    fmt = _field(m, "format")
+    if fmt is None:
+        raise bad(f"no 'format' (expected '{BUNDLE_FORMAT}')")
+    if fmt != BUNDLE_FORMAT:
+        shown = f"'{_escaped(fmt)}'" if isinstance(fmt, str) else _quote(fmt)
+        raise bad(f"unknown format {shown} (expected '{BUNDLE_FORMAT}')")
+    v = _field(m, "version")
+    if v is None:
+        raise bad("no 'version'")
+    version = _u64(v)
+    if version is None:
+        raise bad(f"'version' must be a whole number, not {_quote(v)}")
+    if version != BUNDLE_VERSION:
+        raise bad(
+            f"bundle version {version} is not known to this faceret (it reads version "
+            f"{BUNDLE_VERSION})"
+        )
+    k = _field(m, "landmark_count")
+    if k is not None:
+        count = _u64(k)
+        if count is None:
+            raise bad(f"'landmark_count' must be a whole number, not {_quote(k)}")
+        if count != LANDMARK_COUNT:
+            raise bad(f"landmark_count is {count}; faceret pools over {LANDMARK_COUNT} landmarks")
     try:
-        m = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise file_error(Path(path), f"not a bundle: no {MANIFEST}") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise file_error(p, f"unreadable manifest ({e})") from None
-    if not isinstance(m, dict) or m.get("format") != BUNDLE_FORMAT:
-        raise file_error(p, f"not a faceret bundle (format {m.get('format')!r})")
-    if m.get("version") != BUNDLE_VERSION:
-        raise file_error(p, f"bundle version {m.get('version')!r} is not supported")
+        _file_name(m, "model", "model", " (the ONNX file's name)")
+        chars = _field(m, "characters")
+        if chars is None:
+            raise ValueError("no 'characters'")
+        if not isinstance(chars, dict):
+            raise ValueError(f"'characters' must be an object, not {_kind(chars)}")
+        return {key: _character_entry(chars, key) for key in ("a", "b")}
+    except ValueError as e:
+        raise bad(str(e)) from None
+
+
+def read_manifest(path: str | Path) -> dict[str, Any]:
+    """The checked manifest of the bundle folder `path` (see `check_manifest`)."""
+    m, _ = _read_checked_manifest(Path(path))
     return m
 
 
-def load_bundle(path: str | Path) -> Bundle:
-    """Read and check a bundle: known format and version, every file present, the rest
-    meshes' vertex counts equal to the manifest's."""
-    root = Path(path)
-    m = read_manifest(root)
+def _read_checked_manifest(root: Path) -> tuple[dict[str, Any], dict[str, CharacterEntry]]:
+    if not root.is_dir():
+        raise file_error(
+            root,
+            "no such model bundle folder (a bundle is a folder with faceret.json, model.onnx, "
+            "a_rest.glb, b_rest.glb and two landmark files)",
+        )
     p = root / MANIFEST
-    try:
-        model = root / m["model"]
-        chars = m["characters"]
-        entries = {k: chars[k] for k in ("a", "b")}
-    except (KeyError, TypeError) as e:
-        raise file_error(p, f"manifest lacks {e}") from None
-    if not model.is_file():
-        raise file_error(model, "missing (named by the bundle's manifest)")
+    if not p.exists():
+        raise file_error(p, "missing: this folder is not a faceret model bundle (no faceret.json)")
+    m = read_json(p, "a faceret bundle manifest")
+    return m, check_manifest(m, p)
+
+
+def _member(root: Path, manifest: Path, label: str, name: str) -> Path:
+    path = root / name
+    if not path.is_file():
+        raise file_error(path, f"missing: {manifest} names it as '{label}'")
+    return path
+
+
+def load_bundle(path: str | Path) -> Bundle:
+    """Read and check a bundle as the Rust engine does (`Bundle::load`): the manifest (see
+    `check_manifest`), every file it names present, the rest meshes' vertex counts equal to
+    the manifest's, 88 distinct landmarks and the tables of each character."""
+    root = Path(path)
+    m, entries = _read_checked_manifest(root)
+    p = root / MANIFEST
+    _member(root, p, "model", m["model"])
     loaded: dict[str, Character] = {}
     for key, c in entries.items():
-        rest, lmf = root / c["rest"], root / c["landmarks"]
-        for f in (rest, lmf):
-            if not f.is_file():
-                raise file_error(f, "missing (named by the bundle's manifest)")
-        ch = load_character(str(c.get("name", key)), rest, lmf)
-        if ch.vertex_count != int(c["vertices"]):
+        rest = _member(root, p, f"characters.{key}.rest", c.rest)
+        lmf = _member(root, p, f"characters.{key}.landmarks", c.landmarks)
+        mesh = load_mesh(rest)
+        if mesh.vertex_count != c.vertices:
             raise file_error(
-                rest, f"has {ch.vertex_count} vertices, the manifest says {c['vertices']}"
+                rest,
+                f"the rest mesh has {mesh.vertex_count} vertices but {p} says "
+                f"characters.{key}.vertices = {c.vertices}",
             )
+        lm = LandmarkFile.load(lmf).landmarks88(mesh.positions, str(lmf))
+        try:
+            ch = Character.from_mesh(c.name or key, mesh, lm)
+        except FaceretError as e:
+            raise FaceretError(f"{rest} with {lmf}: {e}") from None
+        ch.rig_path, ch.landmarks_path = str(rest), str(lmf)
         loaded[key] = ch
     return Bundle(root, m, loaded["a"], loaded["b"])
 
@@ -186,15 +354,32 @@ class OrtRetargeter:
         if threads:
             opts.intra_op_num_threads = threads
         self.bundle = bundle
-        self.session = ort.InferenceSession(
-            str(bundle.model_path), opts, providers=["CPUExecutionProvider"]
-        )
+        model = bundle.model_path
+        try:
+            self.session = ort.InferenceSession(
+                str(model), opts, providers=["CPUExecutionProvider"]
+            )
+        except Exception as e:  # onnxruntime's own types: InvalidProtobuf, Fail, ...
+            raise file_error(model, f"not a usable ONNX model ({_first_line(e)})") from None
+        inputs = {i.name for i in self.session.get_inputs()}
+        outputs = {o.name for o in self.session.get_outputs()}
+        missing = [n for n in INPUT_NAMES if n not in inputs]
+        missing += [n for n in OUTPUT_NAMES if n not in outputs]
+        if missing:
+            raise file_error(
+                model, f"not a faceret model: no {', '.join(missing[:4])} (docs/bundle.md)"
+            )
 
     def run(
         self, a_frames: NDArray[np.float32], b_frames: NDArray[np.float32]
     ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         feeds = graph_inputs(self.bundle.a, self.bundle.b, a_frames, b_frames)
-        b_from_a, a_from_b = self.session.run(OUTPUT_NAMES, feeds)
+        try:
+            b_from_a, a_from_b = self.session.run(OUTPUT_NAMES, feeds)
+        except Exception as e:  # a graph that does not fit the bundle's tables
+            raise file_error(
+                self.bundle.model_path, f"the model fails on this bundle ({_first_line(e)})"
+            ) from None
         return b_from_a, a_from_b
 
     def a_to_b(self, a_frames: NDArray[np.float32], chunk: int = 256) -> NDArray[np.float32]:
@@ -205,6 +390,11 @@ class OrtRetargeter:
         if not parts:
             return np.zeros((0, self.bundle.b.vertex_count, 3), np.float32)
         return np.concatenate(parts)
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0][:300] if text else type(e).__name__
 
 
 def update_metrics(path: str | Path, metrics: dict[str, Any]) -> None:

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from .errors import FaceretError
 
@@ -29,7 +31,10 @@ def cmd_tables(args: argparse.Namespace) -> None:
 
     mesh = _load_mesh(args.mesh)
     lm = LandmarkFile.load(args.landmarks).landmarks88(mesh.positions, str(args.landmarks))
-    t = PoolingTables.compute(mesh.positions, mesh.edges(), lm)
+    try:
+        t = PoolingTables.compute(mesh.positions, mesh.edges(), lm)
+    except FaceretError as e:  # name the files, as the Rust CLI does
+        raise FaceretError(f"{args.mesh} with {args.landmarks}: {e}") from None
     if args.json:
         summary = {
             "vertices": mesh.vertex_count,
@@ -167,6 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     ft.add_argument("--threads", type=int, help="CPU threads per process")
     ft.add_argument("--resume", action="store_true", help="continue OUT/checkpoint.pt")
+    ft.add_argument(
+        "--checkpoint-every",
+        type=int,
+        metavar="N",
+        help="paper: write OUT/checkpoint.pt every N iterations (default 500; also on resume)",
+    )
     ft.add_argument("--no-export", action="store_true", help="train only, no bundle")
     ft.add_argument("--quiet", action="store_true", help="no progress bar")
     ft.set_defaults(run=cmd_fit)
@@ -183,10 +194,34 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _fail(message: str, code: int) -> NoReturn:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
 def main(argv: list[str] | None = None) -> None:
+    """Run a subcommand; every failure is one line on stderr, `error: <file>: <problem>`, and
+    exit status 1 (2 for a bug: FACERET_DEBUG=1 then shows the traceback)."""
     args = build_parser().parse_args(argv)
     try:
         args.run(args)
     except FaceretError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(1)
+        _fail(str(e), 1)
+    except KeyboardInterrupt:
+        _fail("interrupted", 130)
+    # the safety net: the readers name their files and problems; these are what slipped past
+    except OSError as e:
+        if os.environ.get("FACERET_DEBUG"):
+            raise
+        where = f"{e.filename}: " if e.filename else ""
+        _fail(f"{where}{e.strerror or e}", 1)
+    except MemoryError:
+        _fail("out of memory (is an input far larger than it should be?)", 1)
+    except Exception as e:  # noqa: BLE001 - a bug, but still one line for the user
+        if os.environ.get("FACERET_DEBUG"):
+            raise
+        _fail(
+            f"unexpected {type(e).__name__}: {e} (a bug in faceret-train; "
+            "FACERET_DEBUG=1 shows where)",
+            2,
+        )

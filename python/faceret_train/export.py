@@ -13,9 +13,10 @@ import numpy as np
 import torch
 
 from .bundle import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, write_bundle
+from .checkpoint import load_checkpoint
 from .errors import FaceretError
 from .model import BundleGraph, Retargeter
-from .train import CharacterState, TrainConfig, load_checkpoint
+from .train import CharacterState, TrainConfig
 
 OPSET = 18
 

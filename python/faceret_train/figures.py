@@ -96,7 +96,9 @@ def save_png(fig: plt.Figure, out: Path, dpi: int) -> None:
 
 
 def ict_landmark_figure(npz: Path, out: Path) -> None:
-    ict = np.load(npz)
+    from .ict import load_packed  # one-line errors for a missing or broken file
+
+    ict = load_packed(npz)
     positions = ict["neutral"].astype(np.float32)
     lm = LandmarkFile(indices=ict["landmarks68"].tolist()).landmarks88(positions, str(npz))
     landmark_figure(positions, ict["triangles"].astype(np.int64), lm, out, "ICT-FaceKit neutral")

@@ -11,7 +11,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .atomic import write_text_atomic
-from .errors import FaceretError
+from .errors import FaceretError, file_error
+from .jsonfile import read_json
 
 IBUG_COUNT = 68
 EXTRA_COUNT = 20
@@ -56,22 +57,30 @@ class LandmarkFile:
 
     @staticmethod
     def load(path: str | Path) -> LandmarkFile:
-        try:
-            data = json.loads(Path(path).read_text())
-        except OSError as e:
-            raise FaceretError(f"{path}: {e.strerror}") from e
-        except json.JSONDecodeError as e:
-            raise FaceretError(f"{path}: not a landmark file: {e}") from e
-        if not isinstance(data, dict) or "indices" not in data:
-            raise FaceretError(f"{path}: not a landmark file: no 'indices'")
-        if data.get("scheme") != SCHEME_IBUG68:
-            raise FaceretError(f"{path}: unknown scheme '{data.get('scheme')}' (expected 'ibug68')")
-        extra = data.get("extra")
+        """Read and check a landmark file as strictly as the Rust reader (`LandmarkFile::parse`
+        in landmarks.rs): an object with a string `scheme` "ibug68", `indices` a list of
+        integers, `extra` absent, null or a list of integers; other keys are ignored."""
+        return LandmarkFile.parse(read_json(path, "a landmark file"), path)
+
+    @staticmethod
+    def parse(data: object, path: str | Path) -> LandmarkFile:
+        """A landmark file from its parsed JSON; `path` names it in errors."""
+        if not isinstance(data, dict):
+            raise file_error(path, "not a landmark file: the top level is not an object")
+        for key in ("scheme", "indices"):
+            if key not in data:
+                raise file_error(path, f"not a landmark file: no '{key}'")
+        scheme = data["scheme"]
+        if not isinstance(scheme, str):
+            raise file_error(path, "not a landmark file: 'scheme' must be a string")
+        extra = data.get("extra")  # null is absent, as in Rust's Option
         for field, values in (("indices", data["indices"]), ("extra", extra)):
-            if values is not None and not (
-                isinstance(values, list) and all(isinstance(v, int) for v in values)
+            if (values is not None or field == "indices") and not (
+                isinstance(values, list) and all(_is_i64(v) for v in values)
             ):
-                raise FaceretError(f"{path}: '{field}' must be a list of vertex indices")
+                raise file_error(path, f"'{field}' must be a list of vertex indices")
+        if scheme != SCHEME_IBUG68:
+            raise file_error(path, f"unknown scheme '{scheme}' (expected 'ibug68')")
         return LandmarkFile(indices=list(data["indices"]), extra=extra)
 
     def save(self, path: str | Path) -> None:
@@ -91,6 +100,11 @@ class LandmarkFile:
         everything = np.concatenate([base, extra])
         _check_distinct(everything, context)
         return everything
+
+
+def _is_i64(v: object) -> bool:
+    """A JSON integer Rust reads as i64 (not a boolean, not a float like 3.0)."""
+    return type(v) is int and -(2**63) <= v < 2**63
 
 
 def _checked(raw: list[int], expected: int, field: str, n: int, context: str) -> NDArray[np.int64]:

@@ -11,10 +11,11 @@ and every `discriminator_every`-th iteration a discriminator step on the same ba
 L_C = ½[(C(real) − 1)² + C(fake)²] for each character, fakes detached. Adam for both.
 
 Checkpoints hold everything a run needs to continue bit for bit (networks, optimisers, the
-batch sampler's and torch's random state, the log), written atomically; `--resume` continues
-from the last one. Under `torchrun` each process takes `batch_size / world_size` frames and the
-generator and discriminator gradients are averaged by DistributedDataParallel (gloo on CPU,
-NCCL on CUDA).
+batch sampler's and torch's random state, the log), plain data only (checkpoint.py), written
+atomically every `checkpoint_every` iterations and when a run is stopped: Ctrl-C or SIGTERM
+ends the iteration in flight, saves and exits, so `--resume` continues bit for bit. Under
+`torchrun` each process takes `batch_size / world_size` frames and the generator and
+discriminator gradients are averaged by DistributedDataParallel (gloo on CPU, NCCL on CUDA).
 """
 
 from __future__ import annotations
@@ -37,7 +38,15 @@ import torch.distributed as dist
 from torch import Tensor, nn
 from torch.nn.functional import mse_loss
 
-from .atomic import write_bytes_atomic, write_text_atomic
+from .atomic import write_text_atomic
+from .bundle import check_writable_folder, make_output_folder
+from .checkpoint import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_NAME,
+    CHECKPOINT_VERSION,
+    load_checkpoint,
+    save_checkpoint,
+)
 from .data import Character, CharacterData, prepare_character
 from .errors import FaceretError, config_from_json
 from .mesh import Mesh
@@ -50,9 +59,6 @@ from .model import (
     set_statistics_tracking,
 )
 
-CHECKPOINT_FORMAT = "faceret-checkpoint"
-CHECKPOINT_VERSION = 1
-CHECKPOINT_NAME = "checkpoint.pt"
 LOG_NAME = "train_log.csv"
 CURVE_NAME = "loss_curve.png"
 
@@ -505,16 +511,22 @@ class Trainer:
                     f"--resume: character {key}'s data differ from the checkpoint's "
                     f"({have} vs {want}); same rig, landmarks and animations are needed"
                 )
-        self.net.load_state_dict(s["net"])
-        self.opt_g.load_state_dict(s["opt_g"])
-        self.opt_d.load_state_dict(s["opt_d"])
-        self.sampler.set_state(s["samplers"][self.rt.rank])
-        torch.set_rng_state(s["torch_rng"])
-        self.iteration = int(s["iteration"])
-        self.elapsed = float(s["elapsed_s"])
-        self.log = list(s["log"])
-        acc, n, nd = s["acc"]
-        self._acc, self._acc_n, self._acc_d_n = dict(acc), int(n), int(nd)
+        try:
+            self.net.load_state_dict(s["net"])
+            self.opt_g.load_state_dict(s["opt_g"])
+            self.opt_d.load_state_dict(s["opt_d"])
+            self.sampler.set_state(s["samplers"][self.rt.rank])
+            torch.set_rng_state(s["torch_rng"])
+            self.iteration = int(s["iteration"])
+            self.elapsed = float(s["elapsed_s"])
+            self.log = [dict(row) for row in s["log"]]
+            acc, n, nd = s["acc"]
+            self._acc, self._acc_n, self._acc_d_n = dict(acc), int(n), int(nd)
+        except (KeyError, IndexError, TypeError, ValueError, RuntimeError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise FaceretError(
+                f"--resume: the checkpoint does not fit this run ({first})"
+            ) from None
 
     # ------------------------------------------------------------------ the loop
 
@@ -553,7 +565,14 @@ class Trainer:
         *,
         progress: bool = True,
         callback: Callable[[int], None] | None = None,
+        stop: Callable[[], bool] | None = None,
     ) -> None:
+        """Train up to `iterations`, checkpointing every `checkpoint_every`. When `stop()`
+        turns true (a signal, see `_StopRequest`), the loop ends after the iteration in flight:
+        it saves that state, whole, and raises KeyboardInterrupt. A KeyboardInterrupt raised
+        inside an iteration saves nothing: the networks, optimisers and sampler would be
+        caught between two steps (the batch drawn, the update half done), and resuming from
+        that would not repeat the run; the last checkpoint stays."""
         c = self.config
         bar = None
         if progress and self.rt.main:
@@ -587,15 +606,21 @@ class Trainer:
                     self.save(out_dir)
                 if callback is not None:
                     callback(i)
-        except KeyboardInterrupt:
-            if bar is not None:
-                bar.close()
-                bar = None
-            self.save(out_dir)
-            raise
+                if stop is not None and self._all_agree(stop()):
+                    if self.saved_at != self.iteration:
+                        self.save(out_dir)
+                    raise KeyboardInterrupt
         finally:
             if bar is not None:
                 bar.close()
+
+    def _all_agree(self, flag: bool) -> bool:
+        """`flag` of any process (under torchrun every process must stop at one iteration)."""
+        if not self.rt.distributed:
+            return flag
+        t = torch.tensor([1.0 if flag else 0.0], device=self.rt.device)
+        dist.all_reduce(t, op=dist.ReduceOp.MAX)
+        return bool(t.item() > 0)
 
     def save(self, out_dir: Path) -> None:
         """Checkpoint (with inference statistics), CSV log and loss curve (rank 0),
@@ -605,9 +630,7 @@ class Trainer:
         self.saved_at = self.iteration
         if not self.rt.main:
             return
-        buf = io.BytesIO()
-        torch.save(state, buf)
-        write_bytes_atomic(out_dir / CHECKPOINT_NAME, buf.getvalue())
+        save_checkpoint(out_dir / CHECKPOINT_NAME, state)
         write_log_csv(out_dir / LOG_NAME, self.log)
         from .plots import loss_curve_png
 
@@ -652,21 +675,6 @@ def plateau_iteration(log: list[dict[str, float]], key: str = "loss_g", tol: flo
 # --------------------------------------------------------------------------- entry point
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        s = torch.load(p, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise FaceretError(f"{p}: no such checkpoint") from None
-    except Exception as e:
-        raise FaceretError(f"{p}: not a faceret checkpoint ({type(e).__name__}: {e})") from None
-    if not isinstance(s, dict) or s.get("format") != CHECKPOINT_FORMAT:
-        raise FaceretError(f"{p}: not a faceret checkpoint")
-    if s.get("version") != CHECKPOINT_VERSION:
-        raise FaceretError(f"{p}: checkpoint version {s.get('version')} is not supported")
-    return s
-
-
 def fit(
     *,
     source: Character,
@@ -681,8 +689,11 @@ def fit(
     progress: bool = True,
     export: bool = True,
     callback: Callable[[int], None] | None = None,
+    checkpoint_every: int | None = None,
 ) -> TrainResult:
-    """Train (or continue) a run into `out_dir`; export the bundle there at the end."""
+    """Train (or continue) a run into `out_dir`; export the bundle there at the end.
+    `checkpoint_every` (when given) replaces the configuration's, also on resume (the interval
+    changes nothing else); otherwise a resumed run keeps its own."""
     out = Path(out_dir)
     rt = setup_runtime(device, threads)
     if rt.device.type == "cpu":
@@ -691,7 +702,12 @@ def fit(
     state: dict[str, Any] | None = None
     if resume and ckpt_path.exists():
         state = load_checkpoint(ckpt_path)
-        saved = TrainConfig.from_json(state["config"])
+        try:
+            saved = TrainConfig.from_json(state["config"])
+        except (TypeError, ValueError) as e:
+            raise FaceretError(
+                f"{ckpt_path}: its training configuration is unusable ({e})"
+            ) from None
         config = replace(saved, iterations=config.iterations)
     elif ckpt_path.exists():
         raise FaceretError(
@@ -699,6 +715,10 @@ def fit(
         )
     elif resume and rt.main:
         print(f"{ckpt_path}: no checkpoint yet, starting a new run")
+    if checkpoint_every is not None:
+        config = replace(config, checkpoint_every=checkpoint_every)
+    if config.checkpoint_every < 1:
+        raise FaceretError(f"--checkpoint-every must be ≥ 1, not {config.checkpoint_every}")
     _check_outputs_spare_inputs(out, [Path(p) for p in [*source_anims, *target_anims]])
     data_a = prepare_character(
         source,
@@ -723,18 +743,21 @@ def fit(
         if rt.main:
             print(f"resuming {ckpt_path} at iteration {trainer.iteration}")
     if rt.main:
-        out.mkdir(parents=True, exist_ok=True)
+        make_output_folder(out)
         print(
             f"training '{config.name}' on {rt.device} ×{rt.world_size}: "
             f"A {source.vertex_count} vertices, {data_a.train_idx.size} train / "
             f"{data_a.test_idx.size} test frames; B {target.vertex_count} vertices, "
             f"{data_b.train_idx.size} / {data_b.test_idx.size}"
         )
-    prev = _install_sigterm()
+    request = _StopRequest()
+    previous = request.install()
     try:
-        trainer.run(config.iterations, out, progress=progress, callback=callback)
+        trainer.run(
+            config.iterations, out, progress=progress, callback=callback, stop=request.asked
+        )
     finally:
-        signal.signal(signal.SIGTERM, prev)
+        request.uninstall(previous)
     if trainer.saved_at != trainer.iteration:  # e.g. resumed at the end: fresh statistics
         trainer.save(out)
     if rt.distributed:
@@ -749,14 +772,42 @@ def fit(
     return TrainResult(out, trainer.iteration, trainer.log, ckpt_path, summary)
 
 
-def _install_sigterm() -> Any:
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
+class _StopRequest:
+    """Ctrl-C (SIGINT) and SIGTERM while training: the first asks the loop to stop after the
+    iteration in flight (it saves a whole state, so a resumed run repeats the uninterrupted
+    one bit for bit); a second one stops at once, keeping the last checkpoint."""
 
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        return signal.SIG_DFL
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def asked(self) -> bool:
+        return self.signum is not None
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+        print(
+            f"\n{signal.Signals(signum).name}: stopping after this iteration "
+            "(again to stop at once, without saving it)",
+            file=sys.stderr,
+        )
+
+    def install(self) -> dict[int, Any]:
+        previous: dict[int, Any] = {}
+        for s in self.SIGNALS:
+            try:
+                previous[s] = signal.signal(s, self._handler)
+            except ValueError:  # not the main thread: signals stay as they are
+                pass
+        return previous
+
+    @staticmethod
+    def uninstall(previous: dict[int, Any]) -> None:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def _check_in_sync(trainer: Trainer) -> None:
@@ -816,6 +867,7 @@ def fit_command(args: Any) -> None:
             resume=args.resume,
             progress=not args.quiet,
             export=not args.no_export,
+            checkpoint_every=getattr(args, "checkpoint_every", None),
         )
     except KeyboardInterrupt:
         print(
@@ -851,6 +903,7 @@ def _characters_of(args: Any) -> tuple[Character, Character]:
     inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
     inputs += list(args.source_anim) + list(args.target_anim)
     _check_outputs_spare_inputs(Path(args.out), inputs)
+    check_writable_folder(Path(args.out))  # before the data are loaded and the fit runs
     source = load_character("source", args.source, args.source_landmarks)
     target = load_character("target", args.target, args.target_landmarks)
     return source, target
@@ -860,8 +913,11 @@ def _fit_anchored_command(args: Any) -> None:
     """`faceret-train fit --config anchored ...`: a closed-form fit, no iterations."""
     from .anchored import AnchoredConfig, fit_anchored
 
-    if args.resume or args.iterations:
-        raise FaceretError("--config anchored is fitted in closed form: no --iterations/--resume")
+    if args.resume or args.iterations or getattr(args, "checkpoint_every", None):
+        raise FaceretError(
+            "--config anchored is fitted in closed form: no --iterations/--resume/"
+            "--checkpoint-every"
+        )
     if int(os.environ.get("WORLD_SIZE", "1")) > 1:
         raise FaceretError("--config anchored is fitted in closed form: run it without torchrun")
     config = replace(AnchoredConfig(), **_data_overrides(args))
