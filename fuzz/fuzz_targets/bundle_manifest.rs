@@ -14,11 +14,18 @@ fuzz_target!(|data: &[u8]| {
         return;
     };
     // every name it accepts stays inside the bundle folder
-    for name in [&m.model, &m.a.rest, &m.a.landmarks, &m.b.rest, &m.b.landmarks] {
+    for name in [
+        &m.model,
+        &m.a.rest,
+        &m.a.landmarks,
+        &m.b.rest,
+        &m.b.landmarks,
+    ] {
         let p = Path::new(name);
         assert!(!name.is_empty() && !p.is_absolute(), "{name:?}");
         assert!(
-            p.components().all(|c| matches!(c, Component::Normal(_) | Component::CurDir)),
+            p.components()
+                .all(|c| matches!(c, Component::Normal(_) | Component::CurDir)),
             "{name:?}"
         );
     }

@@ -26,7 +26,8 @@ fuzz_target!(|data: &[u8]| {
     std::fs::write(&path, data).expect("the input file");
     if let Ok(scene) = faceret::io::gltf::load_gltf(&path, faceret::io::DEFAULT_FPS) {
         if let Some(mesh) = &scene.mesh {
-            mesh.validate("fuzz").expect("the reader returns only valid meshes");
+            mesh.validate("fuzz")
+                .expect("the reader returns only valid meshes");
         }
     }
 });

@@ -13,7 +13,8 @@ fuzz_target!(|data: &[u8]| {
     let Ok(mesh) = faceret::io::obj::parse_obj_bytes(data, path) else {
         return;
     };
-    mesh.validate("fuzz.obj").expect("the reader returns only valid meshes");
+    mesh.validate("fuzz.obj")
+        .expect("the reader returns only valid meshes");
     let edges = mesh.edges();
     let _ = NeighborTable::from_edges(mesh.vertex_count(), &edges);
     if mesh.vertex_count() >= LANDMARK_COUNT {

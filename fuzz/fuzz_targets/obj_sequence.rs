@@ -35,7 +35,11 @@ fuzz_target!(|data: &[u8]| {
     if let Ok(scene) = faceret::io::objseq::load_obj_sequence(&dir) {
         let mesh = scene.mesh.expect("a sequence has a mesh");
         let frames = scene.animations[0].frame_count();
-        assert!(frames >= 1 && frames <= files, "{frames} frames of {files} files");
-        mesh.validate("fuzz").expect("the first frame is a valid mesh");
+        assert!(
+            frames >= 1 && frames <= files,
+            "{frames} frames of {files} files"
+        );
+        mesh.validate("fuzz")
+            .expect("the first frame is a valid mesh");
     }
 });

@@ -78,12 +78,7 @@ def checkpoint_bytes(state: dict[str, Any]) -> bytes:
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
     """Write `state` (plain data, see `plain`) to `path` atomically."""
-    p = Path(path)
-    data = checkpoint_bytes(state)
-    try:
-        write_bytes_atomic(p, data)
-    except OSError as e:
-        raise file_error(p, f"cannot write the checkpoint ({e.strerror or e})") from None
+    write_bytes_atomic(Path(path), checkpoint_bytes(state))  # its errors name the file
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -299,6 +299,10 @@ def test_checkpoint_every_sets_the_interval(
 
     _fit(pair, out, replace(TINY, iterations=7), checkpoint_every=3, callback=look)
     assert seen == {3: 3, 4: 3, 5: 3, 6: 6, 7: 7}
+    # a checkpoint as the code before checkpoint.py wrote it (a bare torch.save) still loads
+    state = load_checkpoint(out / CHECKPOINT_NAME)
+    torch.save(state, tmp_path / "before.pt")
+    assert load_checkpoint(tmp_path / "before.pt")["iteration"] == 7
     args = build_parser().parse_args(
         ["fit", "--source", "a", "--source-landmarks", "b", "--source-anim", "c"]
         + ["--target", "d", "--target-landmarks", "e", "--target-anim", "f", "--out", "g"]
