@@ -25,7 +25,6 @@ Retargeting is still D_B(E_A(x)), exported as the same ONNX bundle (docs/bundle.
 
 from __future__ import annotations
 
-import io
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -39,7 +38,6 @@ from numpy.typing import NDArray
 from torch import Tensor, nn
 
 from .align import AlignConfig, fit_alignment, similarity_matrix
-from .atomic import write_bytes_atomic
 from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
 from .data import Character, CharacterData, prepare_character
 from .errors import config_from_json
@@ -483,7 +481,13 @@ def fit_anchored(
     the bundle; returns the training summary. `warn` receives warnings (amplifying decoders)."""
     from tqdm import tqdm
 
-    from .train import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CharacterState
+    from .checkpoint import (
+        CHECKPOINT_FORMAT,
+        CHECKPOINT_NAME,
+        CHECKPOINT_VERSION,
+        save_checkpoint,
+    )
+    from .train import CharacterState
 
     out = Path(out_dir)
     started = time.perf_counter()
@@ -561,17 +565,9 @@ def fit_anchored(
             state[f"{key}_{name}"] = _tensor(getattr(dec, name))
         state[f"{key}_bound"] = dec.bound
     out.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(out, state)
+    save_checkpoint(out / CHECKPOINT_NAME, state)
     if export:
         from .export import export_bundle
 
         export_bundle(state, out)
     return summary
-
-
-def save_checkpoint(out: Path, state: dict[str, Any]) -> None:
-    from .train import CHECKPOINT_NAME
-
-    buf = io.BytesIO()
-    torch.save(state, buf)
-    write_bytes_atomic(out / CHECKPOINT_NAME, buf.getvalue())

@@ -372,8 +372,8 @@ def fit_gcn(
     """Train the gcn configuration, write OUT/checkpoint.pt and (with `export`) the bundle."""
     from tqdm import tqdm
 
-    from .anchored import save_checkpoint
-    from .train import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CharacterState
+    from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION, save_checkpoint
+    from .train import CharacterState
 
     if config.iterations < 1:
         raise FaceretError("--iterations must be ≥ 1 for --config gcn")
@@ -447,7 +447,7 @@ def fit_gcn(
         state[f"{key}_rest"] = torch.from_numpy(ch.mesh.positions.astype(np.float32))
         state[f"{key}_bound"] = bound
     out.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(out, state)
+    save_checkpoint(out / CHECKPOINT_NAME, state)
     if export:
         from .export import export_bundle
 
