@@ -90,7 +90,7 @@ class Decoder:
       a coordinate far past what it did, cannot be amplified;
     - every vertex's displacement is softly held below `bound` (2× the largest displacement of
       any vertex in the training frames): it rises linearly to 3/4 of the bound, then
-      saturates smoothly;
+      saturates smoothly (u / (1 + u), never reaching it);
     - vertices of pieces not connected to any landmark (floating brow strips, eye lines) take
       the motion of their closest point on the connected surface (`attached`).
     """
@@ -124,12 +124,18 @@ class Decoder:
 KNEE = 0.75  # the vertex bound is linear up to this share of it
 
 
+def saturate(u: Any) -> Any:
+    """u / (1 + u) for u ≥ 0: slope 1 at 0, rising towards 1 and never reaching it (only
+    elementwise arithmetic, which every backend runs)."""
+    return u / (1.0 + u)
+
+
 def soft_clamp_np(x: F64, lo: NDArray[Any], hi: NDArray[Any], soft: NDArray[Any]) -> F64:
     """x inside [lo, hi]; beyond, it saturates smoothly (C¹) towards lo − soft / hi + soft."""
     lo, hi, soft = (np.asarray(v, np.float64) for v in (lo, hi, soft))
-    over = hi + soft * np.tanh((x - hi) / soft)
-    under = lo + soft * np.tanh((x - lo) / soft)
-    return np.where(x > hi, over, np.where(x < lo, under, x))
+    over = hi + soft * saturate(np.maximum(x - hi, 0.0) / soft)
+    under = lo - soft * saturate(np.maximum(lo - x, 0.0) / soft)
+    return np.where(x > hi, over, np.where(lo > x, under, x))
 
 
 def bound_np(d: F64, bound: float) -> F64:
@@ -139,7 +145,8 @@ def bound_np(d: F64, bound: float) -> F64:
     knee = KNEE * bound
     width = bound - knee
     with np.errstate(divide="ignore", invalid="ignore"):
-        factor = np.where(n > knee, (knee + width * np.tanh((n - knee) / width)) / n, 1.0)
+        limited = knee + width * saturate(np.maximum(n - knee, 0.0) / width)
+        factor = np.where(n > knee, limited / n, 1.0)
     return d * factor
 
 
@@ -352,10 +359,10 @@ def frame_between(a: Character, b: Character) -> tuple[float, F64]:
 
 
 def soft_clamp(x: Tensor, lo: Tensor, hi: Tensor, soft: Tensor) -> Tensor:
-    """`soft_clamp_np` in torch (exported as Where, Tanh and elementwise arithmetic)."""
-    over = hi + soft * torch.tanh((x - hi) / soft)
-    under = lo + soft * torch.tanh((x - lo) / soft)
-    return torch.where(x > hi, over, torch.where(x < lo, under, x))
+    """`soft_clamp_np` in torch (exported as Greater, Where and elementwise arithmetic)."""
+    over = hi + soft * saturate(torch.relu(x - hi) / soft)
+    under = lo - soft * saturate(torch.relu(lo - x) / soft)
+    return torch.where(x > hi, over, torch.where(torch.gt(lo, x), under, x))
 
 
 def bound_lengths(d: Tensor, bound: float) -> Tensor:
@@ -363,8 +370,8 @@ def bound_lengths(d: Tensor, bound: float) -> Tensor:
     n = torch.sqrt((d * d).sum(dim=2, keepdim=True))
     knee = KNEE * bound
     width = bound - knee
-    saturated = (knee + width * torch.tanh((n - knee) / width)) / n
-    return d * torch.where(n > knee, saturated, torch.ones_like(n))
+    limited = knee + width * saturate(torch.relu(n - knee) / width)
+    return d * torch.where(n > knee, limited / n, torch.ones_like(n))
 
 
 class AnchoredGraph(nn.Module):

@@ -32,7 +32,9 @@ def fitted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, ob
         target=b,
         target_anims=[DEMO / "target_anim.glb"],
         out_dir=out,
-        config=AnchoredConfig(),
+        # the demo's two training takes are 6 s and 4.5 s of different expressions: too little
+        # in common for a distribution match (moments is tested in test_style.py)
+        config=AnchoredConfig(align="similarity"),
         progress=False,
     )
     return out, summary

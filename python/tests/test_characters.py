@@ -404,3 +404,63 @@ def test_decimation_errors() -> None:
         decimate(np.concatenate([rest, [[9.0, 9.0, 9.0]]]), tris, 20)
     with pytest.raises(FaceretError, match="no valid collapse"):
         decimate(rest, tris, 3)
+
+
+def test_expression_style_mixes_the_rigs_own_shapes() -> None:
+    from faceret_train.expression_style import PRESETS, parse_expression_style, style_matrix
+
+    names = ["jawOpen", "mouthFunnel", "mouthLowerDown_L", "mouthLowerDown_R", "eyeBlink_L"]
+    m = style_matrix(names, [("wide-jaw", 1.0)])
+    assert m[0].tolist() == [1.3, 0.35, 0.25, 0.25, 0.0]  # jawOpen ← the preset's mix
+    assert np.array_equal(m[1:], np.eye(5)[1:])  # every other shape unchanged
+    half = style_matrix(names, [("wide-jaw", 0.5)])
+    assert np.allclose(half, 0.5 * (np.eye(5) + m))
+    assert parse_expression_style("wide-jaw,high-smile=0.5") == [
+        ("wide-jaw", 1.0),
+        ("high-smile", 0.5),
+    ]
+    assert set(PRESETS) == {"wide-jaw", "high-smile", "strong-blink", "big-brows"}
+    with pytest.raises(FaceretError, match="unknown preset"):
+        parse_expression_style("wide-nose")
+    with pytest.raises(FaceretError, match="no shape mouthSmile_L"):
+        style_matrix(names, [("high-smile", 1.0)])
+
+
+def test_hard_pairs_are_as_documented() -> None:
+    (_, sa), (_, sb) = PAIRS["style"]
+    assert sa.identity_seed != sb.identity_seed and sa.vertices != sb.vertices
+    assert sb.area == "full" and len(sb.expression_style) == 4 and sb.stylise
+    (_, fa), (_, fb) = PAIRS["floating"]
+    assert fb.floating_pieces and not fa.floating_pieces
+    (_, ha), (_, hb) = PAIRS["heldout"]
+    assert hb.floating_pieces and hb.expression_style and ha.area == "full"
+
+
+def test_floating_pieces_are_separate_and_move_with_their_skin(
+    ict: dict[str, np.ndarray],
+) -> None:
+    from faceret_train.region import vertex_components
+
+    spec = CharacterSpec(identity_seed=4, vertices=2500, seed=1, floating_pieces=True)
+    ch = build_character(ict, spec)
+    plain = build_character(ict, replace(spec, floating_pieces=False))
+    v = plain.mesh.vertex_count
+    assert ch.mesh.vertex_count > v + 100
+    labels = vertex_components(ch.mesh)
+    skin = set(labels[:v].tolist())
+    assert not skin & set(labels[v:].tolist())  # no strip shares a vertex with the skin
+    copied = ch.source_vertices[v:]
+    where = {int(s): i for i, s in enumerate(plain.source_vertices)}
+    rows = np.array([where[int(s)] for s in copied])
+    assert np.array_equal(ch.mesh.morph_deltas[:, v:], plain.mesh.morph_deltas[:, rows])
+
+
+def test_expression_style_changes_the_shapes_not_the_rest(ict: dict[str, np.ndarray]) -> None:
+    base = CharacterSpec(identity_seed=4)
+    plain = build_character(ict, base)
+    styled = build_character(ict, replace(base, expression_style=(("wide-jaw", 1.0),)))
+    assert np.array_equal(plain.mesh.positions, styled.mesh.positions)
+    jaw = plain.mesh.morph_names.index("jawOpen")
+    blink = plain.mesh.morph_names.index("eyeBlink_L")
+    assert not np.allclose(plain.mesh.morph_deltas[jaw], styled.mesh.morph_deltas[jaw])
+    assert np.array_equal(plain.mesh.morph_deltas[blink], styled.mesh.morph_deltas[blink])

@@ -156,7 +156,7 @@ def test_decoder_is_bounded_and_floating_pieces_follow_their_surface(
         src = a.mesh.blend(gain * shapes)
         d = dec.displacement(landmark_motion(src, a) @ t.T).reshape(src.shape[0], -1, 3)
         lengths = np.linalg.norm(d, axis=2)
-        assert lengths.max() <= bound * (1 + 1e-9)  # tanh saturates at the bound itself
+        assert lengths.max() < bound
         surface = lengths[:, where.vertices].max(axis=2)  # (shapes, floating)
         assert (lengths[:, floating] <= surface + 1e-6).all()
 
