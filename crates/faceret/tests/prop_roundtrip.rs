@@ -145,6 +145,7 @@ fn expected_mesh(c: &ObjCase) -> Mesh {
                 material: st.2.clone(),
                 first_triangle: mesh.triangles.len(),
                 triangle_count: 0,
+                gltf: None,
             });
             open = Some(st);
         }
