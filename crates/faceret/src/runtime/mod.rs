@@ -12,7 +12,7 @@
 //! zero frames, docs/bundle.md; native and tract prune that direction away).
 
 pub mod library;
-pub(crate) mod native;
+pub mod native;
 mod ort_backend;
 #[cfg(feature = "tract")]
 mod tract_backend;

@@ -234,8 +234,22 @@ pub(crate) fn has_avx2() -> bool {
     }
 }
 
-/// C (m×n) = alpha · A (m×k) · B (k×n) + beta · C, with arbitrary (non-negative) strides; the
-/// slices hold every element the strides address.
+/// One past the last element a `rows × cols` operand with strides `(rs, cs)` addresses
+/// (`None` for a negative stride or an overflow).
+fn extent(rows: usize, cols: usize, (rs, cs): (isize, isize)) -> Option<usize> {
+    if rows == 0 || cols == 0 {
+        return Some(0);
+    }
+    let (rs, cs) = (usize::try_from(rs).ok()?, usize::try_from(cs).ok()?);
+    (rows - 1)
+        .checked_mul(rs)?
+        .checked_add((cols - 1).checked_mul(cs)?)?
+        .checked_add(1)
+}
+
+/// C (m×n) = alpha · A (m×k) · B (k×n) + beta · C, with non-negative strides. Every slice
+/// must hold each element its strides address (checked: an error otherwise, so the
+/// pointer-based kernel below never reads or writes out of bounds).
 #[allow(clippy::too_many_arguments)]
 pub fn sgemm(
     m: usize,
@@ -249,9 +263,21 @@ pub fn sgemm(
     beta: f32,
     c: &mut [f32],
     (rsc, csc): (isize, isize),
-) {
+) -> Result<(), String> {
+    let fits = |len: usize, rows, cols, st| extent(rows, cols, st).is_some_and(|e| e <= len);
+    if !(fits(a.len(), m, k, (rsa, csa))
+        && fits(b.len(), k, n, (rsb, csb))
+        && fits(c.len(), m, n, (rsc, csc)))
+    {
+        return Err(format!(
+            "matrix product {m}×{k}×{n}: operands of {}, {}, {} values do not match",
+            a.len(),
+            b.len(),
+            c.len()
+        ));
+    }
     if m == 0 || n == 0 {
-        return;
+        return Ok(());
     }
     let nonneg = [rsa, csa, rsb, csb, rsc, csc].iter().all(|&s| s >= 0);
     // Big products (batches of frames) are faster with matrixmultiply's packed kernels;
@@ -266,10 +292,10 @@ pub fn sgemm(
                 rows_avx2(m, k, n, alpha, a, sa, b, rsb, beta, c, rsc)
             };
             #[cfg(target_arch = "x86_64")]
-            return;
+            return Ok(());
         }
         rows_body(m, k, n, alpha, a, sa, b, rsb, beta, c, rsc);
-        return;
+        return Ok(());
     }
     if nonneg && csc == 1 && csa == 1 && k * n <= NARROW_MAX && !big {
         let mut bt = [0.0f32; NARROW_MAX];
@@ -286,10 +312,10 @@ pub fn sgemm(
                 narrow_avx2(m, k, n, alpha, a, rsa, &bt[..k * n], beta, c, rsc)
             };
             #[cfg(target_arch = "x86_64")]
-            return;
+            return Ok(());
         }
         narrow_body(m, k, n, alpha, a, rsa, &bt[..k * n], beta, c, rsc);
-        return;
+        return Ok(());
     }
     if k == 0 {
         for i in 0..m {
@@ -298,9 +324,9 @@ pub fn sgemm(
                 *o = if beta == 0.0 { 0.0 } else { beta * *o };
             }
         }
-        return;
+        return Ok(());
     }
-    // SAFETY: the callers pass slices that hold every element the strides address.
+    // SAFETY: `sgemm` checked that the slices hold every element the strides address.
     unsafe {
         matrixmultiply::sgemm(
             m,
@@ -319,6 +345,7 @@ pub fn sgemm(
             csc,
         );
     }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -335,6 +362,29 @@ mod tests {
             }
         }
         c
+    }
+
+    #[test]
+    fn operands_too_small_for_their_strides_are_errors() {
+        let (a, b) = (vec![1.0f32; 6], vec![1.0f32; 6]);
+        let mut c = vec![0.0f32; 4];
+        assert!(sgemm(2, 3, 2, 1.0, &a, (3, 1), &b, (2, 1), 0.0, &mut c, (2, 1)).is_ok());
+        assert!(sgemm(2, 4, 2, 1.0, &a, (4, 1), &b, (2, 1), 0.0, &mut c, (2, 1)).is_err());
+        assert!(sgemm(
+            2,
+            3,
+            2,
+            1.0,
+            &a,
+            (3, 1),
+            &b,
+            (2, 1),
+            0.0,
+            &mut c[..3],
+            (2, 1)
+        )
+        .is_err());
+        assert!(sgemm(2, 3, 2, 1.0, &a, (-3, 1), &b, (2, 1), 0.0, &mut c, (2, 1)).is_err());
     }
 
     #[test]
@@ -367,7 +417,8 @@ mod tests {
                 0.0,
                 &mut c,
                 (n as isize, 1),
-            );
+            )
+            .unwrap();
             for (x, y) in c.iter().zip(&want) {
                 assert!((x - y).abs() < 1e-4, "{m}×{k}×{n}: {x} vs {y}");
             }
@@ -386,7 +437,8 @@ mod tests {
                 1.0,
                 &mut c2,
                 (n as isize, 1),
-            );
+            )
+            .unwrap();
             for (x, y) in c2.iter().zip(&want) {
                 assert!((x - (2.0 * y + 0.5)).abs() < 1e-4, "{m}×{k}×{n} transposed");
             }

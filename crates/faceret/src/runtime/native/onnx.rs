@@ -1,7 +1,12 @@
-//! A small ONNX reader: just enough of the protobuf format (ModelProto → GraphProto → nodes,
-//! attributes, initializers) for the native backend. Tensors are decoded to f32, i64 or bool.
+//! A small ONNX reader: the protobuf wire format and the part of ONNX's `onnx.proto` the
+//! native backend reads (ModelProto → GraphProto → nodes, attributes, initializers, the
+//! inputs' shapes). Tensors are decoded to f32, i64 or bool.
+//!
+//! Every read is bounds-checked, every length and
+//! element count checked before anything is allocated from it: a malformed file is an
+//! error, never a panic.
 
-use super::tensor::Tensor;
+use super::tensor::{element_count_of, Tensor};
 
 /// Problems while decoding; the caller adds the file name.
 pub type Decode<T> = std::result::Result<T, String>;
@@ -9,7 +14,7 @@ pub type Decode<T> = std::result::Result<T, String>;
 #[derive(Debug, Clone, Default)]
 pub struct Model {
     pub graph: Graph,
-    /// The default-domain opset version.
+    /// The default-domain opset version (0 when the model names none).
     pub opset: i64,
 }
 
@@ -17,8 +22,16 @@ pub struct Model {
 pub struct Graph {
     pub nodes: Vec<Node>,
     pub initializers: Vec<(String, Tensor)>,
-    pub inputs: Vec<String>,
-    pub outputs: Vec<String>,
+    pub inputs: Vec<ValueInfo>,
+    pub outputs: Vec<ValueInfo>,
+}
+
+/// A graph input or output: its name and, when the model gives them, its dimensions
+/// (`None` for a symbolic one).
+#[derive(Debug, Clone, Default)]
+pub struct ValueInfo {
+    pub name: String,
+    pub dims: Option<Vec<Option<i64>>>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -40,8 +53,21 @@ pub enum Attr {
     Floats(Vec<f32>),
     Ints(Vec<i64>),
     /// A subgraph or another kind this reader does not model (named).
-    #[allow(dead_code)]
     Unsupported(&'static str),
+}
+
+impl Attr {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Attr::Float(_) => "a float",
+            Attr::Int(_) => "an int",
+            Attr::Bytes(_) => "a string",
+            Attr::Tensor(_) => "a tensor",
+            Attr::Floats(_) => "floats",
+            Attr::Ints(_) => "ints",
+            Attr::Unsupported(k) => k,
+        }
+    }
 }
 
 impl Node {
@@ -49,34 +75,18 @@ impl Node {
         self.attrs.iter().find(|(n, _)| n == name).map(|(_, a)| a)
     }
 
-    pub fn int(&self, name: &str, default: i64) -> i64 {
-        match self.attr(name) {
-            Some(Attr::Int(i)) => *i,
-            _ => default,
-        }
-    }
-
-    pub fn float(&self, name: &str, default: f32) -> f32 {
-        match self.attr(name) {
-            Some(Attr::Float(f)) => *f,
-            _ => default,
-        }
-    }
-
-    pub fn ints(&self, name: &str) -> Option<&[i64]> {
-        match self.attr(name) {
-            Some(Attr::Ints(v)) => Some(v),
-            _ => None,
-        }
-    }
-
     /// `op 'name'` for messages.
     pub fn label(&self) -> String {
-        if self.name.is_empty() {
-            format!("{} node", self.op)
-        } else {
-            format!("{} node '{}'", self.op, self.name)
-        }
+        node_label(&self.op, &self.name)
+    }
+}
+
+/// `Op node 'name'` (or `Op node` when it has no name), for messages.
+pub fn node_label(op: &str, name: &str) -> String {
+    if name.is_empty() {
+        format!("{op} node")
+    } else {
+        format!("{op} node '{name}'")
     }
 }
 
@@ -98,6 +108,10 @@ impl<'a> Reader<'a> {
         Reader { buf, at: 0 }
     }
 
+    fn done(&self) -> bool {
+        self.at >= self.buf.len()
+    }
+
     fn varint(&mut self) -> Decode<u64> {
         let mut v = 0u64;
         for shift in (0..64).step_by(7) {
@@ -111,10 +125,10 @@ impl<'a> Reader<'a> {
         Err("malformed protobuf varint".into())
     }
 
-    fn take(&mut self, n: usize) -> Decode<&'a [u8]> {
-        let end = self
-            .at
-            .checked_add(n)
+    fn take(&mut self, n: u64) -> Decode<&'a [u8]> {
+        let end = usize::try_from(n)
+            .ok()
+            .and_then(|n| self.at.checked_add(n))
             .filter(|&e| e <= self.buf.len())
             .ok_or("truncated protobuf field")?;
         let s = &self.buf[self.at..end];
@@ -122,24 +136,27 @@ impl<'a> Reader<'a> {
         Ok(s)
     }
 
+    fn fixed<const N: usize>(&mut self) -> Decode<[u8; N]> {
+        let s = self.take(N as u64)?;
+        let mut out = [0u8; N];
+        out.copy_from_slice(s);
+        Ok(out)
+    }
+
     fn next(&mut self) -> Decode<Option<(u32, Field<'a>)>> {
-        if self.at >= self.buf.len() {
+        if self.done() {
             return Ok(None);
         }
         let key = self.varint()?;
-        let number = (key >> 3) as u32;
+        let number = u32::try_from(key >> 3).map_err(|_| "malformed protobuf field number")?;
         let field = match key & 7 {
             0 => Field::Varint(self.varint()?),
-            1 => Field::Fixed64(u64::from_le_bytes(
-                self.take(8)?.try_into().unwrap_or([0; 8]),
-            )),
+            1 => Field::Fixed64(u64::from_le_bytes(self.fixed::<8>()?)),
             2 => {
-                let n = self.varint()? as usize;
+                let n = self.varint()?;
                 Field::Bytes(self.take(n)?)
             }
-            5 => Field::Fixed32(u32::from_le_bytes(
-                self.take(4)?.try_into().unwrap_or([0; 4]),
-            )),
+            5 => Field::Fixed32(u32::from_le_bytes(self.fixed::<4>()?)),
             w => return Err(format!("unsupported protobuf wire type {w}")),
         };
         Ok(Some((number, field)))
@@ -156,7 +173,7 @@ fn push_varints(field: Field<'_>, out: &mut Vec<i64>) -> Decode<()> {
         Field::Varint(v) => out.push(v as i64),
         Field::Bytes(b) => {
             let mut r = Reader::new(b);
-            while r.at < b.len() {
+            while !r.done() {
                 out.push(r.varint()? as i64);
             }
         }
@@ -165,14 +182,33 @@ fn push_varints(field: Field<'_>, out: &mut Vec<i64>) -> Decode<()> {
     Ok(())
 }
 
+/// Little-endian values of `N` bytes, the whole of `b` (a length not a multiple of `N` is an
+/// error, not silently cut).
+fn fixed_values<const N: usize, T>(
+    b: &[u8],
+    what: &str,
+    f: impl Fn([u8; N]) -> T,
+) -> Decode<Vec<T>> {
+    if b.len() % N != 0 {
+        return Err(format!(
+            "{what}: {} bytes is not a whole number of {N}-byte values",
+            b.len()
+        ));
+    }
+    Ok(b.chunks_exact(N)
+        .map(|c| {
+            let mut a = [0u8; N];
+            a.copy_from_slice(c);
+            f(a)
+        })
+        .collect())
+}
+
 /// Repeated floats, packed or not.
 fn push_floats(field: Field<'_>, out: &mut Vec<f32>) -> Decode<()> {
     match field {
         Field::Fixed32(v) => out.push(f32::from_bits(v)),
-        Field::Bytes(b) => out.extend(
-            b.chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
-        ),
+        Field::Bytes(b) => out.extend(fixed_values(b, "packed floats", f32::from_le_bytes)?),
         _ => return Err("expected floats".into()),
     }
     Ok(())
@@ -181,10 +217,7 @@ fn push_floats(field: Field<'_>, out: &mut Vec<f32>) -> Decode<()> {
 fn push_doubles(field: Field<'_>, out: &mut Vec<f64>) -> Decode<()> {
     match field {
         Field::Fixed64(v) => out.push(f64::from_bits(v)),
-        Field::Bytes(b) => out.extend(
-            b.chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))),
-        ),
+        Field::Bytes(b) => out.extend(fixed_values(b, "packed doubles", f64::from_le_bytes)?),
         _ => return Err("expected doubles".into()),
     }
     Ok(())
@@ -225,8 +258,8 @@ fn parse_graph(bytes: &[u8]) -> Decode<Graph> {
         match (n, f) {
             (1, Field::Bytes(b)) => g.nodes.push(parse_node(b)?),
             (5, Field::Bytes(b)) => g.initializers.push(parse_tensor(b)?),
-            (11, Field::Bytes(b)) => g.inputs.push(value_info_name(b)?),
-            (12, Field::Bytes(b)) => g.outputs.push(value_info_name(b)?),
+            (11, Field::Bytes(b)) => g.inputs.push(parse_value_info(b)?),
+            (12, Field::Bytes(b)) => g.outputs.push(parse_value_info(b)?),
             (15, Field::Bytes(_)) => return Err("sparse initializers are not supported".into()),
             _ => {}
         }
@@ -234,14 +267,52 @@ fn parse_graph(bytes: &[u8]) -> Decode<Graph> {
     Ok(g)
 }
 
-fn value_info_name(bytes: &[u8]) -> Decode<String> {
+/// ValueInfoProto: name (1), type (2) → TypeProto.tensor_type (1) → shape (2) → dim (1) →
+/// dim_value (1) or dim_param (2).
+fn parse_value_info(bytes: &[u8]) -> Decode<ValueInfo> {
     let mut r = Reader::new(bytes);
+    let mut info = ValueInfo::default();
     while let Some((n, f)) = r.next()? {
-        if let (1, Field::Bytes(b)) = (n, f) {
-            return Ok(string(b));
+        match (n, f) {
+            (1, Field::Bytes(b)) => info.name = string(b),
+            (2, Field::Bytes(b)) => info.dims = tensor_type_dims(b)?,
+            _ => {}
         }
     }
-    Ok(String::new())
+    Ok(info)
+}
+
+fn tensor_type_dims(type_proto: &[u8]) -> Decode<Option<Vec<Option<i64>>>> {
+    let mut dims = None;
+    let mut r = Reader::new(type_proto);
+    while let Some((n, f)) = r.next()? {
+        let (1, Field::Bytes(tensor)) = (n, f) else {
+            continue;
+        };
+        let mut t = Reader::new(tensor);
+        while let Some((m, g)) = t.next()? {
+            let (2, Field::Bytes(shape)) = (m, g) else {
+                continue;
+            };
+            let mut list = Vec::new();
+            let mut s = Reader::new(shape);
+            while let Some((k, h)) = s.next()? {
+                let (1, Field::Bytes(dim)) = (k, h) else {
+                    continue;
+                };
+                let mut value = None;
+                let mut d = Reader::new(dim);
+                while let Some((j, v)) = d.next()? {
+                    if let (1, Field::Varint(v)) = (j, v) {
+                        value = Some(v as i64);
+                    }
+                }
+                list.push(value);
+            }
+            dims = Some(list);
+        }
+    }
+    Ok(dims)
 }
 
 fn parse_node(bytes: &[u8]) -> Decode<Node> {
@@ -275,7 +346,7 @@ fn parse_attr(bytes: &[u8]) -> Decode<(String, Attr)> {
             (3, Field::Varint(v)) => i = Some(v as i64),
             (4, Field::Bytes(b)) => s = Some(b.to_vec()),
             (5, Field::Bytes(b)) => t = Some(parse_tensor(b)?.1),
-            (6, _) | (11, _) => other = Some("graph"),
+            (6, _) | (11, _) => other = Some("a graph"),
             (7, field) => push_floats(field, &mut floats)?,
             (8, field) => push_varints(field, &mut ints)?,
             (9, _) => other = Some("strings"),
@@ -301,13 +372,24 @@ fn parse_attr(bytes: &[u8]) -> Decode<(String, Attr)> {
             (None, None, None, None, Some(t)) => Attr::Tensor(t),
             _ if !ints.is_empty() => Attr::Ints(ints),
             _ if !floats.is_empty() => Attr::Floats(floats),
-            _ => Attr::Unsupported("empty"),
+            _ => Attr::Unsupported("an empty attribute"),
         },
     };
     Ok((name, attr))
 }
 
-/// TensorProto → (name, tensor).
+/// Sign-extends the low `width` bytes of `v`.
+fn sign_extend(v: i64, width: usize) -> i64 {
+    let bits = 8 * width as u32;
+    if bits >= 64 {
+        v
+    } else {
+        (v << (64 - bits)) >> (64 - bits)
+    }
+}
+
+/// TensorProto → (name, tensor). The element count is checked against the limits, and the
+/// data's length against the dimensions, before any value is decoded.
 pub fn parse_tensor(bytes: &[u8]) -> Decode<(String, Tensor)> {
     let mut r = Reader::new(bytes);
     let mut name = String::new();
@@ -329,92 +411,72 @@ pub fn parse_tensor(bytes: &[u8]) -> Decode<(String, Tensor)> {
             _ => {}
         }
     }
+    let bad = |what: String| format!("tensor '{name}': {what}");
     if external {
-        return Err(format!(
-            "tensor '{name}' is stored as external data (bundles hold one file)"
-        ));
+        return Err(bad("stored as external data (bundles hold one file)".into()));
     }
     let shape: Vec<usize> = dims
         .iter()
-        .map(|&d| usize::try_from(d).map_err(|_| format!("tensor '{name}' has dimension {d}")))
+        .map(|&d| usize::try_from(d).map_err(|_| bad(format!("dimension {d}"))))
         .collect::<Decode<_>>()?;
-    let count: usize = shape.iter().product();
-    let bad = |what: &str| format!("tensor '{name}': {what}");
-    // TensorProto.DataType: FLOAT 1, UINT8 2, INT8 3, INT32 6, INT64 7, BOOL 9, DOUBLE 11.
-    let t = match dtype {
-        1 => {
-            let data = match raw {
-                Some(b) => b
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect(),
-                None => floats,
-            };
-            Tensor::f32(shape, data)
-        }
-        11 => {
-            let data: Vec<f32> = match raw {
-                Some(b) => b
-                    .chunks_exact(8)
-                    .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])) as f32)
-                    .collect(),
-                None => doubles.iter().map(|&d| d as f32).collect(),
-            };
-            Tensor::f32(shape, data)
-        }
-        7 => {
-            let data = match raw {
-                Some(b) => b
-                    .chunks_exact(8)
-                    .map(|c| i64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-                    .collect(),
-                None => ints,
-            };
-            Tensor::i64(shape, data)
-        }
-        6 | 3 | 2 | 5 | 4 | 12 => {
-            let width = match dtype {
-                6 | 12 => 4,
-                5 | 4 => 2,
-                _ => 1,
-            };
-            let signed = matches!(dtype, 6 | 3 | 5);
-            let data = match raw {
-                Some(b) => b
-                    .chunks_exact(width)
-                    .map(|c| {
-                        let mut v = 0i64;
-                        for (k, byte) in c.iter().enumerate() {
-                            v |= i64::from(*byte) << (8 * k);
-                        }
-                        if signed && width < 8 {
-                            let bits = 8 * width as u32;
-                            (v << (64 - bits)) >> (64 - bits)
-                        } else {
-                            v
-                        }
-                    })
-                    .collect(),
-                None => ints,
-            };
-            Tensor::i64(shape, data)
-        }
-        9 => {
-            let data = match raw {
-                Some(b) => b.iter().map(|&x| x != 0).collect(),
-                None => ints.iter().map(|&x| x != 0).collect(),
-            };
-            Tensor::bool(shape, data)
-        }
-        other => return Err(bad(&format!("element type {other} is not supported"))),
-    }
-    .map_err(|e| bad(&e))?;
-    if t.len() != count {
-        return Err(bad(&format!(
-            "{} values for shape {:?}",
-            t.len(),
-            t.shape()
+    // TensorProto.DataType: FLOAT 1, UINT8 2, INT8 3, UINT16 4, INT16 5, INT32 6, INT64 7,
+    // BOOL 9, DOUBLE 11, UINT32 12. (width on file, decoded element size)
+    let (width, size) = match dtype {
+        1 => (4, 4),
+        11 => (8, 4),
+        7 => (8, 8),
+        6 | 12 => (4, 8),
+        4 | 5 => (2, 8),
+        2 | 3 => (1, 8),
+        9 => (1, 1),
+        other => return Err(bad(format!("element type {other} is not supported"))),
+    };
+    let count = element_count_of(&shape, size).map_err(bad)?;
+    let typed = match dtype {
+        1 => floats.len(),
+        11 => doubles.len(),
+        _ => ints.len(),
+    };
+    let stored = match raw {
+        Some(b) => b.len() / width,
+        None => typed,
+    };
+    if raw.is_some_and(|b| b.len() != count.saturating_mul(width)) || stored != count {
+        let got = raw.map_or(typed, |b| b.len() / width);
+        return Err(bad(format!(
+            "{got} values stored for dimensions {shape:?} ({count} values)"
         )));
     }
+    let t = match (dtype, raw) {
+        (1, Some(b)) => Tensor::f32(shape, fixed_values(b, "raw data", f32::from_le_bytes)?),
+        (1, None) => Tensor::f32(shape, floats),
+        (11, Some(b)) => Tensor::f32(
+            shape,
+            fixed_values(b, "raw data", |c| f64::from_le_bytes(c) as f32)?,
+        ),
+        (11, None) => Tensor::f32(shape, doubles.iter().map(|&d| d as f32).collect()),
+        (9, Some(b)) => Tensor::bool(shape, b.iter().map(|&x| x != 0).collect()),
+        (9, None) => Tensor::bool(shape, ints.iter().map(|&x| x != 0).collect()),
+        (_, Some(b)) => {
+            let signed = matches!(dtype, 3 | 5 | 6 | 7);
+            let data = b
+                .chunks_exact(width)
+                .map(|c| {
+                    let v = c
+                        .iter()
+                        .enumerate()
+                        .fold(0i64, |v, (k, &byte)| v | (i64::from(byte) << (8 * k)));
+                    if signed {
+                        sign_extend(v, width)
+                    } else {
+                        v
+                    }
+                })
+                .collect();
+            Tensor::i64(shape, data)
+        }
+        (_, None) => Tensor::i64(shape, ints),
+    }
+    .map_err(bad)?;
     Ok((name, t))
 }

@@ -1,118 +1,29 @@
-//! Compiling a bundle graph for one direction and one frame count into a plan of steps.
+//! Compiling a typed model for given inputs into a plan of steps.
 //!
-//! 1. Prune: keep only the nodes the wanted output needs.
-//! 2. Fold: with the tables fed as constants and the frame tensor's shape known, every node
-//!    that does not depend on frame data (shape arithmetic, the one-hot pooling matrix, table
-//!    reshapes) is evaluated once, now.
-//! 3. Dry run: the remaining nodes run once on zeros, which sizes every buffer.
+//! 1. Prune: keep only the nodes the wanted outputs need.
+//! 2. Fold: with the tables fed as constants and the shapes of the dynamic inputs (the
+//!    frames) known, every node that does not depend on dynamic data (shape arithmetic, the
+//!    one-hot pooling matrix, table reshapes) is evaluated once, now.
+//! 3. Dry run: the remaining nodes run once on the example inputs, which sizes every buffer.
 //! 4. Fuse: a graph convolution written as `ReduceSum(Mul(Gather(X, idx), w))` (the forms of
 //!    docs/bundle.md) becomes one sparse product, and a product with a mostly-zero constant
 //!    matrix (landmark pooling) a sparse product too; reshapes whose input dies with them move
 //!    the buffer instead of copying it.
 //!
-//! Running a plan then writes into the buffers of the dry run: no allocation.
+//! Running a plan then writes into the buffers of the dry run: no allocation, and no
+//! operator looked up by name.
 
 use std::collections::HashMap;
 
-use super::onnx::{Graph, Node};
-use super::ops::{self, OpResult};
+use super::model::Model;
+use super::ops::{self, Binary, Op, OpResult, Reduce, MAX_INPUTS};
+use super::sparse::Sparse;
 use super::tensor::{DType, Data, Tensor};
-
-/// y[o, i, :] = Σ_e vals[e] · x[o, cols[e], :] over the row's entries, for each outer `o`.
-#[derive(Debug, Clone)]
-pub struct Sparse {
-    outer: usize,
-    dim_in: usize,
-    inner: usize,
-    rows: usize,
-    row_ptr: Vec<usize>,
-    cols: Vec<u32>,
-    vals: Vec<f32>,
-}
-
-impl Sparse {
-    fn new(outer: usize, dim_in: usize, inner: usize, dense_rows: &[Vec<(usize, f32)>]) -> Self {
-        let mut row_ptr = Vec::with_capacity(dense_rows.len() + 1);
-        let (mut cols, mut vals) = (Vec::new(), Vec::new());
-        row_ptr.push(0);
-        for row in dense_rows {
-            for &(c, v) in row {
-                if v != 0.0 {
-                    cols.push(c as u32);
-                    vals.push(v);
-                }
-            }
-            row_ptr.push(cols.len());
-        }
-        Sparse {
-            outer,
-            dim_in,
-            inner,
-            rows: dense_rows.len(),
-            row_ptr,
-            cols,
-            vals,
-        }
-    }
-
-    fn out_len(&self) -> usize {
-        self.outer * self.rows * self.inner
-    }
-
-    fn run(&self, x: &[f32], y: &mut [f32]) {
-        match self.inner {
-            1 => self.run_fixed::<1>(x, y),
-            2 => self.run_fixed::<2>(x, y),
-            3 => self.run_fixed::<3>(x, y),
-            4 => self.run_fixed::<4>(x, y),
-            _ => self.run_any(x, y),
-        }
-    }
-
-    fn run_fixed<const K: usize>(&self, x: &[f32], y: &mut [f32]) {
-        let (din, rows) = (self.dim_in, self.rows);
-        for o in 0..self.outer {
-            let xo = &x[o * din * K..(o + 1) * din * K];
-            let yo = &mut y[o * rows * K..(o + 1) * rows * K];
-            for (yr, span) in yo.chunks_exact_mut(K).zip(self.row_ptr.windows(2)) {
-                let (cs, vs) = (&self.cols[span[0]..span[1]], &self.vals[span[0]..span[1]]);
-                let mut acc = [0.0f32; K];
-                for (&c, &w) in cs.iter().zip(vs) {
-                    let at = c as usize * K;
-                    if let Some(xr) = xo.get(at..at + K) {
-                        for k in 0..K {
-                            acc[k] += w * xr[k];
-                        }
-                    }
-                }
-                yr.copy_from_slice(&acc);
-            }
-        }
-    }
-
-    fn run_any(&self, x: &[f32], y: &mut [f32]) {
-        let (din, rows, inner) = (self.dim_in, self.rows, self.inner);
-        for o in 0..self.outer {
-            let xo = &x[o * din * inner..(o + 1) * din * inner];
-            let yo = &mut y[o * rows * inner..(o + 1) * rows * inner];
-            for (yr, span) in yo.chunks_exact_mut(inner).zip(self.row_ptr.windows(2)) {
-                yr.fill(0.0);
-                let (cs, vs) = (&self.cols[span[0]..span[1]], &self.vals[span[0]..span[1]]);
-                for (&c, &w) in cs.iter().zip(vs) {
-                    let at = c as usize * inner;
-                    for (a, &b) in yr.iter_mut().zip(&xo[at..at + inner]) {
-                        *a += w * b;
-                    }
-                }
-            }
-        }
-    }
-}
 
 #[derive(Debug, Clone)]
 enum Kind {
-    /// An ONNX node run by [`ops::run`].
-    Op(usize),
+    /// A decoded operator.
+    Op(Op),
     /// A fused sparse product.
     Sparse(Sparse),
     /// A reshape whose input is not needed afterwards: the buffer moves to the output.
@@ -122,20 +33,20 @@ enum Kind {
 #[derive(Debug, Clone)]
 struct Step {
     kind: Kind,
+    /// The node's label, for messages and the profile.
+    label: String,
     ins: Vec<Option<usize>>,
     out: usize,
     scratch: Vec<Tensor>,
 }
 
-/// A compiled plan for one frame count.
+/// A compiled plan: fixed input shapes, buffers sized by the dry run.
 #[derive(Debug)]
 pub struct Plan {
-    pub frames: usize,
     slots: Vec<Tensor>,
     steps: Vec<Step>,
-    input: usize,
-    output: usize,
-    nodes: Vec<Node>,
+    inputs: Vec<usize>,
+    outputs: Vec<usize>,
     pub fused: usize,
     /// `FACERET_NATIVE_PROFILE=1`: time per step, printed when the plan is dropped.
     profile: Option<(Vec<std::time::Duration>, usize)>,
@@ -150,25 +61,23 @@ impl Drop for Plan {
             return;
         }
         let total: f64 = times.iter().map(|t| t.as_secs_f64()).sum();
+        let shape = self.inputs.first().map(|&s| self.slots[s].shape().to_vec());
         eprintln!(
-            "native plan, {} frame(s): {} steps, {:.1} µs per run over {runs} runs",
-            self.frames,
+            "native plan, input {shape:?}: {} steps, {:.1} µs per run over {runs} runs",
             self.steps.len(),
             total * 1e6 / *runs as f64
         );
         let mut order: Vec<usize> = (0..times.len()).collect();
         order.sort_by(|&a, &b| times[b].cmp(&times[a]));
         for &i in order.iter().take(12) {
-            let label = match &self.steps[i].kind {
-                Kind::Op(n) => {
-                    let node = &self.nodes[*n];
-                    format!("{} {:?}", node.op, self.slots[self.steps[i].out].shape)
-                }
+            let step = &self.steps[i];
+            let label = match &step.kind {
+                Kind::Op(_) => format!("{} {:?}", step.label, self.slots[step.out].shape()),
                 Kind::Sparse(sp) => format!(
                     "sparse {}×{} ({} nonzeros, outer {}, inner {})",
                     sp.rows,
                     sp.dim_in,
-                    sp.vals.len(),
+                    sp.nonzeros(),
                     sp.outer,
                     sp.inner
                 ),
@@ -182,65 +91,64 @@ impl Drop for Plan {
     }
 }
 
-const MOVABLE: [&str; 5] = ["Reshape", "Squeeze", "Unsqueeze", "Flatten", "Identity"];
+enum Val {
+    Const(usize),
+    Dyn(usize),
+}
 
 impl Plan {
-    /// Compiles `graph` for `frames` frames of `[frames, v_in, 3]` in `input_name`, producing
-    /// `output_name`; `consts` are every other input (tables) and the initializers.
+    /// Compiles `model` to compute `outputs` from the dynamic `inputs` (example values: the
+    /// dry run runs on them, and a run takes inputs of the same shapes); `consts` are every
+    /// other input (tables) and the initializers. The buffers made while compiling may hold
+    /// at most `budget` bytes.
     pub fn compile(
-        graph: &Graph,
+        model: &Model,
         consts: &HashMap<String, Tensor>,
-        input_name: &str,
-        v_in: usize,
-        output_name: &str,
-        frames: usize,
+        inputs: Vec<(String, Tensor)>,
+        outputs: &[&str],
+        budget: usize,
     ) -> Result<Plan, String> {
         // 1. prune
         let mut producer: HashMap<&str, usize> = HashMap::new();
-        for (i, n) in graph.nodes.iter().enumerate() {
-            for o in &n.outputs {
-                producer.insert(o.as_str(), i);
-            }
+        for (i, n) in model.nodes.iter().enumerate() {
+            producer.insert(n.output.as_str(), i);
         }
-        let mut needed = vec![false; graph.nodes.len()];
-        let mut stack: Vec<&str> = vec![output_name];
+        let mut needed = vec![false; model.nodes.len()];
+        let mut stack: Vec<&str> = outputs.to_vec();
         while let Some(name) = stack.pop() {
             if let Some(&i) = producer.get(name) {
                 if !needed[i] {
                     needed[i] = true;
-                    stack.extend(graph.nodes[i].inputs.iter().map(String::as_str));
+                    stack.extend(model.nodes[i].inputs.iter().map(String::as_str));
                 }
             }
-        }
-        if !producer.contains_key(output_name) {
-            return Err(format!("no node produces '{output_name}'"));
         }
 
         // 2 + 3. fold constants, dry-run the rest
-        enum Val {
-            Const(usize),
-            Dyn(usize),
-        }
         let mut slots: Vec<Tensor> = Vec::new();
         let mut vals: HashMap<String, Val> = HashMap::new();
-        let mut input = Tensor::default();
-        input.f32_mut(&[frames, v_in, 3]);
-        slots.push(input);
-        vals.insert(input_name.to_string(), Val::Dyn(0));
-        let const_slot = |name: &str, slots: &mut Vec<Tensor>, vals: &mut HashMap<String, Val>| {
-            if !vals.contains_key(name) {
-                if let Some(t) = consts.get(name) {
-                    slots.push(t.clone());
-                    vals.insert(name.to_string(), Val::Const(slots.len() - 1));
-                }
+        let mut held = 0usize;
+        let mut hold = |t: &Tensor| -> Result<(), String> {
+            held = held.saturating_add(t.bytes());
+            if held > budget {
+                Err(format!(
+                    "compiling needs more than {} MiB of buffers (a tensor of shape {:?})",
+                    budget >> 20,
+                    t.shape()
+                ))
+            } else {
+                Ok(())
             }
         };
+        let mut input_slots = Vec::new();
+        for (name, t) in inputs {
+            hold(&t)?;
+            slots.push(t);
+            input_slots.push(slots.len() - 1);
+            vals.insert(name, Val::Dyn(slots.len() - 1));
+        }
         let mut steps: Vec<Step> = Vec::new();
-        let mut nodes: Vec<Node> = Vec::new();
-        for (i, node) in graph.nodes.iter().enumerate() {
-            if !needed[i] {
-                continue;
-            }
+        for (node, _) in model.nodes.iter().zip(&needed).filter(|(_, &n)| n) {
             let mut ins: Vec<Option<usize>> = Vec::with_capacity(node.inputs.len());
             let mut dynamic = false;
             for name in &node.inputs {
@@ -248,7 +156,13 @@ impl Plan {
                     ins.push(None);
                     continue;
                 }
-                const_slot(name, &mut slots, &mut vals);
+                if !vals.contains_key(name) {
+                    if let Some(t) = consts.get(name) {
+                        hold(t)?;
+                        slots.push(t.clone());
+                        vals.insert(name.clone(), Val::Const(slots.len() - 1));
+                    }
+                }
                 match vals.get(name) {
                     Some(Val::Const(s)) => ins.push(Some(*s)),
                     Some(Val::Dyn(s)) => {
@@ -258,53 +172,56 @@ impl Plan {
                     None => return Err(format!("{}: input '{name}' is not known", node.label())),
                 }
             }
-            // The shape of a frame tensor is known in this plan: Shape folds.
-            if matches!(node.op.as_str(), "Shape" | "Size") {
+            // The shapes of the dynamic inputs are fixed in this plan: Shape folds.
+            if matches!(node.op, Op::Shape { .. }) {
                 dynamic = false;
             }
-            let mut outs = vec![Tensor::default(); node.outputs.len().max(1)];
+            let mut out = Tensor::default();
             let mut scratch = Vec::new();
             {
                 let refs: Vec<Option<&Tensor>> = ins.iter().map(|s| s.map(|s| &slots[s])).collect();
-                ops::run(node, &refs, &mut outs, &mut scratch)
+                node.op
+                    .run(&refs, &mut out, &mut scratch)
                     .map_err(|e| format!("{}: {e}", node.label()))?;
             }
-            if dynamic && node.outputs.len() != 1 {
-                return Err(format!(
-                    "{}: operators with {} outputs are not supported on frame data",
-                    node.label(),
-                    node.outputs.len()
-                ));
+            hold(&out)?;
+            for t in &scratch {
+                hold(t)?;
             }
-            for (name, t) in node.outputs.iter().zip(outs) {
-                slots.push(t);
-                let s = slots.len() - 1;
-                vals.insert(
-                    name.clone(),
-                    if dynamic { Val::Dyn(s) } else { Val::Const(s) },
-                );
-                if dynamic {
-                    nodes.push(node.clone());
-                    steps.push(Step {
-                        kind: Kind::Op(nodes.len() - 1),
-                        ins: ins.clone(),
-                        out: s,
-                        scratch: std::mem::take(&mut scratch),
-                    });
-                }
+            slots.push(out);
+            let s = slots.len() - 1;
+            vals.insert(
+                node.output.clone(),
+                if dynamic { Val::Dyn(s) } else { Val::Const(s) },
+            );
+            if dynamic {
+                steps.push(Step {
+                    kind: Kind::Op(node.op.clone()),
+                    label: node.label(),
+                    ins,
+                    out: s,
+                    scratch,
+                });
             }
         }
-        let output = match vals.get(output_name) {
-            Some(Val::Const(s)) | Some(Val::Dyn(s)) => *s,
-            None => return Err(format!("'{output_name}' was not computed")),
-        };
+        let mut output_slots = Vec::with_capacity(outputs.len());
+        for &name in outputs {
+            if !vals.contains_key(name) {
+                if let Some(t) = consts.get(name) {
+                    slots.push(t.clone());
+                    vals.insert(name.to_string(), Val::Const(slots.len() - 1));
+                }
+            }
+            match vals.get(name) {
+                Some(Val::Const(s)) | Some(Val::Dyn(s)) => output_slots.push(*s),
+                None => return Err(format!("no node computes the output '{name}'")),
+            }
+        }
         let mut plan = Plan {
-            frames,
             slots,
             steps,
-            input: 0,
-            output,
-            nodes,
+            inputs: input_slots,
+            outputs: output_slots,
             fused: 0,
             profile: None,
         };
@@ -327,18 +244,23 @@ impl Plan {
             .iter()
             .map(|s| s.ins.iter().filter(|i| **i == Some(slot)).count())
             .sum::<usize>();
-        used + usize::from(slot == self.output)
+        used + self.outputs.iter().filter(|&&o| o == slot).count()
     }
 
-    fn op_of(&self, step: usize) -> Option<&Node> {
-        match self.steps[step].kind {
-            Kind::Op(n) => Some(&self.nodes[n]),
+    fn op_of(&self, step: usize) -> Option<&Op> {
+        match &self.steps.get(step)?.kind {
+            Kind::Op(op) => Some(op),
             _ => None,
         }
     }
 
+    /// Input `i` of step `step`, when present.
+    fn step_input(&self, step: usize, i: usize) -> Option<usize> {
+        self.steps.get(step)?.ins.get(i).copied().flatten()
+    }
+
     fn is_const(&self, slot: usize) -> bool {
-        slot != self.input && self.producer_step(slot).is_none()
+        !self.inputs.contains(&slot) && self.producer_step(slot).is_none()
     }
 
     /// Sparse-product fusion (see the module docs).
@@ -368,23 +290,26 @@ impl Plan {
     /// ReduceSum(Mul(D, W)) with D = Gather(X, I[n, w], axis k) or Reshape(Gather(X, I[n·w],
     /// axis k)) splitting axis k into (n, w), W constant over (n, w), the sum over w.
     fn match_conv(&self, r: usize) -> Option<(Vec<usize>, Sparse, usize)> {
-        let red = self.op_of(r)?;
-        if red.op != "ReduceSum" || red.int("keepdims", 1) != 0 {
+        let Op::Reduce {
+            kind: Reduce::Sum,
+            axes,
+            keepdims: false,
+            ..
+        } = self.op_of(r)?
+        else {
             return None;
-        }
-        let step = &self.steps[r];
-        let axes = match step.ins.get(1).copied().flatten() {
-            Some(a) if self.is_const(a) => self.slots[a].ints().ok()?,
-            None => red.ints("axes")?.to_vec(),
+        };
+        let axes: Vec<i64> = match self.step_input(r, 1) {
+            Some(a) if self.is_const(a) => Tensor::as_i64(&self.slots[a]).ok()?.to_vec(),
+            None => axes.as_deref()?.to_vec(),
             _ => return None,
         };
-        let m = step.ins[0]?;
+        let m = self.step_input(r, 0)?;
         let mul_step = self.producer_step(m)?;
-        let mul = self.op_of(mul_step)?;
-        if mul.op != "Mul" || self.consumers(m) != 1 {
+        if !matches!(self.op_of(mul_step)?, Op::Binary(Binary::Mul)) || self.consumers(m) != 1 {
             return None;
         }
-        let (a, b) = (self.steps[mul_step].ins[0]?, self.steps[mul_step].ins[1]?);
+        let (a, b) = (self.step_input(mul_step, 0)?, self.step_input(mul_step, 1)?);
         let (d, w) = if self.is_const(b) {
             (a, b)
         } else if self.is_const(a) {
@@ -397,38 +322,25 @@ impl Plan {
         }
         let mut chain = vec![mul_step];
         let mut dstep = self.producer_step(d)?;
-        let dshape = self.slots[d].shape.clone();
-        let mut g_op = self.op_of(dstep)?;
-        if g_op.op == "Reshape" {
-            let g = self.steps[dstep].ins[0]?;
+        let dshape = self.slots[d].shape().to_vec();
+        if matches!(self.op_of(dstep)?, Op::Reshape { .. }) {
+            let g = self.step_input(dstep, 0)?;
             if self.consumers(g) != 1 {
                 return None;
             }
             chain.push(dstep);
             dstep = self.producer_step(g)?;
-            g_op = self.op_of(dstep)?;
         }
-        if g_op.op != "Gather" {
+        let &Op::Gather { axis } = self.op_of(dstep)? else {
             return None;
-        }
-        let (x, idx) = (self.steps[dstep].ins[0]?, self.steps[dstep].ins[1]?);
+        };
+        let (x, idx) = (self.step_input(dstep, 0)?, self.step_input(dstep, 1)?);
         if !self.is_const(idx) || self.is_const(x) {
             return None;
         }
         chain.push(dstep);
-        let xs = &self.slots[x].shape;
-        let k = usize::try_from({
-            let a = g_op.int("axis", 0);
-            if a < 0 {
-                a + xs.len() as i64
-            } else {
-                a
-            }
-        })
-        .ok()?;
-        if k >= xs.len() {
-            return None;
-        }
+        let xs = self.slots[x].shape();
+        let k = ops::norm_axis(axis, xs.len()).ok()?;
         // D must be xs[..k] ++ [n, w] ++ xs[k+1..]
         if dshape.len() != xs.len() + 1 || dshape[..k] != xs[..k] || dshape[k + 2..] != xs[k + 1..]
         {
@@ -436,19 +348,19 @@ impl Plan {
         }
         let (n, width) = (dshape[k], dshape[k + 1]);
         let iv = self.slots[idx].as_i64().ok()?;
-        if iv.len() != n * width {
+        if Some(iv.len()) != n.checked_mul(width) {
             return None;
         }
         let rank = dshape.len() as i64;
-        let ax: Vec<usize> = axes
+        let ax: Vec<i64> = axes
             .iter()
-            .map(|&a| (if a < 0 { a + rank } else { a }) as usize)
+            .map(|&a| if a < 0 { a + rank } else { a })
             .collect();
-        if ax != [k + 1] {
+        if ax != [k as i64 + 1] {
             return None;
         }
         // W broadcast to D: only the (n, w) dimensions may differ from 1.
-        let ws = &self.slots[w].shape;
+        let ws = self.slots[w].shape();
         if ws.len() > dshape.len() {
             return None;
         }
@@ -466,27 +378,24 @@ impl Plan {
             }
         }
         let wv = self.slots[w].as_f32().ok()?;
-        let dim_in = xs[k] as i64;
-        let rows: Vec<Vec<(usize, f32)>> = (0..n)
-            .map(|i| {
-                (0..width)
-                    .map(|s| {
-                        let c = iv[i * width + s];
-                        let c = if c < 0 { c + dim_in } else { c } as usize;
-                        let wi = (if wdims[0] == 1 { 0 } else { i }) * wdims[1]
-                            + if wdims[1] == 1 { 0 } else { s };
-                        (c, wv[wi])
-                    })
-                    .collect()
-            })
-            .collect();
-        if rows.iter().flatten().any(|&(c, _)| c >= xs[k]) {
-            return None;
+        let dim_in = xs[k];
+        let mut rows: Vec<Vec<(usize, f32)>> = Vec::with_capacity(n);
+        for i in 0..n {
+            let mut row = Vec::with_capacity(width);
+            for s in 0..width {
+                let c = iv[i * width + s];
+                // Gather checked every index in the dry run; negative ones count from the end
+                let c = if c < 0 { c + dim_in as i64 } else { c };
+                let wi = (if wdims[0] == 1 { 0 } else { i }) * wdims[1]
+                    + if wdims[1] == 1 { 0 } else { s };
+                row.push((usize::try_from(c).ok()?, *wv.get(wi)?));
+            }
+            rows.push(row);
         }
-        let outer: usize = xs[..k].iter().product();
-        let inner: usize = xs[k + 1..].iter().product();
-        let sparse = Sparse::new(outer, xs[k], inner, &rows);
-        if sparse.out_len() != self.slots[self.steps[r].out].len() {
+        let outer = xs[..k].iter().product();
+        let inner = xs[k + 1..].iter().product();
+        let sparse = Sparse::new(outer, dim_in, inner, &rows)?;
+        if sparse.out_len()? != self.slots[self.steps[r].out].len() {
             return None;
         }
         Some((chain, sparse, x))
@@ -494,35 +403,40 @@ impl Plan {
 
     /// MatMul(A, X) with A a constant 2-D matrix that is mostly zeros.
     fn match_sparse_matmul(&self, r: usize) -> Option<(Vec<usize>, Sparse, usize)> {
-        let node = self.op_of(r)?;
-        if node.op != "MatMul" {
+        if !matches!(self.op_of(r)?, Op::MatMul) {
             return None;
         }
-        let (a, x) = (self.steps[r].ins[0]?, self.steps[r].ins[1]?);
-        if !self.is_const(a) || self.is_const(x) || self.slots[a].rank() != 2 {
-            return None;
-        }
+        let (a, x) = (self.step_input(r, 0)?, self.step_input(r, 1)?);
         let at = &self.slots[a];
+        if !self.is_const(a) || self.is_const(x) || at.rank() != 2 {
+            return None;
+        }
         if at.density() > 0.3 || at.dtype() != DType::F32 {
             return None;
         }
-        let xs = &self.slots[x].shape;
-        let (m, kk) = (at.shape[0], at.shape[1]);
+        let xs = self.slots[x].shape();
+        let (m, kk) = (at.shape()[0], at.shape()[1]);
         if xs.len() < 2 || xs[xs.len() - 2] != kk {
             return None;
         }
         let av = at.as_f32().ok()?;
-        let rows: Vec<Vec<(usize, f32)>> = (0..m)
-            .map(|i| {
-                (0..kk)
-                    .map(|c| (c, av[i * kk + c]))
-                    .filter(|p| p.1 != 0.0)
+        let rows: Vec<Vec<(usize, f32)>> = av
+            .chunks_exact(kk.max(1))
+            .take(m)
+            .map(|row| {
+                row.iter()
+                    .enumerate()
+                    .filter(|p| *p.1 != 0.0)
+                    .map(|(c, &v)| (c, v))
                     .collect()
             })
             .collect();
-        let outer: usize = xs[..xs.len() - 2].iter().product();
-        let sparse = Sparse::new(outer, kk, xs[xs.len() - 1], &rows);
-        if sparse.out_len() != self.slots[self.steps[r].out].len() {
+        if rows.len() != m {
+            return None;
+        }
+        let outer = xs[..xs.len() - 2].iter().product();
+        let sparse = Sparse::new(outer, kk, xs[xs.len() - 1], &rows)?;
+        if sparse.out_len()? != self.slots[self.steps[r].out].len() {
             return None;
         }
         Some((Vec::new(), sparse, x))
@@ -532,8 +446,9 @@ impl Plan {
     /// intermediates), so a plan holds only what it runs on.
     fn release_unused(&mut self) {
         let mut live = vec![false; self.slots.len()];
-        live[self.input] = true;
-        live[self.output] = true;
+        for &s in self.inputs.iter().chain(&self.outputs) {
+            live[s] = true;
+        }
         for step in &self.steps {
             live[step.out] = true;
             for s in step.ins.iter().flatten() {
@@ -551,30 +466,24 @@ impl Plan {
     /// later reader move the buffer.
     fn moves(&mut self) {
         for i in 0..self.steps.len() {
-            let Some(node) = self.op_of(i) else { continue };
-            let movable = MOVABLE.contains(&node.op.as_str())
-                || (node.op == "Transpose"
-                    && self.steps[i]
-                        .ins
-                        .first()
-                        .copied()
-                        .flatten()
-                        .is_some_and(|s| {
-                            ops::keeps_layout(&self.slots[s].shape, node.ints("perm"))
-                        }));
-            if !movable {
-                continue;
-            }
-            let Some(src) = self.steps[i].ins.first().copied().flatten() else {
+            let Some(op) = self.op_of(i) else { continue };
+            let Some(src) = self.step_input(i, 0) else {
                 continue;
             };
-            if self.is_const(src) || src == self.input || src == self.output {
+            let movable = op.is_view()
+                || matches!(op, Op::Transpose { perm }
+                    if ops::keeps_layout(self.slots[src].shape(), perm.as_deref()));
+            if !movable
+                || self.is_const(src)
+                || self.inputs.contains(&src)
+                || self.outputs.contains(&src)
+            {
                 continue;
             }
             let later = self.steps[i + 1..]
                 .iter()
                 .any(|s| s.ins.contains(&Some(src)));
-            let others = self.steps[i].ins[1..].contains(&Some(src));
+            let others = self.steps[i].ins.iter().skip(1).any(|&s| s == Some(src));
             if !later && !others {
                 self.steps[i].kind = Kind::Move;
             }
@@ -585,62 +494,43 @@ impl Plan {
         self.steps.len()
     }
 
-    /// Runs the plan on `frames × V × 3` input floats; writes the output floats.
-    pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> OpResult {
-        let shape = [self.frames, input.len() / (3 * self.frames.max(1)), 3];
-        self.slots[self.input]
-            .f32_mut(&shape)
-            .copy_from_slice(input);
-        let profiling = self.profile.is_some();
-        for (si, step) in self.steps.iter_mut().enumerate() {
-            let started = profiling.then(std::time::Instant::now);
-            let mut out = std::mem::take(&mut self.slots[step.out]);
-            let result = match &mut step.kind {
-                Kind::Op(n) => {
-                    let n = *n;
-                    let mut refs: [Option<&Tensor>; 16] = [None; 16];
-                    if step.ins.len() > refs.len() {
-                        return Err("a node with more than 16 inputs".into());
-                    }
-                    for (r, s) in refs.iter_mut().zip(&step.ins) {
-                        *r = s.map(|s| &self.slots[s]);
-                    }
-                    let outs = std::slice::from_mut(&mut out);
-                    ops::run(
-                        &self.nodes[n],
-                        &refs[..step.ins.len()],
-                        outs,
-                        &mut step.scratch,
-                    )
-                }
-                Kind::Sparse(sp) => {
-                    // The output was sized by the dry run.
-                    let x = step.ins[0].ok_or("sparse step without input")?;
-                    match &mut out.data {
-                        Data::F32(y) if y.len() == sp.out_len() => {
-                            sp.run(self.slots[x].as_f32()?, y);
-                            Ok(())
-                        }
-                        _ => Err("a sparse step's output lost its buffer".into()),
-                    }
-                }
-                Kind::Move => {
-                    // The output keeps the shape of the dry run; the data moves.
-                    let src = step.ins[0].ok_or("move without input")?;
-                    std::mem::swap(&mut out.data, &mut self.slots[src].data);
-                    Ok(())
-                }
-            };
-            self.slots[step.out] = out;
-            result?;
-            if let (Some(t), Some((times, _))) = (started, self.profile.as_mut()) {
-                times[si] += t.elapsed();
+    /// Output `i` after the last run (or the dry run).
+    pub fn output(&self, i: usize) -> Option<&Tensor> {
+        self.outputs.get(i).map(|&s| &self.slots[s])
+    }
+
+    /// Sets dynamic input `i`, which must have the compiled shape and type.
+    pub fn set_input(&mut self, i: usize, t: &Tensor) -> OpResult {
+        let s = *self.inputs.get(i).ok_or("no such input")?;
+        let slot = &mut self.slots[s];
+        if slot.shape() != t.shape() || slot.dtype() != t.dtype() {
+            return Err(format!(
+                "input {i} is {:?} {:?}, the plan was compiled for {:?} {:?}",
+                t.dtype(),
+                t.shape(),
+                slot.dtype(),
+                slot.shape()
+            ));
+        }
+        slot.assign(t)
+    }
+
+    /// One f32 input in, one f32 output out (the engine's per-frame path): copies `input`
+    /// into the first input's buffer, runs, copies the first output into `output`.
+    pub fn run_f32(&mut self, input: &[f32], output: &mut [f32]) -> OpResult {
+        let s = *self.inputs.first().ok_or("the plan has no input")?;
+        match &mut self.slots[s].data {
+            Data::F32(v) if v.len() == input.len() => v.copy_from_slice(input),
+            _ => {
+                return Err(format!(
+                    "{} input values for a plan compiled for {:?}",
+                    input.len(),
+                    self.slots[s].shape()
+                ))
             }
         }
-        if let Some((_, runs)) = self.profile.as_mut() {
-            *runs += 1;
-        }
-        let y = self.slots[self.output].as_f32()?;
+        self.run()?;
+        let y = self.output(0).ok_or("the plan has no output")?.as_f32()?;
         if y.len() != output.len() {
             return Err(format!(
                 "the output has {} values, expected {}",
@@ -649,6 +539,60 @@ impl Plan {
             ));
         }
         output.copy_from_slice(y);
+        Ok(())
+    }
+
+    /// Runs every step on the current inputs.
+    pub fn run(&mut self) -> OpResult {
+        let profiling = self.profile.is_some();
+        for (si, step) in self.steps.iter_mut().enumerate() {
+            let started = profiling.then(std::time::Instant::now);
+            let mut out = std::mem::take(&mut self.slots[step.out]);
+            let result = match &mut step.kind {
+                Kind::Op(op) => {
+                    let mut refs: [Option<&Tensor>; MAX_INPUTS] = [None; MAX_INPUTS];
+                    if step.ins.len() > refs.len() {
+                        return Err(format!("{}: more than {MAX_INPUTS} inputs", step.label));
+                    }
+                    for (r, s) in refs.iter_mut().zip(&step.ins) {
+                        *r = s.map(|s| &self.slots[s]);
+                    }
+                    op.run(&refs[..step.ins.len()], &mut out, &mut step.scratch)
+                }
+                Kind::Sparse(sp) => {
+                    // The output was sized by the dry run.
+                    let x = step.ins.first().copied().flatten();
+                    match (x, &mut out.data) {
+                        (Some(x), Data::F32(y)) => {
+                            self.slots[x].as_f32().and_then(|xv| sp.run(xv, y))
+                        }
+                        _ => Err("a sparse step lost its buffers".into()),
+                    }
+                }
+                Kind::Move => {
+                    // The output keeps the shape of the dry run; the data moves.
+                    match step.ins.first().copied().flatten() {
+                        Some(src) => {
+                            std::mem::swap(&mut out.data, &mut self.slots[src].data);
+                            if out.is_consistent() {
+                                Ok(())
+                            } else {
+                                Err("the data of a reshape changed size since the dry run".into())
+                            }
+                        }
+                        None => Err("a move without input".into()),
+                    }
+                }
+            };
+            self.slots[step.out] = out;
+            result.map_err(|e| format!("{}: {e}", step.label))?;
+            if let (Some(t), Some((times, _))) = (started, self.profile.as_mut()) {
+                times[si] += t.elapsed();
+            }
+        }
+        if let Some((_, runs)) = self.profile.as_mut() {
+            *runs += 1;
+        }
         Ok(())
     }
 }

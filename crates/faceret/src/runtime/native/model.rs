@@ -1,0 +1,92 @@
+//! The typed model: an ONNX graph whose nodes are decoded once, at load, into [`Op`]s.
+//!
+//! This is the split tract makes between a model and its plans: the model is what the file
+//! says, checked (every operator known, its attributes read, its input count right); a
+//! [`Plan`](super::plan::Plan) is that model compiled for given inputs, and runs.
+
+use super::onnx::{self, node_label, ValueInfo};
+use super::ops::{Op, OPERATORS};
+use super::tensor::Tensor;
+
+/// A decoded node: its operator and where its tensors come from and go.
+#[derive(Debug, Clone)]
+pub struct OpNode {
+    pub op: Op,
+    /// The ONNX operator name, for messages and profiles.
+    pub op_type: &'static str,
+    pub name: String,
+    /// Input names; an empty name is an absent optional input.
+    pub inputs: Vec<String>,
+    pub output: String,
+}
+
+impl OpNode {
+    /// `Op node 'name'`, for messages.
+    pub fn label(&self) -> String {
+        node_label(self.op_type, &self.name)
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct Model {
+    pub nodes: Vec<OpNode>,
+    pub initializers: Vec<(String, Tensor)>,
+    pub inputs: Vec<ValueInfo>,
+    pub outputs: Vec<String>,
+}
+
+impl Model {
+    /// Reads and decodes an ONNX model file's bytes.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Model, String> {
+        Model::decode(onnx::parse_model(bytes)?)
+    }
+
+    /// Decodes every node of `model`: an operator the native backend does not run, or a
+    /// node it cannot read, is an error naming the operator and the node.
+    pub fn decode(model: onnx::Model) -> Result<Model, String> {
+        let g = model.graph;
+        let mut nodes = Vec::with_capacity(g.nodes.len());
+        for node in g.nodes {
+            let op =
+                Op::decode(&node, model.opset).map_err(|e| format!("{}: {e}", node.label()))?;
+            let op_type = OPERATORS
+                .iter()
+                .find(|(n, ..)| *n == node.op)
+                .map_or("?", |(n, ..)| *n);
+            let output = node.outputs.into_iter().next().unwrap_or_default();
+            nodes.push(OpNode {
+                op,
+                op_type,
+                name: node.name,
+                inputs: node.inputs,
+                output,
+            });
+        }
+        Ok(Model {
+            nodes,
+            initializers: g.initializers,
+            inputs: g.inputs,
+            outputs: g.outputs.into_iter().map(|o| o.name).collect(),
+        })
+    }
+
+    pub fn has_input(&self, name: &str) -> bool {
+        self.inputs.iter().any(|i| i.name == name)
+    }
+
+    /// The dimensions the model declares for input `name` (`None` entries are symbolic).
+    pub fn input_dims(&self, name: &str) -> Option<&[Option<i64>]> {
+        self.inputs
+            .iter()
+            .find(|i| i.name == name)
+            .and_then(|i| i.dims.as_deref())
+    }
+
+    /// The operators the model uses, sorted, each once.
+    pub fn operators(&self) -> Vec<&'static str> {
+        let mut ops: Vec<&'static str> = self.nodes.iter().map(|n| n.op_type).collect();
+        ops.sort_unstable();
+        ops.dedup();
+        ops
+    }
+}
