@@ -57,7 +57,7 @@ impl Drop for Plan {
         let Some((times, runs)) = &self.profile else {
             return;
         };
-        if *runs == 0 {
+        if *runs == 0 || self.steps.is_empty() {
             return;
         }
         let total: f64 = times.iter().map(|t| t.as_secs_f64()).sum();

@@ -264,11 +264,11 @@ impl Attrs<'_> {
 /// The element type of a Cast's `to` (TensorProto.DataType).
 fn cast_target(to: i64) -> Result<DType, String> {
     match to {
-        1 | 11 => Ok(DType::F32),
+        1 => Ok(DType::F32),
         6 | 7 => Ok(DType::I64),
         9 => Ok(DType::Bool),
         t => Err(format!(
-            "Cast to element type {t} is not supported (float, double, int32, int64, bool are)"
+            "Cast to element type {t} is not supported (float 1, int32 6, int64 7, bool 9 are)"
         )),
     }
 }
