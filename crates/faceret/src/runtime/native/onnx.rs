@@ -2,6 +2,15 @@
 //! native backend reads (ModelProto → GraphProto → nodes, attributes, initializers, the
 //! inputs' shapes). Tensors are decoded to f32, i64 or bool.
 //!
+//! Hand-written rather than generated with prost (as tract and candle do) because it
+//! measurably wins. Against prost 0.14 structs generated from `onnx.proto` (with zero-copy
+//! `Bytes`), reading and decoding models/demo's 3.2 MB model takes 0.33 ms against 0.58 ms
+//! and models/demo_paper's 0.21 ms against 0.60 ms (prost's default `Vec<u8>`, which copies
+//! the raw data: 5–7 ms); prost adds 95 KB to a stripped binary and 4.5 s of CPU to each
+//! release build of faceret (its crates ~10 s once). A whole bundle load (6–15 ms on this
+//! machine) differs by less than its noise. The part prost would replace is the wire reader
+//! below (~150 lines); turning ONNX tensors into checked [`Tensor`]s is needed either way.
+//!
 //! Every read is bounds-checked, every length and
 //! element count checked before anything is allocated from it: a malformed file is an
 //! error, never a panic.

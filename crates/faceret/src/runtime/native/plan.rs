@@ -50,6 +50,19 @@ pub struct Plan {
     pub fused: usize,
     /// `FACERET_NATIVE_PROFILE=1`: time per step, printed when the plan is dropped.
     profile: Option<(Vec<std::time::Duration>, usize)>,
+    /// Who writes and reads each slot, while compiling (so that fusing is linear in the
+    /// steps, not quadratic, on any model).
+    index: Index,
+}
+
+#[derive(Debug, Default)]
+struct Index {
+    /// The step writing each slot.
+    producer: Vec<Option<usize>>,
+    /// How many step inputs and plan outputs read each slot.
+    uses: Vec<usize>,
+    /// The last step reading each slot.
+    last_read: Vec<Option<usize>>,
 }
 
 impl Drop for Plan {
@@ -224,9 +237,13 @@ impl Plan {
             outputs: output_slots,
             fused: 0,
             profile: None,
+            index: Index::default(),
         };
+        plan.reindex();
         plan.fuse();
+        plan.reindex();
         plan.moves();
+        plan.index = Index::default();
         plan.release_unused();
         if std::env::var("FACERET_NATIVE_PROFILE").as_deref() == Ok("1") {
             plan.profile = Some((vec![std::time::Duration::ZERO; plan.steps.len()], 0));
@@ -234,17 +251,32 @@ impl Plan {
         Ok(plan)
     }
 
+    fn reindex(&mut self) {
+        let n = self.slots.len();
+        let mut index = Index {
+            producer: vec![None; n],
+            uses: vec![0; n],
+            last_read: vec![None; n],
+        };
+        for (i, step) in self.steps.iter().enumerate() {
+            index.producer[step.out] = Some(i);
+            for &s in step.ins.iter().flatten() {
+                index.uses[s] += 1;
+                index.last_read[s] = Some(i);
+            }
+        }
+        for &o in &self.outputs {
+            index.uses[o] += 1;
+        }
+        self.index = index;
+    }
+
     fn producer_step(&self, slot: usize) -> Option<usize> {
-        self.steps.iter().position(|s| s.out == slot)
+        self.index.producer.get(slot).copied().flatten()
     }
 
     fn consumers(&self, slot: usize) -> usize {
-        let used = self
-            .steps
-            .iter()
-            .map(|s| s.ins.iter().filter(|i| **i == Some(slot)).count())
-            .sum::<usize>();
-        used + self.outputs.iter().filter(|&&o| o == slot).count()
+        self.index.uses.get(slot).copied().unwrap_or(0)
     }
 
     fn op_of(&self, step: usize) -> Option<&Op> {
@@ -274,6 +306,10 @@ impl Plan {
                     removed[c] = true;
                 }
                 let step = &mut self.steps[r];
+                for &s in step.ins.iter().flatten() {
+                    self.index.uses[s] -= 1;
+                }
+                self.index.uses[x] += 1;
                 step.kind = Kind::Sparse(sparse);
                 step.ins = vec![Some(x)];
                 step.scratch.clear();
@@ -480,9 +516,7 @@ impl Plan {
             {
                 continue;
             }
-            let later = self.steps[i + 1..]
-                .iter()
-                .any(|s| s.ins.contains(&Some(src)));
+            let later = self.index.last_read[src].is_some_and(|last| last > i);
             let others = self.steps[i].ins.iter().skip(1).any(|&s| s == Some(src));
             if !later && !others {
                 self.steps[i].kind = Kind::Move;
