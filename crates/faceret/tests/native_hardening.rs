@@ -688,6 +688,22 @@ fn malformed_protobuf_is_an_error() {
     }
 }
 
+#[test]
+fn a_bundle_model_checks_with_its_own_tables() {
+    let bundle = faceret::bundle::Bundle::load(&fixture()).unwrap();
+    let model = std::fs::read(fixture().join("model.onnx")).unwrap();
+    let a = faceret::bundle::TableFeeds::new(faceret::bundle::Side::A, &bundle.a.tables);
+    let b = faceret::bundle::TableFeeds::new(faceret::bundle::Side::B, &bundle.b.tables);
+    let c = faceret::runtime::native::check_model_bytes_with(&model, &a, &b).unwrap();
+    assert_eq!(c.vertices, [324, 375]);
+    assert!(c.operators.contains(&"Einsum"), "{c:?}");
+    // the same tables with one neighbour index past the vertices: refused
+    let mut bad = a.clone();
+    bad.mesh_nbr_idx[5] = 324;
+    let e = faceret::runtime::native::check_model_bytes_with(&model, &bad, &b).unwrap_err();
+    assert!(e.to_string().contains("out of range for 324"), "{e}");
+}
+
 /// The fixture bundle's real model, damaged: every truncation at a stride, and bit flips
 /// from a fixed seed. Each is accepted or refused; none panics (the fuzz target
 /// `native_onnx` does the same at scale).

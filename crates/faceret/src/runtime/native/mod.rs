@@ -279,23 +279,34 @@ pub fn check_model_bytes(bytes: &[u8]) -> Result<ModelCheck> {
                 })?;
         }
     }
-    let feeds = [
-        synthetic_feeds(Side::A, vertices[0]),
-        synthetic_feeds(Side::B, vertices[1]),
-    ];
+    let a = synthetic_feeds(Side::A, vertices[0]);
+    let b = synthetic_feeds(Side::B, vertices[1]);
+    check_model(&model, [&a, &b]).map_err(err)
+}
+
+/// [`check_model_bytes`] with given tables (a bundle's: `TableFeeds::new` of its
+/// characters' pooling tables).
+pub fn check_model_bytes_with(bytes: &[u8], a: &TableFeeds, b: &TableFeeds) -> Result<ModelCheck> {
+    let err = |e: String| Error::invalid("ONNX model (native backend)", e);
+    let model = Model::from_bytes(bytes).map_err(err)?;
+    check_model(&model, [a, b]).map_err(err)
+}
+
+/// Compiles both directions of `model` with `feeds` and runs each once on a frame.
+fn check_model(model: &Model, feeds: [&TableFeeds; 2]) -> std::result::Result<ModelCheck, String> {
     let mut steps = [0usize; 2];
     for (s, side) in steps.iter_mut().zip([Side::A, Side::B]) {
-        let d = Direction::new(&model, [&feeds[0], &feeds[1]], side).map_err(err)?;
-        let mut plan = d.compile(&model, 1, CHECK_BUDGET).map_err(err)?;
+        let d = Direction::new(model, feeds, side)?;
+        let mut plan = d.compile(model, 1, CHECK_BUDGET)?;
         let frame: Vec<f32> = (0..d.v_in * 3).map(|i| (i % 7) as f32 * 0.01).collect();
         let mut out = vec![0.0f32; d.v_out * 3];
-        plan.run_f32(&frame, &mut out).map_err(err)?;
+        plan.run_f32(&frame, &mut out)?;
         *s = plan.steps();
     }
     Ok(ModelCheck {
         nodes: model.nodes.len(),
         operators: model.operators(),
-        vertices,
+        vertices: [feeds[0].vertex_count, feeds[1].vertex_count],
         steps,
     })
 }
