@@ -35,6 +35,9 @@ for t in "${TARGETS[@]}"; do
     if [ -n "${FUZZ_EXTRA_SEEDS:-}" ] && [ -d "$FUZZ_EXTRA_SEEDS/$t" ]; then
         seeds+=("$FUZZ_EXTRA_SEEDS/$t")
     fi
+    if [ "$t" = native_onnx ]; then
+        mkdir -p fuzz/corpus/native_onnx && cp models/demo/model.onnx fuzz/corpus/native_onnx/demo.onnx
+    fi
     echo "== fuzz $t for ${SECONDS_PER_TARGET}s"
     if ! nice -n 10 cargo +nightly fuzz run --fuzz-dir fuzz "$t" "fuzz/corpus/$t" "${seeds[@]}" -- \
         -max_total_time="$SECONDS_PER_TARGET" -max_len="$(max_len "$t")" -timeout=10 \
