@@ -21,7 +21,9 @@ of every frame:
   least 10% of the largest vertex's), so that a large still area (a neck, the back of a head)
   does not dilute the scores;
 - `max_motion_mm`: the largest displacement of any vertex in any frame of the prediction (a
-  decoder that explodes shows here first).
+  decoder that explodes shows here first);
+- `jitter_ratio` (all frames): the prediction's mean frame-to-frame acceleration over the
+  truth's (1.0: as smooth as the truth).
 
 The per-shape table (`per_shape`, when both rigs have morph targets): each ARKit shape alone at
 1.0 on A, its ground truth the same shape at 1.0 on B (names bound as for Live Link Face
@@ -102,6 +104,19 @@ def error_metrics(
         e, mo = float(err[:, moving].mean()), float(motion[:, moving].mean())
         out["moving"] = {"mean_mm": e, "relative": _ratio(e, mo)}
     return out
+
+
+def jitter_ratio(pred: NDArray[np.float32], truth: NDArray[np.float32]) -> float:
+    """Mean second difference along the frames (acceleration) of the prediction over the
+    truth's: 1.0 is as smooth as the truth, more is jitter the retargeting added."""
+    if pred.shape[0] < 3:
+        return float("nan")
+
+    def acc(x: NDArray[np.float32]) -> float:
+        x = x.astype(np.float64)
+        return float(np.linalg.norm(x[2:] - 2 * x[1:-1] + x[:-2], axis=2).mean())
+
+    return _ratio(acc(pred), acc(truth))
 
 
 def resolve_units(explicit: str | None, bundle: Bundle) -> tuple[str, str]:
@@ -237,6 +252,7 @@ def evaluate(
             k: error_metrics(preds[name][idx], truth[idx], rest_b, scale, masks, moving)
             for k, idx in subsets.items()
         }
+        table[name]["all"]["jitter_ratio"] = jitter_ratio(preds[name], truth)
     result: dict[str, Any] = {
         "source_anim": str(src_path),
         "target_gt": str(target_gt) if target_gt else "the source weights on the target rig",
@@ -293,9 +309,9 @@ def format_table(result: dict[str, Any]) -> str:
         f"units: {result['mesh_units']} (from {result['mesh_units_from']}); "
         f"{result['moving_vertices']} moving vertices",
         "",
-        "| method | frames | mean mm | relative | p95 mm | moving rel | max motion mm "
+        "| method | frames | mean mm | relative | p95 mm | moving rel | max motion mm | jitter "
         "| mouth mm (rel) | eyes mm (rel) | brows mm (rel) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for subset in ("all", "top_half"):
         for name in METHOD_ORDER:
@@ -309,6 +325,7 @@ def format_table(result: dict[str, Any]) -> str:
                 f"{m['p95_mm']:.3f}",
                 f"{m['moving']['relative']:.3f}" if "moving" in m else "-",
                 f"{m['max_motion_mm']:.2f}",
+                f"{m['jitter_ratio']:.2f}" if "jitter_ratio" in m else "-",
             ] + [f"{r[k]['mean_mm']:.3f} ({r[k]['relative']:.2f})" for k in REGIONS]
             lines.append("| " + " | ".join(cells) + " |")
     if result.get("per_shape"):

@@ -171,17 +171,14 @@ class GcnTrainer:
         self.motion = [
             _motion_node_major(d.train, r) for d, r in zip((data_a, data_b), self.rest, strict=True)
         ]
-        sig = [float(np.sqrt((m.numpy() ** 2).sum(axis=2).mean())) for m in self.motion]
-        zet = [
-            float(np.sqrt((c**2).reshape(c.shape[0], -1, 3).sum(axis=2).mean())) for c in self.codes
-        ]
+        sig = [_rms_length(m.numpy()) for m in self.motion]
+        zet = [_rms_length(c.reshape(c.shape[0], -1, 3)) for c in self.codes]
         self.sigma = [max(s, 1e-12) for s in sig]
         self.decoders = nn.ModuleList(
             CharacterDecoder(ch, cfg.net_shape, s, max(z, 1e-12))
             for ch, s, z in zip(self.chars, self.sigma, zet, strict=True)
         )
         self.discs = nn.ModuleList(Discriminator(cfg.net_shape) for _ in range(2))
-        # the discriminators read standardised displacement fields: 3 channels in
         set_statistics_tracking(self.decoders, False)
         self.t = (torch.from_numpy(t_ab).float(), torch.from_numpy(t_ba).float())
         self.z = [_codes_node_major(c) for c in self.codes]
@@ -191,11 +188,9 @@ class GcnTrainer:
         self.sampler = torch.Generator().manual_seed(cfg.seed + 1)
         self.iteration = 0
         self.log: list[dict[str, float]] = []
-        triples = np.flatnonzero(
-            (self.order_a[2:] == self.order_a[1:-1] + 1)
-            & (self.order_a[1:-1] == self.order_a[:-2] + 1)
-        )
-        self.triples = triples  # positions p: train frames p, p+1, p+2 are consecutive
+        o = self.order_a
+        # positions p whose training frames p, p+1, p+2 are consecutive frames of the take
+        self.triples = np.flatnonzero((o[2:] == o[1:-1] + 1) & (o[1:-1] == o[:-2] + 1))
 
     def _pick(self, n: int) -> Tensor:
         return torch.randint(0, n, (self.cfg.batch_size,), generator=self.sampler)
@@ -233,11 +228,11 @@ class GcnTrainer:
         self.opt_g.step()
         out = {
             "loss_g": float(loss.detach()),
-            "rec": float(rec),
-            "cyc": float(cyc),
-            "adv_g": float(adv),
-            "lap": float(lap),
-            "temp": float(temp),
+            "rec": float(rec.detach()),
+            "cyc": float(cyc.detach()),
+            "adv_g": float(adv.detach()),
+            "lap": float(lap.detach()),
+            "temp": float(temp.detach()),
         }
         self.iteration += 1
         if self.iteration % c.discriminator_every == 0:
@@ -251,7 +246,7 @@ class GcnTrainer:
             self.opt_d.zero_grad(set_to_none=True)
             loss_d.backward()
             self.opt_d.step()
-            out["loss_d"] = float(loss_d)
+            out["loss_d"] = float(loss_d.detach())
         return out
 
     def _temporal(self) -> Tensor:
