@@ -29,8 +29,8 @@ PATCH_VERTICES = 96
 def demo_patch() -> Any:
     """The demo source's vertices nearest its nose tip (ibug 30), with the triangles among
     them and three blendshapes."""
-    from faceret_train.io_gltf import load_gltf
-    from faceret_train.mesh import Mesh
+    from faceret_train.core.gltf import load_gltf
+    from faceret_train.core.mesh import Mesh
 
     mesh, _ = load_gltf(DEMO / "source_rig.glb")
     ibug = json.loads((DEMO / "source_landmarks.json").read_text())["indices"]
@@ -117,8 +117,8 @@ def write(target: str, name: str, data: str | bytes) -> None:
 
 
 def main() -> None:
-    from faceret_train.gltf_write import glb_bytes
-    from faceret_train.mesh import Animation, Mesh
+    from faceret_train.core.gltf_write import glb_bytes
+    from faceret_train.core.mesh import Animation, Mesh
 
     if SEEDS.exists():
         shutil.rmtree(SEEDS)

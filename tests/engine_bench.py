@@ -27,10 +27,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faceret_train.io_gltf import load_gltf
-from faceret_train.landmarks import LandmarkFile
-from faceret_train.mesh import Mesh
-from faceret_train.tables import PoolingTables
+from faceret_train.core.gltf import load_gltf
+from faceret_train.core.landmarks import LandmarkFile
+from faceret_train.core.mesh import Mesh
+from faceret_train.core.tables import PoolingTables
 from numpy.typing import NDArray
 
 TABLES = (
@@ -171,8 +171,8 @@ def torch_timings(
     try:
         import torch
         from faceret_train.export import bundle_graph
-        from faceret_train.model import GatherOps, frame_major, node_major
-        from faceret_train.train import load_checkpoint
+        from faceret_train.methods.paper.model import GatherOps, frame_major, node_major
+        from faceret_train.methods.paper.trainer import load_checkpoint
     except ImportError as e:
         return f"not measured: {e}"
     graph, _, _ = bundle_graph(load_checkpoint(ckpt))
@@ -399,10 +399,10 @@ def make_command(args: argparse.Namespace) -> int:
     import io
 
     import torch
-    from faceret_train.atomic import write_bytes_atomic
+    from faceret_train.core.atomic import write_bytes_atomic
     from faceret_train.export import export_bundle
-    from faceret_train.model import Retargeter
-    from faceret_train.train import (
+    from faceret_train.methods.paper.model import Retargeter
+    from faceret_train.methods.paper.trainer import (
         CHECKPOINT_FORMAT,
         CHECKPOINT_VERSION,
         CharacterState,

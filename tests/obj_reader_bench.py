@@ -5,7 +5,7 @@
 Writes (once, into DIR, default /tmp/faceret_obj_bench) four files of about 32 MB: a 680 x 680
 quad grid (`v x y z` with 9 digits, `f a b c d`), the same with `v/vt/vn` corners, 4 million
 `f 1 2 3` lines and one face of 16 million corners, plus a 26,719-vertex file whose one face
-uses every vertex. Each is read in a fresh process (`faceret_train.io_obj.load_obj`; for the
+uses every vertex. Each is read in a fresh process (`faceret_train.core.obj.load_obj`; for the
 big polygon also `PoolingTables`), which prints its wall and CPU seconds and peak RSS.
 `--package` reads with another faceret_train (e.g. an older checkout's `python/`) to compare;
 `--rust` also runs `faceret inspect` (and `faceret tables` on the big polygon) of that build.
@@ -28,12 +28,12 @@ REPO = Path(__file__).resolve().parents[1]
 READ = r"""
 import resource, sys, time
 t0, c0 = time.perf_counter(), time.process_time()
-from faceret_train.io_obj import load_obj
+from faceret_train.core.obj import load_obj
 mesh = load_obj(sys.argv[1])
 what = f"{mesh.vertex_count} v, {mesh.triangle_count} t"
 if len(sys.argv) > 2:
-    from faceret_train.landmarks import LandmarkFile
-    from faceret_train.tables import PoolingTables
+    from faceret_train.core.landmarks import LandmarkFile
+    from faceret_train.core.tables import PoolingTables
     lm = LandmarkFile.load(sys.argv[2]).landmarks88(mesh.positions, sys.argv[2])
     try:
         PoolingTables.compute(mesh.positions, mesh.edges(), lm)

@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from .atomic import write_bytes_atomic
-from .errors import FaceretError, file_error
-from .landmarks import LANDMARK_COUNT
+from .core.atomic import write_bytes_atomic
+from .core.errors import FaceretError, file_error
+from .core.landmarks import LANDMARK_COUNT
 
 CHECKPOINT_FORMAT = "faceret-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -181,8 +181,8 @@ def _check_method(state: dict[str, Any], checks: _Checks, tensors: dict[str, int
 def _check_paper(state: dict[str, Any], checks: _Checks) -> None:
     """The paper configuration's training state: the networks' tensors must be those of the
     configuration's shapes, so export and --resume can load them."""
-    from .model import Retargeter
-    from .train import TrainConfig
+    from .methods.paper.model import Retargeter
+    from .methods.paper.trainer import TrainConfig
 
     checks.of_type(state, "elapsed_s", float | int)
     checks.of_type(state, "world_size", int)

@@ -9,25 +9,25 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-from .errors import FaceretError
+from .core.errors import FaceretError
 
 
 def _load_mesh(path: Path):  # noqa: ANN202 - returns faceret_train.mesh.Mesh
     suffix = path.suffix.lower()
     if suffix == ".obj":
-        from .io_obj import load_obj
+        from .core.obj import load_obj
 
         return load_obj(path)
     if suffix in (".glb", ".gltf"):
-        from .io_gltf import load_gltf
+        from .core.gltf import load_gltf
 
         return load_gltf(path)[0]
     raise FaceretError(f"{path}: unknown mesh type (expected .obj, .gltf or .glb)")
 
 
 def cmd_tables(args: argparse.Namespace) -> None:
-    from .landmarks import LANDMARK_NAMES, LandmarkFile
-    from .tables import PoolingTables
+    from .core.landmarks import LANDMARK_NAMES, LandmarkFile
+    from .core.tables import PoolingTables
 
     mesh = _load_mesh(args.mesh)
     lm = LandmarkFile.load(args.landmarks).landmarks88(mesh.positions, str(args.landmarks))
@@ -50,50 +50,50 @@ def cmd_tables(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from .demo import generate_demo
+    from .characters.demo.geometry import generate_demo
 
     generate_demo(args.out)
 
 
 def cmd_vectors(args: argparse.Namespace) -> None:
-    from .vectors import main as vectors_main
+    from .core.vectors import main as vectors_main
 
     vectors_main(["--out", str(args.out)])
 
 
 def cmd_ict_import(args: argparse.Namespace) -> None:
-    from .ict import import_command
+    from .characters.ict_import import import_command
 
     import_command(args.facexmodel, args.out)
 
 
 def cmd_landmark_figure(args: argparse.Namespace) -> None:
-    from .figures import ict_landmark_figure
+    from .pictures.figures import ict_landmark_figure
 
     ict_landmark_figure(args.npz, args.out)
     print(f"wrote {args.out}")
 
 
 def cmd_make_ict(args: argparse.Namespace) -> None:
-    from .characters import make_ict_command
+    from .characters.ict import make_ict_command
 
     make_ict_command(args)
 
 
 def cmd_landmarks(args: argparse.Namespace) -> None:
-    from .landmarks_auto import landmarks_command
+    from .characters.landmarks_auto import landmarks_command
 
     landmarks_command(args)
 
 
 def cmd_make_template(args: argparse.Namespace) -> None:
-    from .landmarks_auto import make_template_command
+    from .characters.landmarks_auto import make_template_command
 
     make_template_command(args)
 
 
 def cmd_landmarks_eval(args: argparse.Namespace) -> None:
-    from .landmarks_eval import eval_command
+    from .characters.landmarks_eval import eval_command
 
     eval_command(args)
 
@@ -107,7 +107,7 @@ def cmd_fit(args: argparse.Namespace) -> None:
     # OpenMP workers that sleep instead of spinning: on a busy machine spinning threads
     # slow training several times (read when torch loads, so set before importing it)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    from .train import fit_command
+    from .methods.paper.trainer import fit_command
 
     fit_command(args)
 
@@ -119,7 +119,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
 
 
 def cmd_make_avatar(args: argparse.Namespace) -> None:
-    from .avatar import make_avatar_command
+    from .characters.avatar import make_avatar_command
 
     make_avatar_command(args.out, args.face, args.face_scale)
 
@@ -158,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--out", type=Path, default=Path("docs/landmarks88.png"))
     f.set_defaults(run=cmd_landmark_figure)
 
-    from .characters import AREAS, DEFAULT_NPZ, PAIRS
+    from .characters.ict import AREAS, DEFAULT_NPZ, PAIRS
 
     mi = sub.add_parser(
         "make-ict", help="build an ICT-FaceKit character (GLB rig + landmarks) or a named pair"
@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--template", type=Path, help="another template .npz (make-template)")
     la.set_defaults(run=cmd_landmarks)
 
-    from .landmarks_auto import DEFAULT_TEMPLATE, TEMPLATE_VERTICES
+    from .characters.landmarks_auto import DEFAULT_TEMPLATE, TEMPLATE_VERTICES
 
     mt = sub.add_parser("make-template", help="the landmark template from ICT-FaceKit")
     mt.add_argument("--npz", type=Path, default=DEFAULT_NPZ, help="ict_face.npz")

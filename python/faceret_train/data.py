@@ -20,16 +20,16 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import FaceretError, file_error
-from .io_gltf import load_gltf
-from .io_obj import load_obj
-from .landmarks import LandmarkFile
-from .livelink import load_livelink_csv
-from .mesh import Mesh
-from .names import rig_weights
-from .objseq import load_obj_sequence
-from .region import PartChoice, select_part
-from .tables import PoolingTables
+from .core.errors import FaceretError, file_error
+from .core.gltf import load_gltf
+from .core.landmarks import LandmarkFile
+from .core.livelink import load_livelink_csv
+from .core.mesh import Mesh
+from .core.names import rig_weights
+from .core.obj import load_obj
+from .core.objseq import load_obj_sequence
+from .core.region import PartChoice, select_part
+from .core.tables import PoolingTables
 
 
 @dataclass

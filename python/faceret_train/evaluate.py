@@ -44,14 +44,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .atomic import write_text_atomic
-from .baselines import BASELINES
-from .bundle import Bundle, OrtRetargeter, load_bundle, update_metrics
+from .bundle.read import Bundle, OrtRetargeter, load_bundle, update_metrics
+from .core.atomic import write_text_atomic
+from .core.errors import FaceretError, file_error
+from .core.mesh import Mesh
+from .core.names import ARKIT_NAMES, rig_weights
+from .core.units import MM_PER_UNIT, check_units, face_height, infer_units
 from .data import Character, animation_frames, load_mesh
-from .errors import FaceretError, file_error
-from .mesh import Mesh
-from .names import ARKIT_NAMES, rig_weights
-from .units import MM_PER_UNIT, check_units, face_height, infer_units
+from .methods.baselines import BASELINES
 
 UNIT_SCALE = MM_PER_UNIT
 MOVING_FRACTION = 0.1  # a vertex "moves" when its peak motion is ≥ this share of the largest
@@ -279,7 +279,7 @@ def evaluate(
             shape_preds[method.name] = method.predict(shape_src)
         result["per_shape"] = per_shape_table(names, shape_truth, shape_preds, rest_b, scale)
     if figure is not None and src.shape[0]:
-        from .plots import retarget_figure_png
+        from .pictures.plots import retarget_figure_png
 
         frames = pick_figure_frames(motion, figure_frames)
         retarget_figure_png(
@@ -391,7 +391,7 @@ def eval_command(args: argparse.Namespace) -> None:
     )
     write_text_atomic(out_json, json.dumps(result, indent=2) + "\n")
     if not args.no_manifest:
-        from .bundle import read_manifest
+        from .bundle.read import read_manifest
 
         metrics = read_manifest(args.bundle).get("metrics") or {}
         metrics[stem] = result

@@ -12,12 +12,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from .bundle import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, write_bundle
+from .bundle.read import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, write_bundle
 from .checkpoint import load_checkpoint
-from .errors import FaceretError
-from .model import BundleGraph, Retargeter
-from .train import CharacterState, TrainConfig
-from .units import infer_units
+from .core.errors import FaceretError
+from .core.units import infer_units
+from .methods.paper.model import BundleGraph, Retargeter
+from .methods.paper.trainer import CharacterState, TrainConfig
 
 OPSET = 18
 
@@ -25,13 +25,13 @@ OPSET = 18
 def _method_graph(kind: str) -> tuple[type[torch.nn.Module], str] | None:
     """(graph class, normalisation text) of a checkpoint kind other than the paper's."""
     if kind == "anchored":
-        from .anchored import NORMALISATION as ANCHORED_NORM
-        from .anchored import AnchoredGraph
+        from .methods.anchored import NORMALISATION as ANCHORED_NORM
+        from .methods.anchored import AnchoredGraph
 
         return AnchoredGraph, ANCHORED_NORM
     if kind == "gcn":
-        from .gcn import NORMALISATION as GCN_NORM
-        from .gcn import GcnGraph
+        from .methods.gcn import NORMALISATION as GCN_NORM
+        from .methods.gcn import GcnGraph
 
         return GcnGraph, GCN_NORM
     return None

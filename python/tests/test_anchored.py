@@ -11,12 +11,12 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from faceret_train.anchored import AnchoredConfig, AnchoredGraph, fit_anchored, fit_decoder
-from faceret_train.baselines import LandmarkRBF, ZeroMotion
-from faceret_train.bundle import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, load_bundle
+from faceret_train.bundle.read import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, load_bundle
+from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import animation_frames, load_character, prepare_character
-from faceret_train.train import load_checkpoint
-from faceret_train.vectors import REPO_ROOT
+from faceret_train.methods.anchored import AnchoredConfig, AnchoredGraph, fit_anchored, fit_decoder
+from faceret_train.methods.baselines import LandmarkRBF, ZeroMotion
+from faceret_train.methods.paper.trainer import load_checkpoint
 
 DEMO = REPO_ROOT / "models" / "demo"
 

@@ -16,11 +16,11 @@ import pytest
 from test_cross_rust import faceret_bin
 from test_io_gltf import _meshopt_glb, meshopt_builder, skinned_builder
 
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.gltf import load_gltf
+from faceret_train.core.region import face_piece, pieces, select_part
+from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import load_character
-from faceret_train.errors import FaceretError
-from faceret_train.io_gltf import load_gltf
-from faceret_train.region import face_piece, pieces, select_part
-from faceret_train.vectors import REPO_ROOT
 
 FIXTURES = REPO_ROOT / "tests" / "fixtures"
 AVATARS = ["avatar.glb", "avatar_quantized.glb", "avatar_anime.glb"]

@@ -1,5 +1,6 @@
-"""The procedural avatar (faceret_train.avatar): deterministic, the committed fixture is what
-the generator writes, valid glTF structure, the face where `faceret run --into` finds it."""
+"""The procedural avatar (faceret_train.characters.avatar): deterministic, the committed
+fixture is what the generator writes, valid glTF structure, the face where `faceret run --into`
+finds it."""
 
 from __future__ import annotations
 
@@ -10,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.avatar import arkit_face_targets, arkit_target_names, make_avatar
+from faceret_train.characters.avatar import arkit_face_targets, arkit_target_names, make_avatar
 from faceret_train.cli import main
-from faceret_train.io_gltf import load_gltf
+from faceret_train.core.gltf import load_gltf
 
 REPO = Path(__file__).resolve().parents[2]
 FIXTURE = REPO / "tests" / "fixtures" / "avatar_tiny"
@@ -48,7 +49,7 @@ def test_the_demo_avatar_is_a_real_avatar_around_the_demo_target(tmp_path: Path)
     head_part = next(p for p in mesh.parts if p.name.startswith("Head#"))
     assert head_part.material == "Skin"
     # The head mesh's own positions are the demo target, scaled and turned (a similarity).
-    from faceret_train.demo import TARGET, build_character
+    from faceret_train.characters.demo.geometry import TARGET, build_character
 
     face = build_character(TARGET).mesh
     s, rot, t = (
@@ -80,7 +81,7 @@ def test_arkit_names_and_unsided_shapes() -> None:
 
 
 def test_a_face_without_targets_is_an_error(tmp_path: Path) -> None:
-    from faceret_train.errors import FaceretError
+    from faceret_train.core.errors import FaceretError
 
     face, _ = load_gltf(TINY_FACE)
     face.morph_names = []

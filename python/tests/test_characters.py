@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.characters import (
+from faceret_train.characters.ict import (
     PAIRS,
     Character,
     CharacterSpec,
@@ -23,12 +23,18 @@ from faceret_train.characters import (
     output_paths,
     write_character,
 )
+from faceret_train.characters.remesh import boundary_loops, decimate, edge_stretch, unique_edges
+from faceret_train.characters.stylise import (
+    PRESETS,
+    min_jacobian,
+    parse_stylise,
+    preset_warp,
+    stylise,
+)
 from faceret_train.cli import main
-from faceret_train.errors import FaceretError
-from faceret_train.io_gltf import load_gltf
-from faceret_train.landmarks import LandmarkFile
-from faceret_train.remesh import boundary_loops, decimate, edge_stretch, unique_edges
-from faceret_train.stylise import PRESETS, min_jacobian, parse_stylise, preset_warp, stylise
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.gltf import load_gltf
+from faceret_train.core.landmarks import LandmarkFile
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED = REPO.parent / "shared"
@@ -40,7 +46,7 @@ CSV = SHARED / "data" / "livelinkface" / "alexdjulin" / "facial.csv"
 def ict() -> dict[str, np.ndarray]:
     if not NPZ.is_file():
         pytest.skip("shared data (../shared) is absent")
-    from faceret_train.ict import load_packed
+    from faceret_train.characters.ict_import import load_packed
 
     return load_packed(NPZ)
 
@@ -186,8 +192,8 @@ def test_remesh_hits_the_vertex_count_and_keeps_the_slits(
         assert ratio <= 1.05 * dense.stretch[pose][0], pose
     # and so across a whole Live Link Face performance
     if CSV.is_file():
-        from faceret_train.livelink import load_livelink_csv
-        from faceret_train.names import rig_weights
+        from faceret_train.core.livelink import load_livelink_csv
+        from faceret_train.core.names import rig_weights
 
         anim = load_livelink_csv(CSV)
         assert anim.curve_names is not None and anim.weights is not None
@@ -240,7 +246,7 @@ def test_livelink_curves_drive_the_rig(dense: Character) -> None:
     if not CSV.is_file():
         pytest.skip("no Live Link Face recordings")
     header = CSV.read_text().splitlines()[0].split(",")
-    from faceret_train.livelink import is_rotation
+    from faceret_train.core.livelink import is_rotation
 
     curves = [h for h in header[2:] if not is_rotation(h)]
     assert len(curves) == 52
@@ -407,7 +413,11 @@ def test_decimation_errors() -> None:
 
 
 def test_expression_style_mixes_the_rigs_own_shapes() -> None:
-    from faceret_train.expression_style import PRESETS, parse_expression_style, style_matrix
+    from faceret_train.characters.expression_style import (
+        PRESETS,
+        parse_expression_style,
+        style_matrix,
+    )
 
     names = ["jawOpen", "mouthFunnel", "mouthLowerDown_L", "mouthLowerDown_R", "eyeBlink_L"]
     m = style_matrix(names, [("wide-jaw", 1.0)])
@@ -439,7 +449,7 @@ def test_hard_pairs_are_as_documented() -> None:
 def test_floating_pieces_are_separate_and_move_with_their_skin(
     ict: dict[str, np.ndarray],
 ) -> None:
-    from faceret_train.region import vertex_components
+    from faceret_train.core.region import vertex_components
 
     spec = CharacterSpec(identity_seed=4, vertices=2500, seed=1, floating_pieces=True)
     ch = build_character(ict, spec)

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.landmarks import LandmarkFile
-from faceret_train.mesh import Mesh
-from faceret_train.vectors import REPO_ROOT, table_differences, tables_for, tables_from_json
+from faceret_train.core.landmarks import LandmarkFile
+from faceret_train.core.mesh import Mesh
+from faceret_train.core.vectors import REPO_ROOT, table_differences, tables_for, tables_from_json
 
 ICT_NPZ = REPO_ROOT.parent / "shared" / "data" / "ict-facekit" / "ict_face.npz"
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from faceret_train.io_gltf import load_gltf
-from faceret_train.livelink import parse_livelink_csv
-from faceret_train.names import bind_curves, rig_weights
-from faceret_train.vectors import REPO_ROOT
+from faceret_train.core.gltf import load_gltf
+from faceret_train.core.livelink import parse_livelink_csv
+from faceret_train.core.names import bind_curves, rig_weights
+from faceret_train.core.vectors import REPO_ROOT
 
 CSV = (
     "Timecode,BlendShapeCount,JawOpen,EyeBlinkLeft,BrowInnerUp,TongueOut,HeadYaw\n"

@@ -7,6 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.gltf import load_gltf
+from faceret_train.core.mesh import Mesh
+from faceret_train.core.obj import write_obj
+from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import (
     Standardisation,
     animation_frames,
@@ -16,11 +21,6 @@ from faceret_train.data import (
     prepare_character,
     split_frames,
 )
-from faceret_train.errors import FaceretError
-from faceret_train.io_gltf import load_gltf
-from faceret_train.io_obj import write_obj
-from faceret_train.mesh import Mesh
-from faceret_train.vectors import REPO_ROOT
 
 DEMO = REPO_ROOT / "models" / "demo"
 CSV = (

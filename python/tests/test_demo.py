@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from faceret_train import demo
-from faceret_train.names import bind_curves
+from faceret_train.characters.demo import geometry as demo
+from faceret_train.core.names import bind_curves
 
 REPO = Path(__file__).resolve().parents[2]
 FILES = [
@@ -251,6 +251,6 @@ def test_checked_in_demo_is_current(generated: Path) -> None:
 
 
 def test_landmark_file_loads(generated: Path) -> None:
-    landmarks = pytest.importorskip("faceret_train.landmarks")
+    landmarks = pytest.importorskip("faceret_train.core.landmarks")
     lf = landmarks.LandmarkFile.load(generated / "source_landmarks.json")
     assert len(lf.indices) == 68

@@ -3,7 +3,7 @@
 `faceret run` retargets an OBJ sequence of a bundle's source character (written with %.9g, so
 every float32 arrives exactly) and writes OBJ frames (Rust prints the shortest float32 form, so
 they come back exactly); onnxruntime-python runs the bundle's model.onnx on the same frames with
-the tables computed by faceret_train.tables; PyTorch runs the trainer's BundleGraph. They must
+the tables computed by faceret_train.core.tables; PyTorch runs the trainer's BundleGraph. They must
 agree to 1e-4 (plus 1e-6 of the value, for outputs far above 1 cm) in both directions.
 
 Bundles: the untrained test fixture tests/fixtures/engine_tiny (make_engine_fixture.py), the
@@ -22,11 +22,11 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from faceret_train.io_gltf import load_gltf
-from faceret_train.landmarks import LandmarkFile
-from faceret_train.mesh import Mesh
-from faceret_train.tables import PoolingTables
-from faceret_train.vectors import REPO_ROOT
+from faceret_train.core.gltf import load_gltf
+from faceret_train.core.landmarks import LandmarkFile
+from faceret_train.core.mesh import Mesh
+from faceret_train.core.tables import PoolingTables
+from faceret_train.core.vectors import REPO_ROOT
 
 TOLERANCE = 1e-4  # absolute, in the meshes' units (cm)
 RELATIVE = 1e-6  # plus this fraction of |value|: f32 rounding of values far above 1
@@ -196,7 +196,7 @@ def test_demo_bundle_matches_onnxruntime_python(tmp_path: Path) -> None:
     graph = None
     if (DEMO / "checkpoint.pt").is_file():
         export = pytest.importorskip("faceret_train.export")
-        from faceret_train.train import load_checkpoint
+        from faceret_train.methods.paper.trainer import load_checkpoint
 
         graph, _, _ = export.bundle_graph(load_checkpoint(DEMO / "checkpoint.pt"))
     check_bundle(DEMO, tmp_path, count=3, graph=graph)
@@ -207,8 +207,8 @@ def untrained_trainer_bundle(out: Path) -> object:
     statistics) on the fixture's two characters, exported by faceret_train.export."""
     torch = pytest.importorskip("torch")
     export = pytest.importorskip("faceret_train.export")
-    from faceret_train.model import Retargeter
-    from faceret_train.train import CharacterState, TrainConfig
+    from faceret_train.methods.paper.model import Retargeter
+    from faceret_train.methods.paper.trainer import CharacterState, TrainConfig
 
     torch.manual_seed(3)
     config = TrainConfig(

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 from test_export import DEMO, demo_pair, tiny_bundle
 
-from faceret_train.baselines import (
+from faceret_train.cli import main as cli_main
+from faceret_train.data import Character, animation_frames
+from faceret_train.evaluate import REGIONS, evaluate
+from faceret_train.methods.baselines import (
     LandmarkRBF,
     NearestPoint,
     _closest_on_triangles,
     rbf_matrix,
     similarity_fit,
 )
-from faceret_train.cli import main as cli_main
-from faceret_train.data import Character, animation_frames
-from faceret_train.evaluate import REGIONS, evaluate
 
 
 @pytest.fixture(scope="module")

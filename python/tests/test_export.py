@@ -17,15 +17,15 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from faceret_train.bundle import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, load_bundle
+from faceret_train.bundle.read import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, load_bundle
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.gltf import load_gltf
+from faceret_train.core.landmarks import LandmarkFile
+from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import Character, animation_frames, load_character
-from faceret_train.errors import FaceretError
 from faceret_train.export import bundle_graph, export_command
-from faceret_train.io_gltf import load_gltf
-from faceret_train.landmarks import LandmarkFile
-from faceret_train.model import SparseOps, frame_major, node_major
-from faceret_train.train import CHECKPOINT_NAME, CONFIGS, fit, load_checkpoint
-from faceret_train.vectors import REPO_ROOT
+from faceret_train.methods.paper.model import SparseOps, frame_major, node_major
+from faceret_train.methods.paper.trainer import CHECKPOINT_NAME, CONFIGS, fit, load_checkpoint
 
 DEMO = REPO_ROOT / "models" / "demo"
 PARITY = 1e-5

@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from faceret_train.errors import FaceretError
-from faceret_train.gltf_write import glb_bytes, smooth_normals, write_glb
-from faceret_train.mesh import Animation, Mesh
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.gltf_write import glb_bytes, smooth_normals, write_glb
+from faceret_train.core.mesh import Animation, Mesh
 
 _DTYPES = {5126: "<f4", 5125: "<u4", 5123: "<u2", 5121: "<u1"}
 _SIZES = {"SCALAR": 1, "VEC3": 3}
@@ -158,9 +158,9 @@ def test_rejects_shape_animations() -> None:
 
 
 def test_io_gltf_reads_it_back(tmp_path: Path) -> None:
-    if importlib.util.find_spec("faceret_train.io_gltf") is None:
+    if importlib.util.find_spec("faceret_train.core.gltf") is None:
         pytest.skip("the glTF reader is not there")
-    from faceret_train.io_gltf import load_gltf
+    from faceret_train.core.gltf import load_gltf
 
     mesh = _mesh()
     weights = np.array([[0.0, 1.0, 0.0], [0.5, 0.25, 1.0]], np.float32)

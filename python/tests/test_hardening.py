@@ -25,8 +25,7 @@ import numpy as np
 import pytest
 import torch
 
-from faceret_train import io_obj
-from faceret_train.bundle import check_manifest, load_bundle
+from faceret_train.bundle.read import check_manifest, load_bundle
 from faceret_train.checkpoint import (
     CHECKPOINT_NAME,
     load_checkpoint,
@@ -34,14 +33,15 @@ from faceret_train.checkpoint import (
     save_checkpoint,
 )
 from faceret_train.cli import build_parser, main
+from faceret_train.core import obj as io_obj
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.jsonfile import MAX_DEPTH, parse_json
+from faceret_train.core.landmarks import LandmarkFile
+from faceret_train.core.obj import parse_obj, parse_obj_polygons
+from faceret_train.core.tables import MAX_NEIGHBOURS, NeighborTable, PoolingTables
+from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import Character, load_character
-from faceret_train.errors import FaceretError
-from faceret_train.io_obj import parse_obj, parse_obj_polygons
-from faceret_train.jsonfile import MAX_DEPTH, parse_json
-from faceret_train.landmarks import LandmarkFile
-from faceret_train.tables import MAX_NEIGHBOURS, NeighborTable, PoolingTables
-from faceret_train.train import CONFIGS, TrainConfig, fit
-from faceret_train.vectors import REPO_ROOT
+from faceret_train.methods.paper.trainer import CONFIGS, TrainConfig, fit
 
 DEMO = REPO_ROOT / "models" / "demo"
 STRICT = REPO_ROOT / "tests" / "fixtures" / "strict"
@@ -212,7 +212,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 from faceret_train.data import load_character
-from faceret_train.train import CONFIGS, fit
+from faceret_train.methods.paper.trainer import CONFIGS, fit
 demo, out = Path(sys.argv[1]), Path(sys.argv[2])
 config = replace(CONFIGS["paper"], batch_size=6, frames=48, log_every=4, test_every=8,
                  checkpoint_every=1000, test_frames_max=16, iterations=int(sys.argv[3]))
@@ -457,7 +457,7 @@ def _fan(corners: int) -> tuple[np.ndarray, np.ndarray]:
     t = np.arange(1, corners) / corners * 2 * np.pi
     pos = np.concatenate([[[0, 0, 0]], np.stack([np.cos(t), np.sin(t), 0 * t], 1)])
     tris = np.array([[0, i, i + 1] for i in range(1, corners - 1)], np.int64)
-    from faceret_train.mesh import Mesh
+    from faceret_train.core.mesh import Mesh
 
     return pos.astype(np.float32), Mesh(positions=pos.astype(np.float32), triangles=tris).edges()
 

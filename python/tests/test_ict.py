@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.errors import FaceretError
-from faceret_train.ict import (
+from faceret_train.characters.ict_import import (
     FACE_VERTICES,
     PACKED_KEYS,
     import_command,
@@ -17,6 +16,7 @@ from faceret_train.ict import (
     load_packed,
     save_packed,
 )
+from faceret_train.core.errors import FaceretError
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
 ICT = SHARED / "data" / "ict-facekit"

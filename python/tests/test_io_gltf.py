@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from faceret_train.errors import FaceretError
-from faceret_train.io_gltf import BUDGET_FLOOR_VALUES, BUDGET_VALUES_PER_BYTE, load_gltf
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.gltf import BUDGET_FLOOR_VALUES, BUDGET_VALUES_PER_BYTE, load_gltf
 
 FLOAT = 5126
 UBYTE = 5121

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.errors import FaceretError
-from faceret_train.livelink import load_livelink_csv, parse_livelink_csv, parse_timecode
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.livelink import load_livelink_csv, parse_livelink_csv, parse_timecode
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
 LIVELINK = SHARED / "data" / "livelinkface"

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.errors import FaceretError
-from faceret_train.io_obj import load_obj, load_obj_polygons, parse_obj, write_obj
-from faceret_train.mesh import Mesh, Part
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.mesh import Mesh, Part
+from faceret_train.core.obj import load_obj, load_obj_polygons, parse_obj, write_obj
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
 ICT_OBJ = SHARED / "data" / "ict-facekit" / "obj"

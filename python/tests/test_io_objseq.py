@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.errors import FaceretError
-from faceret_train.objseq import load_obj_sequence, natural_key
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.objseq import load_obj_sequence, natural_key
 
 FACES = "f 1 2 3\nf 1 3 4\n"
 

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.errors import FaceretError
-from faceret_train.io_obj import load_obj, parse_obj
-from faceret_train.mesh import Mesh, Part
-from faceret_train.region import (
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.mesh import Mesh, Part
+from faceret_train.core.obj import load_obj, parse_obj
+from faceret_train.core.region import (
     Region,
     select_component,
     select_parts,

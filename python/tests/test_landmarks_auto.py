@@ -12,10 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.data import load_mesh
-from faceret_train.errors import FaceretError
-from faceret_train.landmarks import LandmarkFile
-from faceret_train.landmarks_auto import (
+from faceret_train.characters.landmarks_auto import (
     DEFAULT_TEMPLATE,
     Placement,
     Template,
@@ -23,8 +20,11 @@ from faceret_train.landmarks_auto import (
     place_landmarks,
     select_part,
 )
-from faceret_train.landmarks_eval import capped, scaled, turned_z_up
-from faceret_train.mesh import Mesh, Part
+from faceret_train.characters.landmarks_eval import capped, scaled, turned_z_up
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.landmarks import LandmarkFile
+from faceret_train.core.mesh import Mesh, Part
+from faceret_train.data import load_mesh
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "models" / "demo"
@@ -130,7 +130,7 @@ def test_axis_rotation() -> None:
 def test_closed_mouth_and_floating_pieces(demo_a: tuple[Mesh, np.ndarray, Placement]) -> None:
     """The mouth slit capped (one connected surface) and two floating strips in front of the
     brows (an anime face's brow pieces): the landmarks stay where they were."""
-    from faceret_train.remesh import boundary_loops
+    from faceret_train.characters.remesh import boundary_loops
 
     mesh, truth, placement = demo_a
     loops = boundary_loops(mesh.triangles, mesh.vertex_count)
@@ -244,7 +244,7 @@ def test_fit_places_missing_landmarks(tmp_path: Path, capsys: pytest.CaptureFixt
     bundle for checking, and trains on them (the characters `fit` builds)."""
     from argparse import Namespace
 
-    from faceret_train.train import _characters_of
+    from faceret_train.methods.paper.trainer import _characters_of
 
     out = tmp_path / "model"
     args = Namespace(
@@ -276,8 +276,8 @@ needs_shared = pytest.mark.skipif(not NPZ.is_file(), reason="needs ../shared (IC
 def test_ict_other_identity_stylised() -> None:
     """An ICT character of another identity, stylised (native topology: quick to build).
     Measured: 3.5 mm mean, 11.9 mm max (the jaw line), 5.4 mm max without it."""
-    from faceret_train.characters import CharacterSpec, build_character
-    from faceret_train.ict import load_packed
+    from faceret_train.characters.ict import CharacterSpec, build_character
+    from faceret_train.characters.ict_import import load_packed
 
     style = (("wide-mouth", 0.3), ("big-eyes", 0.3), ("long-chin", 0.3))
     ch = build_character(load_packed(NPZ), CharacterSpec(identity_seed=9, stylise=style))

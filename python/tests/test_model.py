@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import Character, load_character
-from faceret_train.model import (
+from faceret_train.methods.paper.model import (
     Block,
     BundleGraph,
     Decoder,
@@ -21,7 +22,6 @@ from faceret_train.model import (
     frame_major,
     node_major,
 )
-from faceret_train.vectors import REPO_ROOT
 
 DEMO = REPO_ROOT / "models" / "demo"
 

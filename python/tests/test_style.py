@@ -17,8 +17,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.align import AlignConfig, fit_alignment, similarity_matrix
-from faceret_train.anchored import (
+from faceret_train.characters.demo.geometry import BLENDSHAPES, FPS
+from faceret_train.characters.floating_pieces import add_floating_pieces
+from faceret_train.core.gltf_write import glb_bytes
+from faceret_train.core.landmarks import LandmarkFile
+from faceret_train.core.mesh import Animation, Mesh
+from faceret_train.core.vectors import REPO_ROOT
+from faceret_train.data import Character, CharacterData, Standardisation, load_character
+from faceret_train.methods.align import AlignConfig, fit_alignment, similarity_matrix
+from faceret_train.methods.anchored import (
     AnchoredConfig,
     fit_anchored,
     fit_decoder,
@@ -26,13 +33,6 @@ from faceret_train.anchored import (
     frame_between,
     landmark_motion,
 )
-from faceret_train.data import Character, CharacterData, Standardisation, load_character
-from faceret_train.demo import BLENDSHAPES, FPS
-from faceret_train.floating_pieces import add_floating_pieces
-from faceret_train.gltf_write import glb_bytes
-from faceret_train.landmarks import LandmarkFile
-from faceret_train.mesh import Animation, Mesh
-from faceret_train.vectors import REPO_ROOT
 
 DEMO = REPO_ROOT / "models" / "demo"
 STYLE = {"jawOpen": 1.5, "mouthSmile_L": 0.6, "mouthSmile_R": 0.6, "browInnerUp_L": 1.6}

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.errors import FaceretError
-from faceret_train.landmarks import EXTRA_COUNT, LandmarkFile, derive_extra
-from faceret_train.mesh import Mesh
-from faceret_train.tables import UNREACHABLE, PoolingTables, adjacency_csr, hop_distances
-from faceret_train.vectors import (
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.landmarks import EXTRA_COUNT, LandmarkFile, derive_extra
+from faceret_train.core.mesh import Mesh
+from faceret_train.core.tables import UNREACHABLE, PoolingTables, adjacency_csr, hop_distances
+from faceret_train.core.vectors import (
     REPO_ROOT,
     VECTORS,
     bumpy_grid,

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 import torch
 
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import Character, load_character
-from faceret_train.errors import FaceretError
-from faceret_train.train import (
+from faceret_train.methods.paper.trainer import (
     CHECKPOINT_NAME,
     CONFIGS,
     LOG_NAME,
@@ -25,7 +26,6 @@ from faceret_train.train import (
     load_checkpoint,
     plateau_iteration,
 )
-from faceret_train.vectors import REPO_ROOT
 
 DEMO = REPO_ROOT / "models" / "demo"
 SRC_ANIM, TGT_ANIM = DEMO / "source_anim.glb", DEMO / "target_anim.glb"

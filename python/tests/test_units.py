@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from faceret_train.core.errors import FaceretError
+from faceret_train.core.units import face_height, infer_units, units_from_size
+from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import load_character
-from faceret_train.errors import FaceretError
-from faceret_train.units import face_height, infer_units, units_from_size
-from faceret_train.vectors import REPO_ROOT
 
 DEMO = REPO_ROOT / "models" / "demo"
 

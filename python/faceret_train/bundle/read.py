@@ -13,13 +13,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .atomic import write_bytes_atomic, write_text_atomic
-from .data import Character, load_mesh
-from .errors import FaceretError, file_error
-from .gltf_write import write_glb
-from .jsonfile import read_json
-from .landmarks import IBUG_COUNT, LANDMARK_COUNT, LandmarkFile
-from .mesh import Mesh
+from ..core.atomic import write_bytes_atomic, write_text_atomic
+from ..core.errors import FaceretError, file_error
+from ..core.gltf_write import write_glb
+from ..core.jsonfile import read_json
+from ..core.landmarks import IBUG_COUNT, LANDMARK_COUNT, LandmarkFile
+from ..core.mesh import Mesh
+from ..data import Character, load_mesh
 
 BUNDLE_FORMAT = "faceret-bundle"
 BUNDLE_VERSION = 1

@@ -37,10 +37,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .atomic import write_bytes_atomic
-from .errors import FaceretError
-from .gltf_write import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, _Builder, smooth_normals
-from .mesh import Mesh
+from ..core.atomic import write_bytes_atomic
+from ..core.errors import FaceretError
+from ..core.gltf_write import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, _Builder, smooth_normals
+from ..core.mesh import Mesh
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -501,7 +501,7 @@ def make_avatar(
     """Writes `avatar.glb` and `avatar.gltf` (+ `avatar.bin`, `avatar_skin.png`) into
     `out_dir`; returns a summary (files, meshes, the face's placement)."""
     if face is None:
-        from .demo import TARGET, build_character
+        from .demo.geometry import TARGET, build_character
 
         face = build_character(TARGET).mesh
     if not (math.isfinite(face_scale) and face_scale > 0):
@@ -532,7 +532,7 @@ def make_avatar(
 def make_avatar_command(out: Path, face_path: Path | None, face_scale: float) -> None:
     face = None
     if face_path is not None:
-        from .io_gltf import load_gltf
+        from ..core.gltf import load_gltf
 
         face = load_gltf(face_path)[0]
     summary = make_avatar(out, face, face_scale)

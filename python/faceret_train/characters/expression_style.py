@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import FaceretError
+from ..core.errors import FaceretError
 
 SIDES = ("_L", "_R")
 # preset → {target: {source shape: coefficient}}; a trailing "*" stands for each side

@@ -21,16 +21,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import FaceretError
+from ..core.errors import FaceretError
+from ..core.mesh import Mesh
 from .expression_style import apply_expression_style
 from .floating_pieces import add_floating_pieces
-from .mesh import Mesh
 from .remesh import boundary_loops, decimate, edge_stretch, nearest_distinct
 
 AREAS = ("narrow", "full")
 FULL_FACE_VERTICES = 9409
 NARROW_FACE_VERTICES = 6706
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_NPZ = REPO_ROOT.parent / "shared" / "data" / "ict-facekit" / "ict_face.npz"
 # poses whose edge stretch is reported: name → the morph targets set to 1
 STRETCH_POSES: dict[str, tuple[str, ...]] = {
@@ -306,8 +306,8 @@ def output_paths(out: str | Path) -> tuple[Path, Path]:
 
 def write_character(character: Character, out: str | Path) -> tuple[Path, Path]:
     """Write `out.glb` and `out_landmarks.json` atomically; return their paths."""
-    from .gltf_write import write_glb
-    from .landmarks import LandmarkFile
+    from ..core.gltf_write import write_glb
+    from ..core.landmarks import LandmarkFile
 
     glb, lm = output_paths(out)
     deltas = character.mesh.morph_deltas
@@ -320,7 +320,7 @@ def write_character(character: Character, out: str | Path) -> tuple[Path, Path]:
 
 def livelink_unbound(morph_names: list[str], curve_names: list[str]) -> list[str]:
     """The Live Link Face (ARKit) curves that drive no morph target of the rig."""
-    from .names import bind_curves
+    from ..core.names import bind_curves
 
     bound = {c for c, _ in bind_curves(curve_names, morph_names)}
     return [name for i, name in enumerate(curve_names) if i not in bound]
@@ -359,7 +359,7 @@ def render_character(character: Character, path: str | Path, title: str = "") ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .atomic import write_bytes_atomic
+    from ..core.atomic import write_bytes_atomic
 
     mesh = character.mesh
     rest = np.asarray(mesh.positions, np.float64)
@@ -431,7 +431,7 @@ def parse_identity(text: str) -> tuple[float, ...]:
 def make_ict_command(args: Any) -> None:
     """`faceret-train make-ict`: one character, or a named pair with `--pair`."""
     from .expression_style import parse_expression_style
-    from .ict import load_packed
+    from .ict_import import load_packed
     from .stylise import parse_stylise
 
     npz = Path(args.npz)

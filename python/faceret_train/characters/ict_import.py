@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .atomic import write_bytes_atomic
-from .errors import FaceretError, file_error
-from .io_obj import load_obj_polygons
+from ..core.atomic import write_bytes_atomic
+from ..core.errors import FaceretError, file_error
+from ..core.obj import load_obj_polygons
 
 FACE_VERTICES = 9409
 NARROW_FACE_VERTICES = 6706

@@ -44,10 +44,10 @@ from scipy import sparse
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
-from .errors import FaceretError
-from .landmarks import IBUG_COUNT, LandmarkFile
-from .mesh import Mesh
-from .region import Region
+from ..core.errors import FaceretError
+from ..core.landmarks import IBUG_COUNT, LandmarkFile
+from ..core.mesh import Mesh
+from ..core.region import Region
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -100,7 +100,7 @@ class Template:
         return Template(positions, triangles, landmarks, source)
 
     def save(self, path: str | Path, kept: I64 | None = None) -> None:
-        from .atomic import write_bytes_atomic
+        from ..core.atomic import write_bytes_atomic
 
         arrays: dict[str, Any] = {
             "positions": self.positions.astype(np.float32),
@@ -131,7 +131,7 @@ def _npz_bytes(arrays: dict[str, Any]) -> bytes:
 def make_template(npz: str | Path, vertices: int = TEMPLATE_VERTICES) -> tuple[Template, I64]:
     """The ICT-FaceKit neutral's narrow face area decimated to `vertices` (slits kept open,
     landmarks kept), and the ICT vertex index of each template vertex."""
-    from .ict import load_packed
+    from .ict_import import load_packed
     from .remesh import decimate
 
     arrays = load_packed(npz)
@@ -264,7 +264,7 @@ class Surface:
 def select_part(mesh: Mesh, part: str | None) -> Region:
     """The face part of `mesh`: the parts `part` names, else the mesh that carries the morph
     targets — the same pick as `fit` (`faceret_train.region.select_part`)."""
-    from .region import select_part as shared_select_part
+    from ..core.region import select_part as shared_select_part
 
     choice = shared_select_part(mesh, part, "the mesh", "--part")
     if choice.region is None:
@@ -274,7 +274,7 @@ def select_part(mesh: Mesh, part: str | None) -> Region:
 
 def build_surface(positions: F64, triangles: I64, to_file: I64, rotation: F64) -> Surface:
     """Weld by position, keep the large components, compute normals and boundary flags."""
-    from .region import vertex_components
+    from ..core.region import vertex_components
 
     p = np.asarray(positions, np.float64)
     diag = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
@@ -943,7 +943,7 @@ def landmark_picture(
     positions in faceret's axes; `truth` adds the true landmarks (green) and the error lines."""
     import matplotlib.pyplot as plt
 
-    from .figures import save_png, shaded_front_view
+    from ..pictures.figures import save_png, shaded_front_view
 
     p = np.asarray(positions, np.float64)
     side = np.stack([-p[:, 2], p[:, 1], -p[:, 0]], axis=1)  # turned: the right cheek faces us
@@ -1001,7 +1001,7 @@ def write_placement(
 
 def landmarks_command(args: Any) -> None:
     """`faceret-train landmarks MESH [--part NAME] -o L.json [--picture L.png]`."""
-    from .data import load_mesh
+    from ..data import load_mesh
 
     mesh_path = Path(args.mesh)
     out = Path(args.out)
@@ -1041,7 +1041,7 @@ def landmarks_for_fit(
 ) -> Path:
     """`fit` without `--SIDE-landmarks`: place them, write OUT/auto_SIDE_landmarks.json and its
     picture, say so; returns the landmark file's path."""
-    from .data import load_mesh
+    from ..data import load_mesh
 
     mesh = load_mesh(mesh_path)
     out = out_dir / f"auto_{side}_landmarks.json"

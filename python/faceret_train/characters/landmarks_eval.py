@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import FaceretError
-from .mesh import Mesh
+from ..core.errors import FaceretError
+from ..core.mesh import Mesh
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[3]
 DEMO = REPO_ROOT / "models" / "demo"
 
 
@@ -73,8 +73,8 @@ def capped(mesh: Mesh, loop: list[int]) -> Mesh:
 
 
 def demo_faces() -> Iterator[Face]:
-    from .data import load_mesh
-    from .landmarks import LandmarkFile
+    from ..core.landmarks import LandmarkFile
+    from ..data import load_mesh
 
     for key, name in (("source", "demo A (grid)"), ("target", "demo B (rings)")):
         rig = DEMO / f"{key}_rig.glb"
@@ -101,7 +101,7 @@ def _ict_face(
     quicker than make-ict, which also weighs the 53 expressions) does not keep the landmark
     vertices, as an artist's mesh would not have them: the truth is then the vertex nearest to
     each landmark (make-ict keeps them, which would favour snapping onto them)."""
-    from .characters import CharacterSpec, build_character
+    from .ict import CharacterSpec, build_character
     from .remesh import decimate, nearest_distinct
 
     ch = build_character(arrays, CharacterSpec(identity_seed=seed, area=area, stylise=stylise))
@@ -118,8 +118,8 @@ STRONG_STYLE = (("wide-mouth", 0.5), ("big-eyes", 0.4), ("long-chin", 0.5))
 
 
 def ict_faces(npz: Path) -> Iterator[Face]:
-    from .ict import load_packed
-    from .io_obj import load_obj
+    from ..core.obj import load_obj
+    from .ict_import import load_packed
     from .remesh import boundary_loops
 
     arrays = load_packed(npz)
@@ -188,7 +188,7 @@ def evaluate_face(face: Face) -> dict[str, Any]:
 
 
 def eval_command(args: Any) -> None:
-    from .characters import DEFAULT_NPZ
+    from .ict import DEFAULT_NPZ
     from .landmarks_auto import landmark_picture
 
     sources: list[Callable[[], Iterator[Face]]] = [demo_faces]
@@ -234,7 +234,7 @@ def eval_command(args: Any) -> None:
         inner = np.mean([r["inner_mean_mm"] for r in rows])
         print(f"{'average over the faces':<40} {'':>6} {mean:>8.2f} {'':>7} {inner:>10.2f}")
     if args.json is not None:
-        from .atomic import write_text_atomic
+        from ..core.atomic import write_text_atomic
 
         write_text_atomic(Path(args.json), json.dumps(rows, indent=1) + "\n")
         print(f"wrote {args.json}")

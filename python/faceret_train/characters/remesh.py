@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from .errors import FaceretError
+from ..core.errors import FaceretError
 
 
 @dataclass

@@ -25,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import FaceretError
+from ..core.errors import FaceretError
 
 PRESETS: dict[str, float] = {"wide-mouth": 0.25, "big-eyes": 0.2, "long-chin": 0.25}
 MAX_AMOUNT = 0.6

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from .errors import FaceretError, file_error
-from .io_obj import load_obj
 from .mesh import Animation, Mesh
+from .obj import load_obj
 
 _CHUNK = re.compile(r"[0-9]+|[^0-9]+")
 

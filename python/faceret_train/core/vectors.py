@@ -23,7 +23,7 @@ from .mesh import Mesh
 from .tables import NeighborTable, PoolingTables
 
 FORMAT = "faceret-table-vectors/1"
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[3]
 
 
 def tables_to_json(t: PoolingTables) -> dict[str, Any]:
@@ -125,7 +125,7 @@ def grid_vector() -> dict[str, Any]:
 
 
 def file_vector(mesh_file: str, landmark_file: str) -> dict[str, Any]:
-    from .io_gltf import load_gltf
+    from .gltf import load_gltf
 
     mesh, _ = load_gltf(REPO_ROOT / mesh_file)
     lm = LandmarkFile.load(REPO_ROOT / landmark_file)

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import FaceretError
+from ..core.errors import FaceretError
 
 F64 = NDArray[np.float64]
 ALIGNMENTS = ("similarity", "moments", "adversarial")

@@ -37,11 +37,11 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor, nn
 
+from ..core.errors import config_from_json
+from ..core.region import vertex_components
+from ..data import Character, CharacterData, prepare_character
 from .align import AlignConfig, fit_alignment, similarity_matrix
 from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
-from .data import Character, CharacterData, prepare_character
-from .errors import config_from_json
-from .region import vertex_components
 
 NAME = "anchored"
 NORMALISATION = "none (landmark displacements from the rest pose)"
@@ -488,13 +488,13 @@ def fit_anchored(
     the bundle; returns the training summary. `warn` receives warnings (amplifying decoders)."""
     from tqdm import tqdm
 
-    from .checkpoint import (
+    from ..checkpoint import (
         CHECKPOINT_FORMAT,
         CHECKPOINT_NAME,
         CHECKPOINT_VERSION,
         save_checkpoint,
     )
-    from .train import CharacterState
+    from .paper.trainer import CharacterState
 
     out = Path(out_dir)
     started = time.perf_counter()
@@ -574,7 +574,7 @@ def fit_anchored(
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
     if export:
-        from .export import export_bundle
+        from ..export import export_bundle
 
         export_bundle(state, out)
     return summary

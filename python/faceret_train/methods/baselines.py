@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .data import Character
+from ..data import Character
 
 F64 = NDArray[np.float64]
 

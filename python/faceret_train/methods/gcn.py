@@ -40,11 +40,11 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..core.errors import FaceretError, config_from_json
+from ..data import Character, CharacterData, prepare_character
 from .align import AlignConfig, fit_alignment, similarity_matrix
 from .anchored import bound_lengths, frame_between, landmark_motion, rbf_weights
-from .data import Character, CharacterData, prepare_character
-from .errors import FaceretError, config_from_json
-from .model import (
+from .paper.model import (
     Decoder,
     Discriminator,
     GatherOps,
@@ -347,7 +347,7 @@ class GcnGraph(nn.Module):
 def plateau(log: list[dict[str, float]], key: str = "rec", tol: float = 0.02) -> int:
     """The first logged iteration after which the smoothed loss never falls more than `tol`
     (relative) below its value there."""
-    from .train import plateau_iteration
+    from .paper.trainer import plateau_iteration
 
     return plateau_iteration(log, key, tol)
 
@@ -367,8 +367,8 @@ def fit_gcn(
     """Train the gcn configuration, write OUT/checkpoint.pt and (with `export`) the bundle."""
     from tqdm import tqdm
 
-    from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION, save_checkpoint
-    from .train import CharacterState
+    from ..checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION, save_checkpoint
+    from .paper.trainer import CharacterState
 
     if config.iterations < 1:
         raise FaceretError("--iterations must be ≥ 1 for --config gcn")
@@ -444,7 +444,7 @@ def fit_gcn(
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
     if export:
-        from .export import export_bundle
+        from ..export import export_bundle
 
         export_bundle(state, out)
     return summary

@@ -12,9 +12,9 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from .landmarks import IBUG_COUNT, LANDMARK_NAMES, LandmarkFile  # noqa: E402
-from .mesh import Mesh  # noqa: E402
-from .tables import assign_regions  # noqa: E402
+from ..core.landmarks import IBUG_COUNT, LANDMARK_NAMES, LandmarkFile  # noqa: E402
+from ..core.mesh import Mesh  # noqa: E402
+from ..core.tables import assign_regions  # noqa: E402
 
 
 def shaded_front_view(
@@ -83,7 +83,7 @@ def save_png(fig: plt.Figure, out: Path, dpi: int) -> None:
 
     from PIL import Image
 
-    from .atomic import write_bytes_atomic
+    from ..core.atomic import write_bytes_atomic
 
     buffer = BytesIO()
     fig.savefig(buffer, dpi=dpi, format="png")
@@ -96,7 +96,7 @@ def save_png(fig: plt.Figure, out: Path, dpi: int) -> None:
 
 
 def ict_landmark_figure(npz: Path, out: Path) -> None:
-    from .ict import load_packed  # one-line errors for a missing or broken file
+    from ..characters.ict_import import load_packed  # one-line errors for a missing or broken file
 
     ict = load_packed(npz)
     positions = ict["neutral"].astype(np.float32)

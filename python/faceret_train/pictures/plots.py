@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .atomic import write_bytes_atomic
+from ..core.atomic import write_bytes_atomic
 
 
 def _figure_bytes(fig: Any) -> bytes:

@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .gltf_write import glb_bytes, write_bytes_atomic
-from .mesh import Animation, Mesh
+from ...core.gltf_write import glb_bytes, write_bytes_atomic
+from ...core.mesh import Animation, Mesh
 
 F64 = NDArray[np.float64]
 

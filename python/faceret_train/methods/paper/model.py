@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from .tables import NeighborTable, PoolingTables
+from ...core.tables import NeighborTable, PoolingTables
 
 LANDMARKS = 88
 

@@ -38,18 +38,18 @@ import torch.distributed as dist
 from torch import Tensor, nn
 from torch.nn.functional import mse_loss
 
-from .atomic import write_text_atomic
-from .bundle import check_writable_folder, make_output_folder
-from .checkpoint import (
+from ...bundle.read import check_writable_folder, make_output_folder
+from ...checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
     CHECKPOINT_VERSION,
     load_checkpoint,
     save_checkpoint,
 )
-from .data import Character, CharacterData, prepare_character
-from .errors import FaceretError, config_from_json
-from .mesh import Mesh
+from ...core.atomic import write_text_atomic
+from ...core.errors import FaceretError, config_from_json
+from ...core.mesh import Mesh
+from ...data import Character, CharacterData, prepare_character
 from .model import (
     NetShape,
     Retargeter,
@@ -632,7 +632,7 @@ class Trainer:
             return
         save_checkpoint(out_dir / CHECKPOINT_NAME, state)
         write_log_csv(out_dir / LOG_NAME, self.log)
-        from .plots import loss_curve_png
+        from ...pictures.plots import loss_curve_png
 
         if self.log:
             loss_curve_png(out_dir / CURVE_NAME, self.log, title=f"faceret · {self.config.name}")
@@ -764,7 +764,7 @@ def fit(
         _check_in_sync(trainer)
     summary = training_summary(trainer)
     if export and rt.main:
-        from .export import export_bundle
+        from ...export import export_bundle
 
         export_bundle(load_checkpoint(ckpt_path), out, training_extra=summary)
     if rt.distributed:
@@ -901,7 +901,7 @@ def _data_overrides(args: Any) -> dict[str, Any]:
 
 def _characters_of(args: Any) -> tuple[Character, Character]:
     """Both characters of the command line, after checking no output would overwrite an input."""
-    from .data import load_character
+    from ...data import load_character
 
     inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
     inputs += list(args.source_anim) + list(args.target_anim)
@@ -916,7 +916,7 @@ def _characters_of(args: Any) -> tuple[Character, Character]:
     for side in ("source", "target"):
         given = getattr(args, f"{side}_landmarks")
         if given is None:  # placed for you, written into OUT for checking in the viewer
-            from .landmarks_auto import landmarks_for_fit
+            from ...characters.landmarks_auto import landmarks_for_fit
 
             given = landmarks_for_fit(
                 side, getattr(args, side), Path(args.out), parts[side], inputs
@@ -936,7 +936,7 @@ def _characters_of(args: Any) -> tuple[Character, Character]:
 
 def _fit_anchored_command(args: Any) -> None:
     """`faceret-train fit --config anchored ...`: a closed-form fit, no iterations."""
-    from .anchored import AnchoredConfig, fit_anchored
+    from ..anchored import AnchoredConfig, fit_anchored
 
     if args.resume or args.iterations or getattr(args, "checkpoint_every", None):
         raise FaceretError(
@@ -975,7 +975,7 @@ def _fit_anchored_command(args: Any) -> None:
 
 def _fit_gcn_command(args: Any) -> None:
     """`faceret-train fit --config gcn ...`: one process, no resume."""
-    from .gcn import GcnConfig, fit_gcn
+    from ..gcn import GcnConfig, fit_gcn
 
     if args.resume:
         raise FaceretError("--config gcn does not resume: run it again from the start")
