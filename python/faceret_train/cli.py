@@ -10,26 +10,15 @@ from pathlib import Path
 from typing import NoReturn
 
 from .core.errors import FaceretError
-
-
-def _load_mesh(path: Path):  # noqa: ANN202 - returns faceret_train.mesh.Mesh
-    suffix = path.suffix.lower()
-    if suffix == ".obj":
-        from .core.obj import load_obj
-
-        return load_obj(path)
-    if suffix in (".glb", ".gltf"):
-        from .core.gltf import load_gltf
-
-        return load_gltf(path)[0]
-    raise FaceretError(f"{path}: unknown mesh type (expected .obj, .gltf or .glb)")
+from .core.load import load_mesh
+from .core.paths import DEFAULT_NPZ
 
 
 def cmd_tables(args: argparse.Namespace) -> None:
     from .core.landmarks import LANDMARK_NAMES, LandmarkFile
     from .core.tables import PoolingTables
 
-    mesh = _load_mesh(args.mesh)
+    mesh = load_mesh(args.mesh)
     lm = LandmarkFile.load(args.landmarks).landmarks88(mesh.positions, str(args.landmarks))
     try:
         t = PoolingTables.compute(mesh.positions, mesh.edges(), lm)
@@ -158,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--out", type=Path, default=Path("docs/landmarks88.png"))
     f.set_defaults(run=cmd_landmark_figure)
 
-    from .characters.ict import AREAS, DEFAULT_NPZ, PAIRS
+    from .characters.ict import AREAS, PAIRS
 
     mi = sub.add_parser(
         "make-ict", help="build an ICT-FaceKit character (GLB rig + landmarks) or a named pair"

@@ -24,9 +24,9 @@ from .core.errors import FaceretError, file_error
 from .core.gltf import load_gltf
 from .core.landmarks import LandmarkFile
 from .core.livelink import load_livelink_csv
+from .core.load import load_mesh
 from .core.mesh import Mesh
 from .core.names import rig_weights
-from .core.obj import load_obj
 from .core.objseq import load_obj_sequence
 from .core.region import PartChoice, select_part
 from .core.tables import PoolingTables
@@ -57,17 +57,6 @@ class Character:
         lm = np.asarray(landmarks, np.int64)
         tables = PoolingTables.compute(mesh.positions, mesh.edges(), lm)
         return Character(name=name, mesh=mesh, landmarks=lm, tables=tables)
-
-
-def load_mesh(path: str | Path) -> Mesh:
-    """A rest mesh from .glb/.gltf (with morph targets) or .obj."""
-    p = Path(path)
-    suffix = p.suffix.lower()
-    if suffix in (".glb", ".gltf"):
-        return load_gltf(p)[0]
-    if suffix == ".obj":
-        return load_obj(p)
-    raise file_error(p, "unknown mesh type (expected .glb, .gltf or .obj)")
 
 
 def load_character(

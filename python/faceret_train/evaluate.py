@@ -47,10 +47,11 @@ from numpy.typing import NDArray
 from .bundle.read import Bundle, OrtRetargeter, load_bundle, update_metrics
 from .core.atomic import write_text_atomic
 from .core.errors import FaceretError, file_error
+from .core.load import load_mesh
 from .core.mesh import Mesh
 from .core.names import ARKIT_NAMES, rig_weights
 from .core.units import MM_PER_UNIT, check_units, face_height, infer_units
-from .data import Character, animation_frames, load_mesh
+from .data import Character, animation_frames
 from .methods.baselines import BASELINES
 
 UNIT_SCALE = MM_PER_UNIT

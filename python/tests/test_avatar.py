@@ -18,8 +18,8 @@ from test_io_gltf import _meshopt_glb, meshopt_builder, skinned_builder
 
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.core.region import face_piece, pieces, select_part
-from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import load_character
 
 FIXTURES = REPO_ROOT / "tests" / "fixtures"

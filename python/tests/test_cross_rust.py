@@ -13,7 +13,8 @@ import pytest
 
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.mesh import Mesh
-from faceret_train.core.vectors import REPO_ROOT, table_differences, tables_for, tables_from_json
+from faceret_train.core.paths import REPO_ROOT
+from faceret_train.core.vectors import table_differences, tables_for, tables_from_json
 
 ICT_NPZ = REPO_ROOT.parent / "shared" / "data" / "ict-facekit" / "ict_face.npz"
 

@@ -9,7 +9,7 @@ import numpy as np
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.livelink import parse_livelink_csv
 from faceret_train.core.names import bind_curves, rig_weights
-from faceret_train.core.vectors import REPO_ROOT
+from faceret_train.core.paths import REPO_ROOT
 
 CSV = (
     "Timecode,BlendShapeCount,JawOpen,EyeBlinkLeft,BrowInnerUp,TongueOut,HeadYaw\n"

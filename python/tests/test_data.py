@@ -11,7 +11,7 @@ from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.mesh import Mesh
 from faceret_train.core.obj import write_obj
-from faceret_train.core.vectors import REPO_ROOT
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import (
     Standardisation,
     animation_frames,

@@ -25,8 +25,8 @@ from numpy.typing import NDArray
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.mesh import Mesh
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.core.tables import PoolingTables
-from faceret_train.core.vectors import REPO_ROOT
 
 TOLERANCE = 1e-4  # absolute, in the meshes' units (cm)
 RELATIVE = 1e-6  # plus this fraction of |value|: f32 rounding of values far above 1

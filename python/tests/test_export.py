@@ -21,7 +21,7 @@ from faceret_train.bundle.read import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, l
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.landmarks import LandmarkFile
-from faceret_train.core.vectors import REPO_ROOT
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, animation_frames, load_character
 from faceret_train.export import bundle_graph, export_command
 from faceret_train.methods.paper.model import SparseOps, frame_major, node_major

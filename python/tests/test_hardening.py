@@ -38,8 +38,8 @@ from faceret_train.core.errors import FaceretError
 from faceret_train.core.jsonfile import MAX_DEPTH, parse_json
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.obj import parse_obj, parse_obj_polygons
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.core.tables import MAX_NEIGHBOURS, NeighborTable, PoolingTables
-from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import Character, load_character
 from faceret_train.methods.paper.trainer import CONFIGS, TrainConfig, fit
 

@@ -23,8 +23,8 @@ from faceret_train.characters.landmarks_auto import (
 from faceret_train.characters.landmarks_eval import capped, scaled, turned_z_up
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.landmarks import LandmarkFile
+from faceret_train.core.load import load_mesh
 from faceret_train.core.mesh import Mesh, Part
-from faceret_train.data import load_mesh
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "models" / "demo"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from faceret_train.core.vectors import REPO_ROOT
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, load_character
 from faceret_train.methods.paper.model import (
     Block,

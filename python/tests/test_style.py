@@ -22,7 +22,7 @@ from faceret_train.characters.floating_pieces import add_floating_pieces
 from faceret_train.core.gltf_write import glb_bytes
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.mesh import Animation, Mesh
-from faceret_train.core.vectors import REPO_ROOT
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, CharacterData, Standardisation, load_character
 from faceret_train.methods.align import AlignConfig, fit_alignment, similarity_matrix
 from faceret_train.methods.anchored import (

@@ -12,16 +12,16 @@ import pytest
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.landmarks import EXTRA_COUNT, LandmarkFile, derive_extra
 from faceret_train.core.mesh import Mesh
+from faceret_train.core.paths import VECTORS_DIR
 from faceret_train.core.tables import UNREACHABLE, PoolingTables, adjacency_csr, hop_distances
 from faceret_train.core.vectors import (
-    REPO_ROOT,
     VECTORS,
     bumpy_grid,
     table_differences,
     tables_from_json,
 )
 
-VECTOR_DIR = REPO_ROOT / "tests" / "vectors"
+VECTOR_DIR = VECTORS_DIR
 
 
 def grid3() -> Mesh:

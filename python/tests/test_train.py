@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from faceret_train.core.errors import FaceretError
-from faceret_train.core.vectors import REPO_ROOT
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, load_character
 from faceret_train.methods.paper.trainer import (
     CHECKPOINT_NAME,

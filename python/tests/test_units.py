@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from faceret_train.core.errors import FaceretError
+from faceret_train.core.paths import REPO_ROOT
 from faceret_train.core.units import face_height, infer_units, units_from_size
-from faceret_train.core.vectors import REPO_ROOT
 from faceret_train.data import load_character
 
 DEMO = REPO_ROOT / "models" / "demo"

@@ -5,7 +5,6 @@ landmark files, as the Rust engine does)."""
 from __future__ import annotations
 
 import json
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -13,13 +12,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.atomic import write_bytes_atomic, write_text_atomic
+from ..core.atomic import make_output_folder, write_bytes_atomic, write_text_atomic
 from ..core.errors import FaceretError, file_error
 from ..core.gltf_write import write_glb
 from ..core.jsonfile import read_json
 from ..core.landmarks import IBUG_COUNT, LANDMARK_COUNT, LandmarkFile
+from ..core.load import load_mesh
 from ..core.mesh import Mesh
-from ..data import Character, load_mesh
+from ..data import Character
 
 BUNDLE_FORMAT = "faceret-bundle"
 BUNDLE_VERSION = 1
@@ -87,31 +87,6 @@ def write_bundle(
     }
     write_manifest(out, manifest)
     return out
-
-
-def make_output_folder(out: Path) -> None:
-    """Create `out` (and its parents) for writing, or a one-line error saying why not."""
-    if out.exists() and not out.is_dir():
-        raise file_error(out, "exists and is not a folder (the output names a folder)")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise file_error(out, f"cannot create the folder ({e.strerror or e})") from None
-
-
-def check_writable_folder(out: Path) -> None:
-    """Fail now, before any work, when `out` could not be created or written: the nearest
-    folder that exists must take a new file (tried, not guessed from permission bits)."""
-    existing = out
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise file_error(existing, "exists and is not a folder (the output names a folder)")
-    try:
-        with tempfile.TemporaryFile(dir=existing):
-            pass
-    except OSError as e:
-        raise file_error(out, f"cannot write there ({e.strerror or e})") from None
 
 
 def write_manifest(out_dir: Path, manifest: dict[str, Any]) -> None:

@@ -30,8 +30,6 @@ from .remesh import boundary_loops, decimate, edge_stretch, nearest_distinct
 AREAS = ("narrow", "full")
 FULL_FACE_VERTICES = 9409
 NARROW_FACE_VERTICES = 6706
-REPO_ROOT = Path(__file__).resolve().parents[3]
-DEFAULT_NPZ = REPO_ROOT.parent / "shared" / "data" / "ict-facekit" / "ict_face.npz"
 # poses whose edge stretch is reported: name → the morph targets set to 1
 STRETCH_POSES: dict[str, tuple[str, ...]] = {
     "jawOpen": ("jawOpen",),
@@ -481,7 +479,6 @@ def make_ict_command(args: Any) -> None:
 __all__ = [
     "AREAS",
     "BENCHMARK_STYLE",
-    "DEFAULT_NPZ",
     "PAIRS",
     "STRETCH_POSES",
     "Character",

@@ -46,6 +46,7 @@ from scipy.spatial import cKDTree
 
 from ..core.errors import FaceretError
 from ..core.landmarks import IBUG_COUNT, LandmarkFile
+from ..core.load import load_mesh
 from ..core.mesh import Mesh
 from ..core.region import Region
 
@@ -1001,8 +1002,6 @@ def write_placement(
 
 def landmarks_command(args: Any) -> None:
     """`faceret-train landmarks MESH [--part NAME] -o L.json [--picture L.png]`."""
-    from ..data import load_mesh
-
     mesh_path = Path(args.mesh)
     out = Path(args.out)
     picture = Path(args.picture) if args.picture is not None else None
@@ -1041,8 +1040,6 @@ def landmarks_for_fit(
 ) -> Path:
     """`fit` without `--SIDE-landmarks`: place them, write OUT/auto_SIDE_landmarks.json and its
     picture, say so; returns the landmark file's path."""
-    from ..data import load_mesh
-
     mesh = load_mesh(mesh_path)
     out = out_dir / f"auto_{side}_landmarks.json"
     picture = picture_path_for(out)

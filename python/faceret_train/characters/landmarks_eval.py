@@ -24,9 +24,7 @@ from numpy.typing import NDArray
 
 from ..core.errors import FaceretError
 from ..core.mesh import Mesh
-
-REPO_ROOT = Path(__file__).resolve().parents[3]
-DEMO = REPO_ROOT / "models" / "demo"
+from ..core.paths import DEFAULT_NPZ, DEMO_DIR
 
 
 @dataclass
@@ -74,11 +72,11 @@ def capped(mesh: Mesh, loop: list[int]) -> Mesh:
 
 def demo_faces() -> Iterator[Face]:
     from ..core.landmarks import LandmarkFile
-    from ..data import load_mesh
+    from ..core.load import load_mesh
 
     for key, name in (("source", "demo A (grid)"), ("target", "demo B (rings)")):
-        rig = DEMO / f"{key}_rig.glb"
-        truth = np.asarray(LandmarkFile.load(DEMO / f"{key}_landmarks.json").indices, np.int64)
+        rig = DEMO_DIR / f"{key}_rig.glb"
+        truth = np.asarray(LandmarkFile.load(DEMO_DIR / f"{key}_landmarks.json").indices, np.int64)
         mesh = load_mesh(rig)
         yield Face(name, mesh, truth, 10.0)
         if key == "target":
@@ -188,7 +186,6 @@ def evaluate_face(face: Face) -> dict[str, Any]:
 
 
 def eval_command(args: Any) -> None:
-    from .ict import DEFAULT_NPZ
     from .landmarks_auto import landmark_picture
 
     sources: list[Callable[[], Iterator[Face]]] = [demo_faces]

@@ -1,5 +1,6 @@
 """Atomic file writes: a temporary file beside the target, then a rename, so no reader ever sees
-half a file and a failed write leaves the old one in place."""
+half a file and a failed write leaves the old one in place; and output folders, checked and
+made before the work that fills them."""
 
 from __future__ import annotations
 
@@ -45,3 +46,28 @@ def _write(target: Path, data: bytes) -> None:
 
 def write_text_atomic(path: str | Path, text: str) -> None:
     write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def make_output_folder(out: Path) -> None:
+    """Create `out` (and its parents) for writing, or a one-line error saying why not."""
+    if out.exists() and not out.is_dir():
+        raise file_error(out, "exists and is not a folder (the output names a folder)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise file_error(out, f"cannot create the folder ({e.strerror or e})") from None
+
+
+def check_writable_folder(out: Path) -> None:
+    """Fail now, before any work, when `out` could not be created or written: the nearest
+    folder that exists must take a new file (tried, not guessed from permission bits)."""
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise file_error(existing, "exists and is not a folder (the output names a folder)")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as e:
+        raise file_error(out, f"cannot write there ({e.strerror or e})") from None

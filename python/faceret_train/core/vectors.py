@@ -20,10 +20,10 @@ from numpy.typing import NDArray
 from .atomic import write_text_atomic
 from .landmarks import LandmarkFile
 from .mesh import Mesh
+from .paths import REPO_ROOT, VECTORS_DIR
 from .tables import NeighborTable, PoolingTables
 
 FORMAT = "faceret-table-vectors/1"
-REPO_ROOT = Path(__file__).resolve().parents[3]
 
 
 def tables_to_json(t: PoolingTables) -> dict[str, Any]:
@@ -151,7 +151,7 @@ VECTORS = {
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Write the cross-language table test vectors.")
-    parser.add_argument("--out", type=Path, default=REPO_ROOT / "tests" / "vectors")
+    parser.add_argument("--out", type=Path, default=VECTORS_DIR)
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     for name, make in VECTORS.items():

@@ -38,7 +38,6 @@ import torch.distributed as dist
 from torch import Tensor, nn
 from torch.nn.functional import mse_loss
 
-from ...bundle.read import check_writable_folder, make_output_folder
 from ...checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
@@ -46,7 +45,7 @@ from ...checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from ...core.atomic import write_text_atomic
+from ...core.atomic import check_writable_folder, make_output_folder, write_text_atomic
 from ...core.errors import FaceretError, config_from_json
 from ...core.mesh import Mesh
 from ...data import Character, CharacterData, prepare_character
