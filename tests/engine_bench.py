@@ -27,21 +27,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from faceret_train.bundle.format import INPUT_NAMES, TABLE_INPUTS, table_inputs
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.mesh import Mesh
 from faceret_train.core.tables import PoolingTables
 from numpy.typing import NDArray
 
-TABLES = (
-    "mesh_nbr_idx",
-    "mesh_nbr_w",
-    "assign",
-    "pool_w",
-    "pooled_nbr_idx",
-    "pooled_nbr_w",
-)
-ORDER = ["a_vertices", "b_vertices"] + [f"{c}_{t}" for c in ("a", "b") for t in TABLES]
 
 ELEMENTWISE = {
     "Add",
@@ -82,14 +74,8 @@ def load_bundle(
         c = manifest["characters"][key]
         mesh, _ = load_gltf(bundle / c["rest"])
         lm = LandmarkFile.load(bundle / c["landmarks"]).landmarks88(mesh.positions, c["landmarks"])
-        t = PoolingTables.compute(mesh.positions, mesh.edges(), lm)
         meshes[key] = mesh
-        feeds[f"{key}_mesh_nbr_idx"] = t.mesh_neighbors.indices.astype(np.int64)
-        feeds[f"{key}_mesh_nbr_w"] = t.mesh_neighbors.weights.astype(np.float32)
-        feeds[f"{key}_assign"] = t.assignment.astype(np.int64)
-        feeds[f"{key}_pool_w"] = t.pool_weights.astype(np.float32)
-        feeds[f"{key}_pooled_nbr_idx"] = t.pooled_neighbors.indices.astype(np.int64)
-        feeds[f"{key}_pooled_nbr_w"] = t.pooled_neighbors.weights.astype(np.float32)
+        feeds.update(table_inputs(key, PoolingTables.compute(mesh.positions, mesh.edges(), lm)))
     return manifest, meshes, feeds
 
 
@@ -179,8 +165,8 @@ def torch_timings(
     graph.eval()
     tt = {k: torch.from_numpy(v) for k, v in feeds.items()}
     if hasattr(graph, "enc_a"):  # the paper's networks
-        ops_a = GatherOps(*(tt[f"a_{t}"] for t in TABLES))
-        ops_b = GatherOps(*(tt[f"b_{t}"] for t in TABLES))
+        ops_a = GatherOps(*(tt[f"a_{t}"] for t in TABLE_INPUTS))
+        ops_b = GatherOps(*(tt[f"b_{t}"] for t in TABLE_INPUTS))
 
         def run(x: NDArray) -> Any:
             # BundleGraph.forward, A→B only (its B→A half with 0 frames is not needed here).
@@ -190,7 +176,7 @@ def torch_timings(
 
     else:  # any other configuration: its whole forward, B with 0 frames as the engine feeds
         no_b = torch.zeros((0, int(graph.b_rest.shape[0]), 3))
-        tables = [tt[n] for n in ORDER[2:]]
+        tables = [tt[n] for n in INPUT_NAMES[2:]]
 
         def run(x: NDArray) -> Any:
             return graph(torch.from_numpy(x), no_b, *tables)[0]

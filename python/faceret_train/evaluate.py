@@ -44,7 +44,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .bundle.read import Bundle, OrtRetargeter, load_bundle, update_metrics
+from .bundle.read import Bundle, OrtRetargeter, load_bundle
+from .bundle.write import update_metrics
 from .core.atomic import write_text_atomic
 from .core.errors import FaceretError, file_error
 from .core.load import load_mesh

@@ -12,7 +12,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from .bundle.read import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, write_bundle
+from .bundle.format import INPUT_NAMES, OUTPUT_NAMES, TABLE_INPUTS, TABLE_WIDTHS
+from .bundle.read import graph_inputs
+from .bundle.write import write_bundle
 from .checkpoint import load_checkpoint
 from .core.errors import FaceretError
 from .core.units import infer_units
@@ -73,12 +75,9 @@ def export_onnx(graph: torch.nn.Module, a: CharacterState, b: CharacterState) ->
     frames_a, frames_b = Dim("frames_a"), Dim("frames_b")
     dyn: dict[str, Any] = {"a_vertices": {0: frames_a}, "b_vertices": {0: frames_b}}
     for c in ("a", "b"):
-        dyn[f"{c}_mesh_nbr_idx"] = {1: Dim(f"{c}_mesh_width")}
-        dyn[f"{c}_mesh_nbr_w"] = {1: Dim(f"{c}_mesh_width")}
-        dyn[f"{c}_assign"] = None
-        dyn[f"{c}_pool_w"] = None
-        dyn[f"{c}_pooled_nbr_idx"] = {1: Dim(f"{c}_pooled_width")}
-        dyn[f"{c}_pooled_nbr_w"] = {1: Dim(f"{c}_pooled_width")}
+        for table in TABLE_INPUTS:
+            width = TABLE_WIDTHS.get(table)
+            dyn[f"{c}_{table}"] = {1: Dim(f"{c}_{width}")} if width else None
     # the exporter logs a warning per torchvision operator it cannot register
     logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
     with warnings.catch_warnings():

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from faceret_train.bundle.format import INPUT_NAMES, table_inputs
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.mesh import Mesh
@@ -66,13 +67,7 @@ def table_feeds(bundle: Path) -> dict[str, NDArray]:
     feeds: dict[str, NDArray] = {}
     for key in ("a", "b"):
         mesh, lm = load_character(bundle, key)
-        t = PoolingTables.compute(mesh.positions, mesh.edges(), lm)
-        feeds[f"{key}_mesh_nbr_idx"] = t.mesh_neighbors.indices.astype(np.int64)
-        feeds[f"{key}_mesh_nbr_w"] = t.mesh_neighbors.weights.astype(np.float32)
-        feeds[f"{key}_assign"] = t.assignment.astype(np.int64)
-        feeds[f"{key}_pool_w"] = t.pool_weights.astype(np.float32)
-        feeds[f"{key}_pooled_nbr_idx"] = t.pooled_neighbors.indices.astype(np.int64)
-        feeds[f"{key}_pooled_nbr_w"] = t.pooled_neighbors.weights.astype(np.float32)
+        feeds.update(table_inputs(key, PoolingTables.compute(mesh.positions, mesh.edges(), lm)))
     return feeds
 
 
@@ -146,10 +141,6 @@ def onnxruntime_run(bundle: Path, frames: NDArray[np.float32], reverse: bool) ->
     return sess.run([f"{dst}_from_{src}"], feeds)[0]
 
 
-TABLES = ("mesh_nbr_idx", "mesh_nbr_w", "assign", "pool_w", "pooled_nbr_idx", "pooled_nbr_w")
-ORDER = ["a_vertices", "b_vertices"] + [f"{c}_{t}" for c in ("a", "b") for t in TABLES]
-
-
 def torch_run(graph: object, bundle: Path, frames: NDArray[np.float32], reverse: bool) -> NDArray:
     """The trainer's BundleGraph in PyTorch eager. The other direction gets one rest frame:
     frames are independent, and the eager module does not take 0 frames (the exported graph,
@@ -164,7 +155,7 @@ def torch_run(graph: object, bundle: Path, frames: NDArray[np.float32], reverse:
         **table_feeds(bundle),
     }
     with torch.inference_mode():
-        outs = graph(*(torch.from_numpy(inputs[n]) for n in ORDER))  # type: ignore[operator]
+        outs = graph(*(torch.from_numpy(inputs[n]) for n in INPUT_NAMES))  # type: ignore[operator]
     return (outs[1] if reverse else outs[0]).numpy()
 
 

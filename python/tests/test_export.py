@@ -17,7 +17,8 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from faceret_train.bundle.read import INPUT_NAMES, OUTPUT_NAMES, graph_inputs, load_bundle
+from faceret_train.bundle.format import INPUT_NAMES, OUTPUT_NAMES
+from faceret_train.bundle.read import graph_inputs, load_bundle
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.landmarks import LandmarkFile

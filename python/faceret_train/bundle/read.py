@@ -1,6 +1,7 @@
-"""The model bundle (docs/bundle.md): writing one, reading and checking one, and the graph's
-input tensors for given frames (the tables computed from the bundle's own rest meshes and
-landmark files, as the Rust engine does)."""
+"""Reading a model bundle (docs/bundle.md) and checking it exactly as the Rust engine does
+(crates/faceret/src/bundle.rs), the graph's input tensors for given frames (the tables computed
+from the bundle's own rest meshes and landmark files, as the engine does), and its model run
+in onnxruntime."""
 
 from __future__ import annotations
 
@@ -12,96 +13,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.atomic import make_output_folder, write_bytes_atomic, write_text_atomic
 from ..core.errors import FaceretError, file_error
-from ..core.gltf_write import write_glb
 from ..core.jsonfile import read_json
-from ..core.landmarks import IBUG_COUNT, LANDMARK_COUNT, LandmarkFile
+from ..core.landmarks import LANDMARK_COUNT, LandmarkFile
 from ..core.load import load_mesh
-from ..core.mesh import Mesh
 from ..data import Character
-
-BUNDLE_FORMAT = "faceret-bundle"
-BUNDLE_VERSION = 1
-MANIFEST = "faceret.json"
-MODEL = "model.onnx"
-FILES = {
-    "a": {"rest": "a_rest.glb", "landmarks": "a_landmarks.json"},
-    "b": {"rest": "b_rest.glb", "landmarks": "b_landmarks.json"},
-}
-TABLE_INPUTS = [
-    "mesh_nbr_idx",
-    "mesh_nbr_w",
-    "assign",
-    "pool_w",
-    "pooled_nbr_idx",
-    "pooled_nbr_w",
-]
-INPUT_NAMES = ["a_vertices", "b_vertices"] + [f"{c}_{t}" for c in ("a", "b") for t in TABLE_INPUTS]
-OUTPUT_NAMES = ["b_from_a", "a_from_b"]
-
-
-def landmark_file_88(landmarks: NDArray[np.int64]) -> LandmarkFile:
-    lm = [int(v) for v in np.asarray(landmarks).tolist()]
-    if len(lm) != LANDMARK_COUNT:
-        raise FaceretError(f"bundle: {len(lm)} landmarks, expected {LANDMARK_COUNT}")
-    return LandmarkFile(indices=lm[:IBUG_COUNT], extra=lm[IBUG_COUNT:])
-
-
-def write_bundle(
-    out_dir: str | Path,
-    onnx_bytes: bytes,
-    characters: dict[str, tuple[str, Mesh, NDArray[np.int64]]],
-    normalisation: dict[str, Any],
-    training: dict[str, Any],
-    metrics: dict[str, Any] | None = None,
-    units: dict[str, str] | None = None,
-) -> Path:
-    """Write every bundle file; `characters` maps "a"/"b" to (name, rest mesh, 88 landmarks),
-    `units` each one's length unit ("m", "cm" or "mm"). The manifest is written last, so a
-    half-written bundle has none."""
-    out = Path(out_dir)
-    make_output_folder(out)
-    write_bytes_atomic(out / MODEL, onnx_bytes)
-    chars: dict[str, Any] = {}
-    for key in ("a", "b"):
-        name, mesh, lm = characters[key]
-        write_glb(out / FILES[key]["rest"], mesh, name=name, sparse_targets=True)
-        landmark_file_88(lm).save(out / FILES[key]["landmarks"])
-        chars[key] = {
-            "name": name,
-            "rest": FILES[key]["rest"],
-            "landmarks": FILES[key]["landmarks"],
-            "vertices": mesh.vertex_count,
-        }
-    manifest: dict[str, Any] = {
-        "format": BUNDLE_FORMAT,
-        "version": BUNDLE_VERSION,
-        "model": MODEL,
-        "landmark_count": LANDMARK_COUNT,
-        "characters": chars,
-        **({"units": units} if units else {}),
-        "normalisation": normalisation,
-        "training": training,
-        "metrics": metrics or {},
-    }
-    write_manifest(out, manifest)
-    return out
-
-
-def write_manifest(out_dir: Path, manifest: dict[str, Any]) -> None:
-    text = json.dumps(manifest, indent=2, allow_nan=False, default=_json_default) + "\n"
-    write_text_atomic(Path(out_dir) / MANIFEST, text)
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+from .format import (
+    BUNDLE_FORMAT,
+    BUNDLE_VERSION,
+    INPUT_NAMES,
+    MANIFEST,
+    OUTPUT_NAMES,
+    table_inputs,
+)
 
 
 @dataclass(frozen=True)
@@ -312,13 +236,7 @@ def graph_inputs(
         "b_vertices": np.ascontiguousarray(b_frames, np.float32).reshape(-1, b.vertex_count, 3),
     }
     for key, ch in (("a", a), ("b", b)):
-        t = ch.tables
-        feeds[f"{key}_mesh_nbr_idx"] = t.mesh_neighbors.indices.astype(np.int64)
-        feeds[f"{key}_mesh_nbr_w"] = t.mesh_neighbors.weights.astype(np.float32)
-        feeds[f"{key}_assign"] = t.assignment.astype(np.int64)
-        feeds[f"{key}_pool_w"] = t.pool_weights.astype(np.float32)
-        feeds[f"{key}_pooled_nbr_idx"] = t.pooled_neighbors.indices.astype(np.int64)
-        feeds[f"{key}_pooled_nbr_w"] = t.pooled_neighbors.weights.astype(np.float32)
+        feeds.update(table_inputs(key, ch.tables))
     return feeds
 
 
@@ -373,10 +291,3 @@ class OrtRetargeter:
 def _first_line(e: BaseException) -> str:
     text = str(e).strip()
     return text.splitlines()[0][:300] if text else type(e).__name__
-
-
-def update_metrics(path: str | Path, metrics: dict[str, Any]) -> None:
-    """Replace the manifest's `metrics` (atomically)."""
-    m = read_manifest(path)
-    m["metrics"] = metrics
-    write_manifest(Path(path), m)
