@@ -158,7 +158,7 @@ def torch_timings(
         import torch
         from faceret_train.export import bundle_graph
         from faceret_train.methods.paper.model import GatherOps, frame_major, node_major
-        from faceret_train.methods.paper.trainer import load_checkpoint
+        from faceret_train.methods.registry import load_checkpoint
     except ImportError as e:
         return f"not measured: {e}"
     graph, _, _ = bundle_graph(load_checkpoint(ckpt))
@@ -388,12 +388,8 @@ def make_command(args: argparse.Namespace) -> int:
     from faceret_train.core.atomic import write_bytes_atomic
     from faceret_train.export import export_bundle
     from faceret_train.methods.paper.model import Retargeter
-    from faceret_train.methods.paper.trainer import (
-        CHECKPOINT_FORMAT,
-        CHECKPOINT_VERSION,
-        CharacterState,
-        get_config,
-    )
+    from faceret_train.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CharacterState
+    from faceret_train.methods.paper.config import get_config
 
     torch.manual_seed(args.seed)
     config = get_config(args.config)

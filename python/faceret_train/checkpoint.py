@@ -8,11 +8,11 @@ and nothing else, so a crafted file cannot run code: a pickle that asks for any 
 is built. `save_checkpoint` converts numpy scalars to Python numbers and refuses everything
 else that is not plain data, so what it writes always loads.
 
-Three kinds share the format: the paper configuration's training state (train.py: networks,
-optimisers, sampler and torch random states as uint8 tensors, the log), the anchored fit
-(anchored.py, `"kind": "anchored"`: the fitted matrices) and the gcn configuration (gcn.py,
-`"kind": "gcn"`: its decoders' weights and the alignment). `load_checkpoint` checks the keys
-and types each needs, so a file that is a checkpoint in name only gives a one-line error.
+Every method's checkpoint shares the format and a header: `format`, `version`, `kind` (the
+method; none: `paper`, the first), `config`, `iteration` and both characters as
+`CharacterState`s. `read_checkpoint` checks those; each method checks the keys and types it
+reads itself (`Method.check_state`, with `Checks`), and `methods.registry.load_checkpoint`
+does both, so a file that is a checkpoint in name only gives a one-line error.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import pickle
 import re
 import warnings
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,27 +30,20 @@ import numpy as np
 import torch
 
 from .core.atomic import write_bytes_atomic
-from .core.errors import FaceretError, file_error
+from .core.errors import file_error
 from .core.landmarks import LANDMARK_COUNT
+from .core.mesh import Mesh
+from .data import Character, CharacterData
 
 CHECKPOINT_FORMAT = "faceret-checkpoint"
 CHECKPOINT_VERSION = 1
 CHECKPOINT_NAME = "checkpoint.pt"
-KIND_PAPER = "paper"  # no "kind" key: the paper configuration's training state
-KIND_ANCHORED = "anchored"
-KIND_GCN = "gcn"
-# the fitted tensors (and their ranks) each closed-form or gcn kind needs, per character
-_METHOD_TENSORS = {
-    KIND_ANCHORED: {"rbf": 2, "basis": 2, "lo": 1, "hi": 1, "soft": 1, "u": 2, "vt": 2},
-    KIND_GCN: {"rbf": 2},
-}
+DEFAULT_KIND = "paper"  # no "kind" key: the paper configuration's training state
 
 _SCALARS = (str, int, float, bool, type(None))
 # what the uncompressed members of the zip may add up to, beyond the file's own size: torch
 # stores tensors uncompressed, so more is a compressed bomb, not a checkpoint
 _UNPACKED_SLACK = 1 << 20
-# a network configuration is a handful of layers of at most a few thousand channels
-_MAX_LAYERS, _MAX_CHANNELS = 64, 1 << 16
 
 
 def plain(value: Any, where: str = "checkpoint") -> Any:
@@ -88,8 +82,10 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
     write_bytes_atomic(Path(path), checkpoint_bytes(state))  # its errors name the file
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read and check a checkpoint; every problem is a one-line `FaceretError` naming it."""
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint and check the header every kind shares (`check_header`); every problem
+    is a one-line `FaceretError` naming the file. The kind's own keys are its method's to check
+    (`methods.registry.load_checkpoint` does both)."""
     p = Path(path)
     if p.is_dir():
         raise file_error(p, "is a folder, not a checkpoint file")
@@ -100,7 +96,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     except OSError as e:
         raise file_error(p, f"cannot read the checkpoint ({e.strerror or e})") from None
     state = _unpickle(p, data)
-    check_checkpoint(state, p)
+    check_header(state, p)
     return state
 
 
@@ -140,8 +136,13 @@ def _unpickle(p: Path, data: bytes) -> Any:
 # --------------------------------------------------------------------------- checks
 
 
-def check_checkpoint(state: Any, p: Path) -> None:
-    """The keys and types every consumer of a checkpoint reads (export, --resume)."""
+def kind_of(state: dict[str, Any]) -> str:
+    """The method that wrote a checkpoint."""
+    return str(state.get("kind", DEFAULT_KIND))
+
+
+def check_header(state: Any, p: Path) -> None:
+    """The keys and types every kind of checkpoint has (its method checks the rest)."""
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise file_error(p, "not a faceret checkpoint")
     version = state.get("version")
@@ -149,23 +150,17 @@ def check_checkpoint(state: Any, p: Path) -> None:
         raise file_error(
             p, f"checkpoint version {version!r} is not supported (this faceret reads 1)"
         )
-    kind = state.get("kind", KIND_PAPER)
-    checks = _Checks(p)
+    checks = Checks(p)
     checks.of_type(state, "config", dict)
     checks.of_type(state, "iteration", int)
     for key in ("a", "b"):
         checks.character(state, key)
-    if kind == KIND_PAPER:
-        _check_paper(state, checks)
-    elif kind in _METHOD_TENSORS:
-        _check_method(state, checks, _METHOD_TENSORS[kind])
-    else:
-        checks.fail(f"unknown kind {kind!r} (paper, anchored or gcn)")
 
 
-def _check_method(state: dict[str, Any], checks: _Checks, tensors: dict[str, int]) -> None:
-    """An anchored or gcn checkpoint: the alignment maps and each character's fitted tensors
-    and landmarks are there with the right ranks (their graph reads them by name)."""
+def check_method_tensors(state: dict[str, Any], checks: Checks, tensors: dict[str, int]) -> None:
+    """A checkpoint of a landmark-anchored latent (anchored, gcn): the alignment maps and each
+    character's fitted `tensors` (name: rank) and landmarks are there with the right ranks
+    (their graph reads them by name)."""
     for key in ("a_to_b", "b_to_a"):
         checks.tensor(state, key, 2)
     for c in ("a", "b"):
@@ -178,51 +173,9 @@ def _check_method(state: dict[str, Any], checks: _Checks, tensors: dict[str, int
             checks.fail(f"'{c}_bound' is {type(bound).__name__}, not a number")
 
 
-def _check_paper(state: dict[str, Any], checks: _Checks) -> None:
-    """The paper configuration's training state: the networks' tensors must be those of the
-    configuration's shapes, so export and --resume can load them."""
-    from .methods.paper.model import Retargeter
-    from .methods.paper.trainer import TrainConfig
+class Checks:
+    """Checks of a checkpoint's keys; each failure is one line naming the file."""
 
-    checks.of_type(state, "elapsed_s", float | int)
-    checks.of_type(state, "world_size", int)
-    for name in ("net", "opt_g", "opt_d"):
-        checks.of_type(state, name, dict)
-    checks.of_type(state, "samplers", list)
-    checks.tensor(state, "torch_rng", ndim=1)
-    for i, s in enumerate(state["samplers"]):
-        if not (isinstance(s, torch.Tensor) and s.dtype == torch.uint8):
-            checks.fail(f"'samplers'[{i}] is not a random-generator state")
-    checks.of_type(state, "log", list)
-    acc = state.get("acc")
-    if not (isinstance(acc, tuple | list) and len(acc) == 3 and isinstance(acc[0], dict)):
-        checks.fail("'acc' is not (sums, count, discriminator count)")
-    try:
-        config = TrainConfig.from_json(state["config"])
-        shape = config.net_shape
-        layers = (*shape.mesh_channels, *shape.pooled_channels, shape.latent_channels)
-        if len(layers) > _MAX_LAYERS or not all(
-            type(c) is int and 0 < c <= _MAX_CHANNELS for c in layers
-        ):
-            checks.fail(f"its configuration's channels {list(layers)[:8]} are not a network")
-        with torch.device("meta"):  # shapes only, nothing allocated
-            want = Retargeter(shape).state_dict()
-    except FaceretError as e:
-        checks.fail(str(e))
-    except (TypeError, ValueError, RuntimeError) as e:
-        checks.fail(f"its configuration does not build a network ({e})")
-    have = state["net"]
-    for key, t in want.items():
-        got = have.get(key)
-        if not isinstance(got, torch.Tensor) or got.shape != t.shape:
-            shape = tuple(got.shape) if isinstance(got, torch.Tensor) else type(got).__name__
-            checks.fail(f"'net.{key}' is {shape}, the configuration needs {tuple(t.shape)}")
-    extra = sorted(set(have) - set(want))
-    if extra:
-        checks.fail(f"'net' has tensors the configuration does not: {extra[:3]}")
-
-
-class _Checks:
     def __init__(self, p: Path) -> None:
         self.p = p
 
@@ -276,3 +229,69 @@ class _Checks:
         self.of_type(c, "norm_summary", dict, w)
         data = self.of_type(c, "data", dict, w)
         self.of_type(data, "fingerprint", str, f"{w}data.")
+
+
+# --------------------------------------------------------------------------- characters
+
+
+@dataclass
+class CharacterState:
+    """What export needs of a character: rest mesh, landmarks, normalisation, data info."""
+
+    name: str
+    mesh: Mesh
+    landmarks: np.ndarray  # (88,)
+    mean: np.ndarray  # (V, 3)
+    std: np.ndarray  # (V, 3)
+    norm_summary: dict[str, float]
+    data: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        m = self.mesh
+        return {
+            "name": self.name,
+            "positions": torch.from_numpy(np.ascontiguousarray(m.positions)),
+            "triangles": torch.from_numpy(np.ascontiguousarray(m.triangles)),
+            "morph_names": list(m.morph_names),
+            "morph_deltas": torch.from_numpy(np.ascontiguousarray(m.morph_deltas)),
+            "landmarks": torch.from_numpy(np.ascontiguousarray(self.landmarks)),
+            "mean": torch.from_numpy(self.mean),
+            "std": torch.from_numpy(self.std),
+            "norm_summary": self.norm_summary,
+            "data": self.data,
+        }
+
+    @staticmethod
+    def from_json(d: dict[str, Any]) -> CharacterState:
+        mesh = Mesh(
+            positions=d["positions"].numpy(),
+            triangles=d["triangles"].numpy(),
+            morph_names=list(d["morph_names"]),
+            morph_deltas=d["morph_deltas"].numpy(),
+        )
+        return CharacterState(
+            name=d["name"],
+            mesh=mesh,
+            landmarks=d["landmarks"].numpy(),
+            mean=d["mean"].numpy(),
+            std=d["std"].numpy(),
+            norm_summary=dict(d["norm_summary"]),
+            data=dict(d["data"]),
+        )
+
+    @property
+    def character(self) -> Character:
+        return Character.from_mesh(self.name, self.mesh, self.landmarks)
+
+    @staticmethod
+    def of(d: CharacterData) -> CharacterState:
+        ch = d.character
+        return CharacterState(
+            name=ch.name,
+            mesh=ch.mesh,
+            landmarks=ch.landmarks,
+            mean=d.norm.mean,
+            std=d.norm.std,
+            norm_summary=d.norm.summary(ch.mesh.positions),
+            data=d.describe(),
+        )

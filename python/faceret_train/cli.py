@@ -9,9 +9,13 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
+from .core.atomic import check_writable_folder
 from .core.errors import FaceretError
 from .core.load import load_mesh
 from .core.paths import DEFAULT_NPZ
+from .data import Character, load_character
+from .methods import DEFAULT_METHOD, METHOD_NAMES
+from .methods.align import ALIGNMENTS
 
 
 def cmd_tables(args: argparse.Namespace) -> None:
@@ -91,14 +95,89 @@ _ANIMS = "Live Link Face .csv, glTF weight animations or OBJ-sequence folders"
 
 
 def cmd_fit(args: argparse.Namespace) -> None:
-    import os
-
+    """`fit`: the method's configuration from the options, both characters (their landmarks
+    placed when not given), the fit, its bundle."""
     # OpenMP workers that sleep instead of spinning: on a busy machine spinning threads
     # slow training several times (read when torch loads, so set before importing it)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    from .methods.paper.trainer import fit_command
+    # the methods and the exporter import torch (4-5 s): only the training commands load them
+    from .checkpoint import CHECKPOINT_NAME
+    from .export import export_bundle
+    from .methods.base import FitJob, FitOptions
+    from .methods.registry import METHODS
 
-    fit_command(args)
+    method = METHODS[args.config]
+    options = FitOptions(
+        iterations=args.iterations,
+        frames=args.frames,
+        seed=args.seed,
+        align=args.align,
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
+        device=args.device,
+        threads=args.threads,
+        world_size=int(os.environ.get("WORLD_SIZE", "1")),
+    )
+    config = method.configure(options)
+    source, target = _characters_of(args)
+    job = FitJob(
+        source=source,
+        source_anims=list(args.source_anim),
+        target=target,
+        target_anims=list(args.target_anim),
+        out_dir=args.out,
+        options=options,
+        progress=not args.quiet,
+        export=None if args.no_export else export_bundle,
+        warn=lambda text: print(f"warning: {text}", file=sys.stderr),
+    )
+    try:
+        lines = method.fit(job, config)
+    except KeyboardInterrupt:
+        if not method.resumable:
+            raise
+        print(
+            f"\ninterrupted: {Path(args.out) / CHECKPOINT_NAME} holds the run so far; "
+            "continue it with the same command and --resume",
+            file=sys.stderr,
+        )
+        raise SystemExit(130) from None
+    for line in lines:
+        print(line)
+
+
+def _characters_of(args: argparse.Namespace) -> tuple[Character, Character]:
+    """Both characters of the command line, after checking no output would overwrite an input."""
+    from .characters.landmarks_auto import landmarks_for_fit  # scipy
+    from .methods.base import check_outputs_spare_inputs
+
+    inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
+    inputs += list(args.source_anim) + list(args.target_anim)
+    inputs = [p for p in inputs if p is not None]
+    check_outputs_spare_inputs(Path(args.out), inputs)
+    check_writable_folder(Path(args.out))  # before the data are loaded and the fit runs
+    parts = {
+        "source": getattr(args, "source_part", None),
+        "target": getattr(args, "target_part", None),
+    }
+    landmarks = {}
+    for side in ("source", "target"):
+        given = getattr(args, f"{side}_landmarks")
+        if given is None:  # placed for you, written into OUT for checking in the viewer
+            given = landmarks_for_fit(
+                side, getattr(args, side), Path(args.out), parts[side], inputs
+            )
+        landmarks[side] = given
+    source = load_character(
+        "source", args.source, landmarks["source"], parts["source"], "--source-part"
+    )
+    target = load_character(
+        "target", args.target, landmarks["target"], parts["target"], "--target-part"
+    )
+    if int(os.environ.get("RANK", "0")) == 0:
+        for character in (source, target):
+            print(f"{character.name}: {character.part_description}")
+    return source, target
 
 
 def cmd_eval(args: argparse.Namespace) -> None:
@@ -114,9 +193,12 @@ def cmd_make_avatar(args: argparse.Namespace) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> None:
-    from .export import export_command
+    from .export import export_bundle  # torch, as fit
+    from .methods.registry import load_checkpoint
 
-    export_command(args.checkpoint, args.out)
+    state = load_checkpoint(args.checkpoint)
+    path = export_bundle(state, args.out)
+    print(f"wrote the bundle {path} (iteration {state['iteration']})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -217,14 +299,14 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--out", type=Path, required=True, help="the bundle folder, models/NAME")
     ft.add_argument(
         "--config",
-        default="anchored",
-        choices=["anchored", "gcn", "paper"],
+        default=DEFAULT_METHOD,
+        choices=METHOD_NAMES,
         help="anchored (default): landmark-anchored decoders, closed form; gcn: the paper's "
         "graph convolutions on the anchored latent; paper: the paper's GCN as published",
     )
     ft.add_argument(
         "--align",
-        choices=["similarity", "moments", "adversarial"],
+        choices=ALIGNMENTS,
         help="anchored, gcn: how A's latent codes are mapped to B's (default: moments)",
     )
     ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")

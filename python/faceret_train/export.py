@@ -1,5 +1,6 @@
 """Export a checkpoint as a model bundle (docs/bundle.md): one ONNX graph with both
-retargeting directions, the mesh tables as inputs, and the bundle's other files."""
+retargeting directions, the mesh tables as inputs, and the bundle's other files. The graph and
+the manifest's normalisation come from the checkpoint's method (methods/registry.py)."""
 
 from __future__ import annotations
 
@@ -10,52 +11,27 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import onnx
 import torch
+from torch.export import Dim
 
 from .bundle.format import INPUT_NAMES, OUTPUT_NAMES, TABLE_INPUTS, TABLE_WIDTHS
 from .bundle.read import graph_inputs
 from .bundle.write import write_bundle
-from .checkpoint import load_checkpoint
+from .checkpoint import CharacterState
 from .core.errors import FaceretError
 from .core.units import infer_units
-from .methods.paper.model import BundleGraph, Retargeter
-from .methods.paper.trainer import CharacterState, TrainConfig
+from .methods.registry import method_of
 
 OPSET = 18
 
 
-def _method_graph(kind: str) -> tuple[type[torch.nn.Module], str] | None:
-    """(graph class, normalisation text) of a checkpoint kind other than the paper's."""
-    if kind == "anchored":
-        from .methods.anchored import NORMALISATION as ANCHORED_NORM
-        from .methods.anchored import AnchoredGraph
-
-        return AnchoredGraph, ANCHORED_NORM
-    if kind == "gcn":
-        from .methods.gcn import NORMALISATION as GCN_NORM
-        from .methods.gcn import GcnGraph
-
-        return GcnGraph, GCN_NORM
-    return None
-
-
-def bundle_graph(state: dict[str, Any]) -> tuple[BundleGraph, CharacterState, CharacterState]:
-    """The exportable module (inference mode, CPU) of a checkpoint."""
-    method = _method_graph(str(state.get("kind", "paper")))
-    if method is not None:
-        a, b = CharacterState.from_json(state["a"]), CharacterState.from_json(state["b"])
-        return method[0](state).eval(), a, b  # type: ignore[return-value]
-    config = TrainConfig.from_json(state["config"])
-    net = Retargeter(config.net_shape)
-    net.load_state_dict(state["net"])
-    net.eval()
-    a, b = CharacterState.from_json(state["a"]), CharacterState.from_json(state["b"])
-
-    def t(x: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(x, np.float32))
-
-    graph = BundleGraph(net, t(a.mean), t(a.std), t(b.mean), t(b.std)).eval()
-    return graph, a, b
+def bundle_graph(
+    state: dict[str, Any],
+) -> tuple[torch.nn.Module, CharacterState, CharacterState]:
+    """The exportable module (inference mode, CPU) of a checkpoint, from its method."""
+    graph = method_of(state).graph(state).eval()
+    return graph, CharacterState.from_json(state["a"]), CharacterState.from_json(state["b"])
 
 
 def example_inputs(a: CharacterState, b: CharacterState, frames: int = 2) -> tuple[Any, ...]:
@@ -69,8 +45,6 @@ def example_inputs(a: CharacterState, b: CharacterState, frames: int = 2) -> tup
 def export_onnx(graph: torch.nn.Module, a: CharacterState, b: CharacterState) -> bytes:
     """The graph as ONNX bytes: opset 18, one file (no external data); frame counts and
     table widths are dynamic, vertex counts fixed (the per-vertex normalisation is inside)."""
-    from torch.export import Dim
-
     args = example_inputs(a, b)
     frames_a, frames_b = Dim("frames_a"), Dim("frames_b")
     dyn: dict[str, Any] = {"a_vertices": {0: frames_a}, "b_vertices": {0: frames_b}}
@@ -97,8 +71,6 @@ def export_onnx(graph: torch.nn.Module, a: CharacterState, b: CharacterState) ->
     if program is None:
         raise FaceretError("ONNX export produced no program")
     proto = program.model_proto
-    import onnx
-
     for init in proto.graph.initializer:
         if init.data_location == onnx.TensorProto.EXTERNAL:
             raise FaceretError("ONNX export: an initializer went to external data")
@@ -115,8 +87,7 @@ def export_bundle(
 ) -> Path:
     """Write the bundle of a checkpoint (a loaded `state` dict) into `out_dir`."""
     graph, a, b = bundle_graph(state)
-    method = _method_graph(str(state.get("kind", "paper")))
-    normalisation = "per-vertex standardisation" if method is None else method[1]
+    normalisation = method_of(state).normalisation
     extra = {**state.get("summary", {}), **(training_extra or {})}
     return write_exported(
         out_dir, export_onnx(graph, a, b), state, a, b, normalisation, extra, metrics
@@ -159,9 +130,3 @@ def write_exported(
         metrics,
         units={"a": character_units(a), "b": character_units(b)},
     )
-
-
-def export_command(checkpoint: Path, out: Path) -> None:
-    state = load_checkpoint(checkpoint)
-    path = export_bundle(state, out)
-    print(f"wrote the bundle {path} (iteration {state['iteration']})")

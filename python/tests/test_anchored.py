@@ -15,9 +15,10 @@ from faceret_train.bundle.format import INPUT_NAMES, OUTPUT_NAMES
 from faceret_train.bundle.read import graph_inputs, load_bundle
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import animation_frames, load_character, prepare_character
+from faceret_train.export import export_bundle
 from faceret_train.methods.anchored import AnchoredConfig, AnchoredGraph, fit_anchored, fit_decoder
 from faceret_train.methods.baselines import LandmarkRBF, ZeroMotion
-from faceret_train.methods.paper.trainer import load_checkpoint
+from faceret_train.methods.registry import load_checkpoint
 
 DEMO = REPO_ROOT / "models" / "demo"
 
@@ -37,6 +38,7 @@ def fitted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, ob
         # in common for a distribution match (moments is tested in test_style.py)
         config=AnchoredConfig(align="similarity"),
         progress=False,
+        export=export_bundle,
     )
     return out, summary
 

@@ -187,7 +187,7 @@ def test_demo_bundle_matches_onnxruntime_python(tmp_path: Path) -> None:
     graph = None
     if (DEMO / "checkpoint.pt").is_file():
         export = pytest.importorskip("faceret_train.export")
-        from faceret_train.methods.paper.trainer import load_checkpoint
+        from faceret_train.methods.registry import load_checkpoint
 
         graph, _, _ = export.bundle_graph(load_checkpoint(DEMO / "checkpoint.pt"))
     check_bundle(DEMO, tmp_path, count=3, graph=graph)
@@ -198,8 +198,9 @@ def untrained_trainer_bundle(out: Path) -> object:
     statistics) on the fixture's two characters, exported by faceret_train.export."""
     torch = pytest.importorskip("torch")
     export = pytest.importorskip("faceret_train.export")
+    from faceret_train.checkpoint import CharacterState
+    from faceret_train.methods.paper.config import TrainConfig
     from faceret_train.methods.paper.model import Retargeter
-    from faceret_train.methods.paper.trainer import CharacterState, TrainConfig
 
     torch.manual_seed(3)
     config = TrainConfig(

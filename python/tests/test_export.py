@@ -8,6 +8,7 @@ import functools
 import json
 import shutil
 import tempfile
+from argparse import Namespace
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,14 +20,18 @@ import torch
 
 from faceret_train.bundle.format import INPUT_NAMES, OUTPUT_NAMES
 from faceret_train.bundle.read import graph_inputs, load_bundle
+from faceret_train.checkpoint import CHECKPOINT_NAME
+from faceret_train.cli import cmd_export
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, animation_frames, load_character
-from faceret_train.export import bundle_graph, export_command
+from faceret_train.export import bundle_graph, export_bundle
+from faceret_train.methods.paper.config import CONFIGS
 from faceret_train.methods.paper.model import SparseOps, frame_major, node_major
-from faceret_train.methods.paper.trainer import CHECKPOINT_NAME, CONFIGS, fit, load_checkpoint
+from faceret_train.methods.paper.trainer import fit
+from faceret_train.methods.registry import load_checkpoint
 
 DEMO = REPO_ROOT / "models" / "demo"
 PARITY = 1e-5
@@ -58,7 +63,7 @@ def tiny_bundle() -> Path:
         device="cpu",
         threads=1,
         progress=False,
-        export=True,
+        export=export_bundle,
     )
     return root / "bundle"
 
@@ -170,4 +175,4 @@ def test_bundle_reader_refuses_broken_bundles(bundle: Path, tmp_path: Path) -> N
     with pytest.raises(FaceretError, match="missing"):
         load_bundle(copy)
     with pytest.raises(FaceretError, match="no such checkpoint"):
-        export_command(tmp_path / "nothing.pt", tmp_path / "out")
+        cmd_export(Namespace(checkpoint=tmp_path / "nothing.pt", out=tmp_path / "out"))

@@ -26,12 +26,7 @@ import pytest
 import torch
 
 from faceret_train.bundle.read import check_manifest, load_bundle
-from faceret_train.checkpoint import (
-    CHECKPOINT_NAME,
-    load_checkpoint,
-    plain,
-    save_checkpoint,
-)
+from faceret_train.checkpoint import CHECKPOINT_NAME, plain, save_checkpoint
 from faceret_train.cli import build_parser, main
 from faceret_train.core import obj as io_obj
 from faceret_train.core.errors import FaceretError
@@ -41,7 +36,9 @@ from faceret_train.core.obj import parse_obj, parse_obj_polygons
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.core.tables import MAX_NEIGHBOURS, NeighborTable, PoolingTables
 from faceret_train.data import Character, load_character
-from faceret_train.methods.paper.trainer import CONFIGS, TrainConfig, fit
+from faceret_train.methods.paper.config import CONFIGS, TrainConfig
+from faceret_train.methods.paper.trainer import fit
+from faceret_train.methods.registry import load_checkpoint
 
 DEMO = REPO_ROOT / "models" / "demo"
 STRICT = REPO_ROOT / "tests" / "fixtures" / "strict"
@@ -77,7 +74,6 @@ def _fit(pair: tuple[Character, Character], out: Path, config: TrainConfig, **kw
         device="cpu",
         threads=1,
         progress=False,
-        export=False,
         **kw,
     )
 
@@ -212,7 +208,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 from faceret_train.data import load_character
-from faceret_train.methods.paper.trainer import CONFIGS, fit
+from faceret_train.methods.paper.config import CONFIGS
+from faceret_train.methods.paper.trainer import fit
 demo, out = Path(sys.argv[1]), Path(sys.argv[2])
 config = replace(CONFIGS["paper"], batch_size=6, frames=48, log_every=4, test_every=8,
                  checkpoint_every=1000, test_frames_max=16, iterations=int(sys.argv[3]))
@@ -223,7 +220,7 @@ def tell(i):
 try:
     fit(source=a, source_anims=[demo / "source_anim.glb"], target=b,
         target_anims=[demo / "target_anim.glb"], out_dir=out, config=config, device="cpu",
-        threads=1, progress=False, export=False, callback=tell, resume=sys.argv[4] == "1")
+        threads=1, progress=False, callback=tell, resume=sys.argv[4] == "1")
 except KeyboardInterrupt:
     sys.exit(130)
 """

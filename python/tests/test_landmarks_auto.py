@@ -244,7 +244,7 @@ def test_fit_places_missing_landmarks(tmp_path: Path, capsys: pytest.CaptureFixt
     bundle for checking, and trains on them (the characters `fit` builds)."""
     from argparse import Namespace
 
-    from faceret_train.methods.paper.trainer import _characters_of
+    from faceret_train.cli import _characters_of
 
     out = tmp_path / "model"
     args = Namespace(

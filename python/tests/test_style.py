@@ -183,7 +183,6 @@ def test_fit_warns_when_the_decoder_amplifies(
         out_dir=tmp_path / "bundle",
         config=replace(AnchoredConfig(), align="similarity"),
         progress=False,
-        export=False,
         warn=warnings.append,
     )
     assert summary["amplification"]["a_to_b"]["ratio"] > 2.0

@@ -14,18 +14,14 @@ import numpy as np
 import pytest
 import torch
 
+from faceret_train.checkpoint import CHECKPOINT_NAME
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, load_character
-from faceret_train.methods.paper.trainer import (
-    CHECKPOINT_NAME,
-    CONFIGS,
-    LOG_NAME,
-    TrainConfig,
-    fit,
-    load_checkpoint,
-    plateau_iteration,
-)
+from faceret_train.methods.base import LOG_NAME, plateau_iteration
+from faceret_train.methods.paper.config import CONFIGS, TrainConfig
+from faceret_train.methods.paper.trainer import fit
+from faceret_train.methods.registry import load_checkpoint
 
 DEMO = REPO_ROOT / "models" / "demo"
 SRC_ANIM, TGT_ANIM = DEMO / "source_anim.glb", DEMO / "target_anim.glb"
@@ -61,7 +57,6 @@ def _fit(pair: tuple[Character, Character], out: Path, config: TrainConfig, **kw
         device="cpu",
         threads=1,  # deterministic and quick on a shared machine
         progress=False,
-        export=False,
         **kw,  # type: ignore[arg-type]
     )
 

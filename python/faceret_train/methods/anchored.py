@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -36,11 +36,22 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import Tensor, nn
+from tqdm import tqdm
 
-from ..core.errors import config_from_json
+from ..checkpoint import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_NAME,
+    CHECKPOINT_VERSION,
+    CharacterState,
+    Checks,
+    check_method_tensors,
+    save_checkpoint,
+)
+from ..core.errors import FaceretError, config_from_json
 from ..core.region import vertex_components
 from ..data import Character, CharacterData, prepare_character
 from .align import AlignConfig, fit_alignment, similarity_matrix
+from .base import Exporter, FitJob, FitOptions, Method, data_overrides
 from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
 
 NAME = "anchored"
@@ -481,21 +492,11 @@ def fit_anchored(
     out_dir: str | Path,
     config: AnchoredConfig,
     progress: bool = True,
-    export: bool = True,
+    export: Exporter | None = None,
     warn: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Fit both decoders and the latent alignment, write OUT/checkpoint.pt and (with `export`)
     the bundle; returns the training summary. `warn` receives warnings (amplifying decoders)."""
-    from tqdm import tqdm
-
-    from ..checkpoint import (
-        CHECKPOINT_FORMAT,
-        CHECKPOINT_NAME,
-        CHECKPOINT_VERSION,
-        save_checkpoint,
-    )
-    from .paper.trainer import CharacterState
-
     out = Path(out_dir)
     started = time.perf_counter()
     bar = tqdm(total=5, desc="anchored fit", disable=not progress)
@@ -573,8 +574,66 @@ def fit_anchored(
         state[f"{key}_bound"] = dec.bound
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
-    if export:
-        from ..export import export_bundle
-
-        export_bundle(state, out)
+    if export is not None:
+        export(state, out, None)
     return summary
+
+
+# --------------------------------------------------------------------------- the method
+
+# the fitted tensors (and their ranks) of each character a checkpoint holds
+TENSORS = {"rbf": 2, "basis": 2, "lo": 1, "hi": 1, "soft": 1, "u": 2, "vt": 2}
+
+
+def configure(options: FitOptions) -> AnchoredConfig:
+    if options.resume or options.iterations or options.checkpoint_every:
+        raise FaceretError(
+            "--config anchored is fitted in closed form: no --iterations/--resume/"
+            "--checkpoint-every"
+        )
+    if options.world_size > 1:
+        raise FaceretError("--config anchored is fitted in closed form: run it without torchrun")
+    overrides = data_overrides(options)
+    if options.align:
+        overrides["align"] = options.align
+    return replace(AnchoredConfig(), **overrides)
+
+
+def fit_job(job: FitJob, config: AnchoredConfig) -> list[str]:
+    s = fit_anchored(
+        source=job.source,
+        source_anims=list(job.source_anims),
+        target=job.target,
+        target_anims=list(job.target_anims),
+        out_dir=job.out_dir,
+        config=config,
+        progress=job.progress,
+        export=job.export,
+        warn=job.warn,
+    )
+    lines = []
+    for key in ("a", "b"):
+        r = s[key]
+        lines.append(
+            f"{key.upper()}: ridge {r['ridge']:g}, rank {r['rank']}, test reconstruction "
+            f"{r['test_rec_relative']:.3f} of the mean motion (RBF prior alone "
+            f"{r['prior_only_test_relative']:.3f})"
+            + (f", {r['floating_vertices']} floating vertices" if r["floating_vertices"] else "")
+        )
+    lines.append(f"alignment: {config.align}")
+    lines.append(f"{job.out_dir}: fitted in {s['fit_seconds']:.1f} s")
+    return lines
+
+
+def check_state(state: dict[str, Any], checks: Checks) -> None:
+    check_method_tensors(state, checks, TENSORS)
+
+
+METHOD = Method(
+    name=NAME,
+    configure=configure,
+    fit=fit_job,
+    graph=AnchoredGraph,
+    normalisation=NORMALISATION,
+    check_state=check_state,
+)

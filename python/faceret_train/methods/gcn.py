@@ -32,18 +32,29 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor, nn
+from tqdm import tqdm
 
+from ..checkpoint import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_NAME,
+    CHECKPOINT_VERSION,
+    CharacterState,
+    Checks,
+    check_method_tensors,
+    save_checkpoint,
+)
 from ..core.errors import FaceretError, config_from_json
 from ..data import Character, CharacterData, prepare_character
 from .align import AlignConfig, fit_alignment, similarity_matrix
 from .anchored import bound_lengths, frame_between, landmark_motion, rbf_weights
+from .base import Exporter, FitJob, FitOptions, Method, data_overrides, plateau_iteration
 from .paper.model import (
     Decoder,
     Discriminator,
@@ -347,8 +358,6 @@ class GcnGraph(nn.Module):
 def plateau(log: list[dict[str, float]], key: str = "rec", tol: float = 0.02) -> int:
     """The first logged iteration after which the smoothed loss never falls more than `tol`
     (relative) below its value there."""
-    from .paper.trainer import plateau_iteration
-
     return plateau_iteration(log, key, tol)
 
 
@@ -361,15 +370,10 @@ def fit_gcn(
     out_dir: str | Path,
     config: GcnConfig,
     progress: bool = True,
-    export: bool = True,
+    export: Exporter | None = None,
     callback: Callable[[int, dict[str, float]], None] | None = None,
 ) -> dict[str, Any]:
     """Train the gcn configuration, write OUT/checkpoint.pt and (with `export`) the bundle."""
-    from tqdm import tqdm
-
-    from ..checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION, save_checkpoint
-    from .paper.trainer import CharacterState
-
     if config.iterations < 1:
         raise FaceretError("--iterations must be ≥ 1 for --config gcn")
     out = Path(out_dir)
@@ -443,11 +447,60 @@ def fit_gcn(
         state[f"{key}_bound"] = bound
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
-    if export:
-        from ..export import export_bundle
-
-        export_bundle(state, out)
+    if export is not None:
+        export(state, out, None)
     return summary
 
 
-__all__ = ["GcnConfig", "GcnGraph", "GcnTrainer", "fit_gcn"]
+# --------------------------------------------------------------------------- the method
+
+TENSORS = {"rbf": 2}  # the fitted tensors (and their ranks) of each character
+
+
+def configure(options: FitOptions) -> GcnConfig:
+    if options.resume:
+        raise FaceretError("--config gcn does not resume: run it again from the start")
+    if options.world_size > 1:
+        raise FaceretError("--config gcn runs in one process: run it without torchrun")
+    overrides = data_overrides(options)
+    if options.align:
+        overrides["align"] = options.align
+    if options.iterations is not None:
+        overrides["iterations"] = options.iterations
+    return replace(GcnConfig(), **overrides)
+
+
+def fit_job(job: FitJob, config: GcnConfig) -> list[str]:
+    torch.set_num_threads(job.options.threads or 1)  # one thread was measured faster (paper)
+    s = fit_gcn(
+        source=job.source,
+        source_anims=list(job.source_anims),
+        target=job.target,
+        target_anims=list(job.target_anims),
+        out_dir=job.out_dir,
+        config=config,
+        progress=job.progress,
+        export=job.export,
+    )
+    return [
+        f"{job.out_dir}: {config.iterations} iterations, {s['ms_per_iteration']:.1f} ms per "
+        f"iteration, plateau near iteration {s['plateau_iteration']}, fitted in "
+        f"{s['fit_seconds']:.1f} s"
+    ]
+
+
+def check_state(state: dict[str, Any], checks: Checks) -> None:
+    check_method_tensors(state, checks, TENSORS)
+
+
+METHOD = Method(
+    name=NAME,
+    configure=configure,
+    fit=fit_job,
+    graph=GcnGraph,
+    normalisation=NORMALISATION,
+    check_state=check_state,
+)
+
+
+__all__ = ["METHOD", "GcnConfig", "GcnGraph", "GcnTrainer", "fit_gcn"]

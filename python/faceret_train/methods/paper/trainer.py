@@ -21,6 +21,7 @@ discriminator gradients are averaged by DistributedDataParallel (gloo on CPU, NC
 from __future__ import annotations
 
 import csv
+import ctypes
 import io
 import math
 import os
@@ -28,7 +29,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,91 +38,30 @@ import torch
 import torch.distributed as dist
 from torch import Tensor, nn
 from torch.nn.functional import mse_loss
+from torch.nn.parallel import DistributedDataParallel
+from tqdm import tqdm
 
 from ...checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
     CHECKPOINT_VERSION,
-    load_checkpoint,
+    CharacterState,
     save_checkpoint,
 )
-from ...core.atomic import check_writable_folder, make_output_folder, write_text_atomic
-from ...core.errors import FaceretError, config_from_json
-from ...core.mesh import Mesh
-from ...data import Character, CharacterData, prepare_character
+from ...core.atomic import make_output_folder, write_text_atomic
+from ...core.errors import FaceretError
+from ...data import Character, prepare_character
+from ...pictures.plots import loss_curve_png
+from ..base import CURVE_NAME, LOG_NAME, Exporter, check_outputs_spare_inputs, plateau_iteration
+from .config import TrainConfig
 from .model import (
-    NetShape,
     Retargeter,
     SparseOps,
     batch_norms,
     node_major,
     set_statistics_tracking,
 )
-
-LOG_NAME = "train_log.csv"
-CURVE_NAME = "loss_curve.png"
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Every hyper-parameter of a run. `paper` is the paper's configuration (§III-C)."""
-
-    name: str = "paper"
-    mesh_channels: tuple[int, ...] = (16,)
-    pooled_channels: tuple[int, ...] = (64, 64)
-    latent_channels: int = 16
-    activation: str = "elu"
-    batch_size: int = 32
-    lr_generator: float = 1e-3
-    lr_discriminator: float = 1e-4
-    adam_betas: tuple[float, float] = (0.9, 0.999)
-    discriminator_every: int = 5
-    w_rec: float = 1.0
-    w_cyc: float = 1.0
-    w_adv: float = 0.25
-    gan: str = "least-squares"
-    # training + test frames per character, those that deform most; None: every frame. Keep
-    # it large: without the mildly deformed frames the per-vertex mean (the standardisation's
-    # zero) moves away from the neutral face and near-neutral frames become outliers
-    frames: int | None = None
-    test_fraction: float = 0.2
-    std_floor: float = 0.01  # per-vertex std floor, relative to the mean std
-    # B's networks start as copies of A's (same shapes): both latent codes begin aligned
-    shared_init: bool = False
-    iterations: int = 6000
-    log_every: int = 25
-    test_every: int = 250
-    test_frames_max: int = 256
-    calibration_frames: int = 1024  # per character, for the exported batch-norm statistics
-    checkpoint_every: int = 500
-    seed: int = 0
-
-    @property
-    def net_shape(self) -> NetShape:
-        return NetShape(
-            self.mesh_channels, self.pooled_channels, self.latent_channels, self.activation
-        )
-
-    def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        for k, v in d.items():
-            if isinstance(v, tuple):
-                d[k] = list(v)
-        return d
-
-    @staticmethod
-    def from_json(d: dict[str, Any]) -> TrainConfig:
-        return config_from_json(TrainConfig, d, "training configuration")
-
-
-CONFIGS: dict[str, TrainConfig] = {"paper": TrainConfig()}
-
-
-def get_config(name: str) -> TrainConfig:
-    if name not in CONFIGS:
-        raise FaceretError(f"unknown configuration '{name}' (known: {', '.join(CONFIGS)})")
-    return CONFIGS[name]
-
+from .state import load_state
 
 # --------------------------------------------------------------------------- runtime
 
@@ -176,8 +116,6 @@ def _tune_allocator() -> None:
     """glibc: keep freed large blocks in the heap instead of returning them with munmap, so
     the many equal-sized activations of a training step reuse memory without page faults."""
     try:
-        import ctypes
-
         libc = ctypes.CDLL("libc.so.6")
         libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD
         libc.mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD
@@ -226,69 +164,6 @@ def _ls(p: Tensor, target: float) -> Tensor:
 
 
 # --------------------------------------------------------------------------- state
-
-
-@dataclass
-class CharacterState:
-    """What export needs of a character: rest mesh, landmarks, normalisation, data info."""
-
-    name: str
-    mesh: Mesh
-    landmarks: np.ndarray  # (88,)
-    mean: np.ndarray  # (V, 3)
-    std: np.ndarray  # (V, 3)
-    norm_summary: dict[str, float]
-    data: dict[str, Any]
-
-    def to_json(self) -> dict[str, Any]:
-        m = self.mesh
-        return {
-            "name": self.name,
-            "positions": torch.from_numpy(np.ascontiguousarray(m.positions)),
-            "triangles": torch.from_numpy(np.ascontiguousarray(m.triangles)),
-            "morph_names": list(m.morph_names),
-            "morph_deltas": torch.from_numpy(np.ascontiguousarray(m.morph_deltas)),
-            "landmarks": torch.from_numpy(np.ascontiguousarray(self.landmarks)),
-            "mean": torch.from_numpy(self.mean),
-            "std": torch.from_numpy(self.std),
-            "norm_summary": self.norm_summary,
-            "data": self.data,
-        }
-
-    @staticmethod
-    def from_json(d: dict[str, Any]) -> CharacterState:
-        mesh = Mesh(
-            positions=d["positions"].numpy(),
-            triangles=d["triangles"].numpy(),
-            morph_names=list(d["morph_names"]),
-            morph_deltas=d["morph_deltas"].numpy(),
-        )
-        return CharacterState(
-            name=d["name"],
-            mesh=mesh,
-            landmarks=d["landmarks"].numpy(),
-            mean=d["mean"].numpy(),
-            std=d["std"].numpy(),
-            norm_summary=dict(d["norm_summary"]),
-            data=dict(d["data"]),
-        )
-
-    @property
-    def character(self) -> Character:
-        return Character.from_mesh(self.name, self.mesh, self.landmarks)
-
-    @staticmethod
-    def of(d: CharacterData) -> CharacterState:
-        ch = d.character
-        return CharacterState(
-            name=ch.name,
-            mesh=ch.mesh,
-            landmarks=ch.landmarks,
-            mean=d.norm.mean,
-            std=d.norm.std,
-            norm_summary=d.norm.summary(ch.mesh.positions),
-            data=d.describe(),
-        )
 
 
 @dataclass
@@ -360,8 +235,6 @@ class Trainer:
         self.discs: nn.Module = _Discriminators(self.net, self.ops_a, self.ops_b)
         self._disc_raw = self.discs
         if runtime.distributed:
-            from torch.nn.parallel import DistributedDataParallel
-
             ids = [dev.index] if dev.type == "cuda" else None
             self.gens = DistributedDataParallel(self.gens, device_ids=ids)
             self.discs = DistributedDataParallel(self.discs, device_ids=ids)
@@ -575,8 +448,6 @@ class Trainer:
         c = self.config
         bar = None
         if progress and self.rt.main:
-            from tqdm import tqdm
-
             bar = tqdm(total=iterations, initial=self.iteration, unit="it", dynamic_ncols=True)
         last_t = time.perf_counter()
         last_i = self.iteration
@@ -631,8 +502,6 @@ class Trainer:
             return
         save_checkpoint(out_dir / CHECKPOINT_NAME, state)
         write_log_csv(out_dir / LOG_NAME, self.log)
-        from ...pictures.plots import loss_curve_png
-
         if self.log:
             loss_curve_png(out_dir / CURVE_NAME, self.log, title=f"faceret · {self.config.name}")
 
@@ -654,23 +523,6 @@ def _fmt(v: float | None) -> str:
     return f"{v:.6g}"
 
 
-def plateau_iteration(log: list[dict[str, float]], key: str = "loss_g", tol: float = 0.02) -> int:
-    """The first logged iteration after which the loss (smoothed over ~10% of the run) never
-    falls more than `tol` (relative) below its value there; the end when it never settles."""
-    rows = [r for r in log if not math.isnan(r.get(key, math.nan))]
-    if len(rows) < 3:
-        return int(rows[-1]["iteration"]) if rows else 0
-    v = np.array([r[key] for r in rows], np.float64)
-    win = max(1, len(v) // 10)
-    kernel = np.ones(win) / win
-    smooth = np.convolve(np.pad(v, (win - 1, 0), mode="edge"), kernel, mode="valid")
-    future_min = np.minimum.accumulate(smooth[::-1])[::-1]
-    for i in range(len(smooth)):
-        if future_min[i] >= smooth[i] * (1 - tol):
-            return int(rows[i]["iteration"])
-    return int(rows[-1]["iteration"])
-
-
 # --------------------------------------------------------------------------- entry point
 
 
@@ -686,11 +538,12 @@ def fit(
     threads: int | None = None,
     resume: bool = False,
     progress: bool = True,
-    export: bool = True,
+    export: Exporter | None = None,
     callback: Callable[[int], None] | None = None,
     checkpoint_every: int | None = None,
 ) -> TrainResult:
-    """Train (or continue) a run into `out_dir`; export the bundle there at the end.
+    """Train (or continue) a run into `out_dir`; with `export`, export the bundle there at the
+    end.
     `checkpoint_every` (when given) replaces the configuration's, also on resume (the interval
     changes nothing else); otherwise a resumed run keeps its own."""
     out = Path(out_dir)
@@ -700,7 +553,7 @@ def fit(
     ckpt_path = out / CHECKPOINT_NAME
     state: dict[str, Any] | None = None
     if resume and ckpt_path.exists():
-        state = load_checkpoint(ckpt_path)
+        state = load_state(ckpt_path)
         try:
             saved = TrainConfig.from_json(state["config"])
         except (TypeError, ValueError) as e:
@@ -718,7 +571,7 @@ def fit(
         config = replace(config, checkpoint_every=checkpoint_every)
     if config.checkpoint_every < 1:
         raise FaceretError(f"--checkpoint-every must be ≥ 1, not {config.checkpoint_every}")
-    _check_outputs_spare_inputs(out, [Path(p) for p in [*source_anims, *target_anims]])
+    check_outputs_spare_inputs(out, [Path(p) for p in [*source_anims, *target_anims]])
     data_a = prepare_character(
         source,
         list(source_anims),
@@ -762,10 +615,8 @@ def fit(
     if rt.distributed:
         _check_in_sync(trainer)
     summary = training_summary(trainer)
-    if export and rt.main:
-        from ...export import export_bundle
-
-        export_bundle(load_checkpoint(ckpt_path), out, training_extra=summary)
+    if export is not None and rt.main:
+        export(load_state(ckpt_path), out, summary)
     if rt.distributed:
         dist.barrier()
     return TrainResult(out, trainer.iteration, trainer.log, ckpt_path, summary)
@@ -837,190 +688,3 @@ def training_summary(trainer: Trainer) -> dict[str, Any]:
         "plateau_iteration": plateau_iteration(log),
         "final": {k: last[k] for k in LOG_FIELDS[3:] if k in last and not math.isnan(last[k])},
     }
-
-
-def fit_command(args: Any) -> None:
-    """`faceret-train fit ...` (see cli.py for the arguments)."""
-
-    if args.config == "anchored":
-        _fit_anchored_command(args)
-        return
-    if args.config == "gcn":
-        _fit_gcn_command(args)
-        return
-    config = get_config(args.config)
-    overrides: dict[str, Any] = {}
-    if args.iterations is not None:
-        if args.iterations < 0:
-            raise FaceretError("--iterations must be ≥ 0")
-        overrides["iterations"] = args.iterations
-    config = replace(config, **overrides, **_data_overrides(args))
-    source, target = _characters_of(args)
-    try:
-        result = fit(
-            source=source,
-            source_anims=list(args.source_anim),
-            target=target,
-            target_anims=list(args.target_anim),
-            out_dir=args.out,
-            config=config,
-            device=args.device,
-            threads=args.threads,
-            resume=args.resume,
-            progress=not args.quiet,
-            export=not args.no_export,
-            checkpoint_every=getattr(args, "checkpoint_every", None),
-        )
-    except KeyboardInterrupt:
-        print(
-            f"\ninterrupted: {Path(args.out) / CHECKPOINT_NAME} holds the run so far; "
-            "continue it with the same command and --resume",
-            file=sys.stderr,
-        )
-        raise SystemExit(130) from None
-    if int(os.environ.get("RANK", "0")) == 0:
-        s = result.summary
-        print(
-            f"{result.out_dir}: {result.iterations} iterations, {s['ms_per_iteration']:.1f} ms "
-            f"per iteration, plateau near iteration {s['plateau_iteration']}"
-        )
-    if dist.is_initialized():
-        dist.destroy_process_group()
-
-
-def _data_overrides(args: Any) -> dict[str, Any]:
-    """`--frames` and `--seed`, which every configuration has."""
-    out: dict[str, Any] = {}
-    if args.frames is not None:
-        out["frames"] = args.frames
-    if args.seed is not None:
-        out["seed"] = args.seed
-    return out
-
-
-def _characters_of(args: Any) -> tuple[Character, Character]:
-    """Both characters of the command line, after checking no output would overwrite an input."""
-    from ...data import load_character
-
-    inputs = [args.source, args.source_landmarks, args.target, args.target_landmarks]
-    inputs += list(args.source_anim) + list(args.target_anim)
-    inputs = [p for p in inputs if p is not None]
-    _check_outputs_spare_inputs(Path(args.out), inputs)
-    check_writable_folder(Path(args.out))  # before the data are loaded and the fit runs
-    parts = {
-        "source": getattr(args, "source_part", None),
-        "target": getattr(args, "target_part", None),
-    }
-    landmarks = {}
-    for side in ("source", "target"):
-        given = getattr(args, f"{side}_landmarks")
-        if given is None:  # placed for you, written into OUT for checking in the viewer
-            from ...characters.landmarks_auto import landmarks_for_fit
-
-            given = landmarks_for_fit(
-                side, getattr(args, side), Path(args.out), parts[side], inputs
-            )
-        landmarks[side] = given
-    source = load_character(
-        "source", args.source, landmarks["source"], parts["source"], "--source-part"
-    )
-    target = load_character(
-        "target", args.target, landmarks["target"], parts["target"], "--target-part"
-    )
-    if int(os.environ.get("RANK", "0")) == 0:
-        for character in (source, target):
-            print(f"{character.name}: {character.part_description}")
-    return source, target
-
-
-def _fit_anchored_command(args: Any) -> None:
-    """`faceret-train fit --config anchored ...`: a closed-form fit, no iterations."""
-    from ..anchored import AnchoredConfig, fit_anchored
-
-    if args.resume or args.iterations or getattr(args, "checkpoint_every", None):
-        raise FaceretError(
-            "--config anchored is fitted in closed form: no --iterations/--resume/"
-            "--checkpoint-every"
-        )
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
-        raise FaceretError("--config anchored is fitted in closed form: run it without torchrun")
-    overrides = _data_overrides(args)
-    if getattr(args, "align", None):
-        overrides["align"] = args.align
-    config = replace(AnchoredConfig(), **overrides)
-    source, target = _characters_of(args)
-    s = fit_anchored(
-        source=source,
-        source_anims=list(args.source_anim),
-        target=target,
-        target_anims=list(args.target_anim),
-        out_dir=args.out,
-        config=config,
-        progress=not args.quiet,
-        export=not args.no_export,
-        warn=lambda text: print(f"warning: {text}", file=sys.stderr),
-    )
-    for key in ("a", "b"):
-        r = s[key]
-        print(
-            f"{key.upper()}: ridge {r['ridge']:g}, rank {r['rank']}, test reconstruction "
-            f"{r['test_rec_relative']:.3f} of the mean motion (RBF prior alone "
-            f"{r['prior_only_test_relative']:.3f})"
-            + (f", {r['floating_vertices']} floating vertices" if r["floating_vertices"] else "")
-        )
-    print(f"alignment: {config.align}")
-    print(f"{args.out}: fitted in {s['fit_seconds']:.1f} s")
-
-
-def _fit_gcn_command(args: Any) -> None:
-    """`faceret-train fit --config gcn ...`: one process, no resume."""
-    from ..gcn import GcnConfig, fit_gcn
-
-    if args.resume:
-        raise FaceretError("--config gcn does not resume: run it again from the start")
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
-        raise FaceretError("--config gcn runs in one process: run it without torchrun")
-    overrides = _data_overrides(args)
-    if getattr(args, "align", None):
-        overrides["align"] = args.align
-    if args.iterations is not None:
-        overrides["iterations"] = args.iterations
-    config = replace(GcnConfig(), **overrides)
-    torch.set_num_threads(args.threads or 1)  # one thread was measured faster here (paper)
-    source, target = _characters_of(args)
-    s = fit_gcn(
-        source=source,
-        source_anims=list(args.source_anim),
-        target=target,
-        target_anims=list(args.target_anim),
-        out_dir=args.out,
-        config=config,
-        progress=not args.quiet,
-        export=not args.no_export,
-    )
-    print(
-        f"{args.out}: {config.iterations} iterations, {s['ms_per_iteration']:.1f} ms per "
-        f"iteration, plateau near iteration {s['plateau_iteration']}, fitted in "
-        f"{s['fit_seconds']:.1f} s"
-    )
-
-
-OUTPUT_FILES = (
-    CHECKPOINT_NAME,
-    LOG_NAME,
-    CURVE_NAME,
-    "model.onnx",
-    "faceret.json",
-    "a_rest.glb",
-    "b_rest.glb",
-    "a_landmarks.json",
-    "b_landmarks.json",
-)
-
-
-def _check_outputs_spare_inputs(out: Path, inputs: list[Path]) -> None:
-    """No input may be one of the files the run writes."""
-    outputs = {(out / name).resolve() for name in OUTPUT_FILES}
-    for p in inputs:
-        if Path(p).resolve() in outputs:
-            raise FaceretError(f"{p}: an input cannot be one of the run's outputs in {out}")

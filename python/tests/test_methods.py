@@ -1,0 +1,28 @@
+"""The method registry: every method the command line offers is registered, and every
+method's exported graph takes the bundle's inputs by their names (docs/bundle.md)."""
+
+from __future__ import annotations
+
+import inspect
+import typing
+
+from faceret_train.bundle.format import INPUT_NAMES
+from faceret_train.checkpoint import DEFAULT_KIND
+from faceret_train.methods import DEFAULT_METHOD, METHOD_NAMES
+from faceret_train.methods.registry import METHODS, method_of
+
+
+def test_the_registry_holds_exactly_the_methods_the_command_line_offers() -> None:
+    assert sorted(METHODS) == sorted(METHOD_NAMES)
+    assert DEFAULT_METHOD in METHODS and DEFAULT_KIND in METHODS
+    for name, method in METHODS.items():
+        assert method.name == name
+    assert method_of({}) is METHODS[DEFAULT_KIND]  # a checkpoint without "kind"
+
+
+def test_every_graph_takes_the_bundle_inputs_by_name() -> None:
+    for name, method in METHODS.items():
+        graph = method.graph
+        cls = graph if isinstance(graph, type) else typing.get_type_hints(graph)["return"]
+        params = list(inspect.signature(cls.forward).parameters)[1:]  # after self
+        assert params == INPUT_NAMES, name
