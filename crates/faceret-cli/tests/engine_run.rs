@@ -371,6 +371,49 @@ fn live_link_curves_drive_the_rig_and_the_default_output_sits_beside_it() {
 }
 
 #[test]
+fn obj_frames_of_a_take_retarget_like_the_take() {
+    let dir = tempfile::tempdir().unwrap();
+    let (input, rig, anim) = source_animation(dir.path());
+    // The take's frames as an OBJ sequence: sampled by the same sampler as the weights take.
+    let objs = dir.path().join("take_objs");
+    std::fs::create_dir(&objs).unwrap();
+    let (mut shape, mut text) = (Vec::new(), String::new());
+    for f in 0..FRAMES {
+        anim.frame_shape(&rig, f, &mut shape).unwrap();
+        faceret::output::obj::write_frame(&objs, &rig.triangles, &shape, f, &mut text).unwrap();
+    }
+    let run = |input: &Path, out: &Path| {
+        ok(&faceret(&[
+            "run",
+            input.to_str().unwrap(),
+            "--model",
+            fixture().to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--fps",
+            "24",
+            "--threads",
+            "1",
+            "--exact",
+        ]))
+    };
+    let (from_weights, from_objs) = (dir.path().join("w.glb"), dir.path().join("o.glb"));
+    run(&input, &from_weights);
+    let text = run(&objs, &from_objs);
+    assert!(
+        text.contains(&format!("retargeted {FRAMES} frames at 24 fps")),
+        "{text}"
+    );
+    let (_, a) = sampled(&from_weights, FPS);
+    let (_, b) = sampled(&from_objs, FPS);
+    assert_eq!(a.len(), FRAMES);
+    assert_eq!(b.len(), FRAMES);
+    for (f, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert!(max_dist(x, y) <= 1e-5, "frame {f}: {}", max_dist(x, y));
+    }
+}
+
+#[test]
 fn mistakes_are_errors_that_say_what_is_wrong() {
     let dir = tempfile::tempdir().unwrap();
     let (input, _, _) = source_animation(dir.path());
@@ -417,6 +460,27 @@ fn mistakes_are_errors_that_say_what_is_wrong() {
     ]));
     assert!(
         e.contains("no animation 'walk'") && e.contains("0 'talk'"),
+        "{e}"
+    );
+    // Curves that drive none of the rig's morph targets: both files are named.
+    let csv = dir.path().join("other.csv");
+    std::fs::write(
+        &csv,
+        "Timecode,BlendShapeCount,Foo,Bar\n00:00:00:00.000,2,0.5,0.5\n",
+    )
+    .unwrap();
+    let e = failed(&faceret(&[
+        "run",
+        model.join("a_rest.glb").to_str().unwrap(),
+        "--curves",
+        csv.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+    ]));
+    assert!(
+        e.contains("other.csv on the rig")
+            && e.contains("a_rest.glb")
+            && e.contains("matches a morph target"),
         "{e}"
     );
     if !faceret::Backend::Tract.is_available() {

@@ -337,9 +337,9 @@ impl ViewerApp {
 
     fn side_rig(&self, right: bool) -> Option<&faceret::Mesh> {
         if right {
-            self.session.right_track().map(|t| &t.rig)
+            self.session.right_track().map(|t| t.rig())
         } else {
-            self.session.source.as_ref().map(|t| &t.rig)
+            self.session.source.as_ref().map(|t| t.rig())
         }
     }
 
@@ -1572,7 +1572,7 @@ fn bench_report(b: &Bench, session: &Session, ctx: &egui::Context) -> String {
             format!(
                 "{} vertices / {} triangles",
                 t.vertex_count(),
-                t.rig.triangle_count()
+                t.rig().triangle_count()
             )
         })
     };

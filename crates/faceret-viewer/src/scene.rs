@@ -7,9 +7,8 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context as _};
 use faceret::landmarks::LandmarkFile;
-use faceret::names::{bind_curves, CurveBinding};
 use faceret::tables::PoolingTables;
-use faceret::{Animation, AnimationData, Mesh};
+use faceret::{Animation, Mesh, RigSampler};
 
 /// A unique id for a mesh topology (so the renderer knows when to re-upload indices).
 pub fn next_id() -> u64 {
@@ -50,10 +49,9 @@ pub struct Track {
     /// The file it came from (None for generated meshes).
     pub path: Option<PathBuf>,
     pub label: String,
-    pub rig: Mesh,
-    pub animation: Option<Animation>,
     pub topology: Arc<Topology>,
-    binding: Option<CurveBinding>,
+    sampler: RigSampler,
+    /// Scratch for the rig weights of a frame.
     weights: Vec<f32>,
 }
 
@@ -96,83 +94,43 @@ impl Track {
         animation: Option<Animation>,
     ) -> anyhow::Result<Track> {
         rig.validate(&label)?;
-        let animation = animation.filter(|a| a.frame_count() > 0);
-        let binding = match animation.as_ref().map(|a| &a.data) {
-            Some(AnimationData::Weights { names, .. }) => Some(bind_curves(names, &rig)?),
-            Some(AnimationData::Shapes { vertex_count, .. }) => {
-                if *vertex_count != rig.vertex_count() {
-                    bail!(
-                        "{label}: the animation's frames have {vertex_count} vertices but the \
-                         mesh has {}",
-                        rig.vertex_count()
-                    );
-                }
-                None
-            }
-            None => None,
+        let topology = Topology::of(&rig);
+        let sampler = match animation.filter(|a| a.frame_count() > 0) {
+            Some(a) => RigSampler::new(&label, rig, a).map_err(flat)?,
+            None => RigSampler::still(rig),
         };
         Ok(Track {
             path,
             label,
-            topology: Topology::of(&rig),
-            rig,
-            animation,
-            binding,
+            topology,
+            sampler,
             weights: Vec::new(),
         })
     }
 
+    /// The mesh at rest.
+    pub fn rig(&self) -> &Mesh {
+        self.sampler.rig()
+    }
+
     pub fn vertex_count(&self) -> usize {
-        self.rig.vertex_count()
+        self.rig().vertex_count()
     }
 
     /// Frames to play (1 for a still mesh).
     pub fn frame_count(&self) -> usize {
-        self.animation
-            .as_ref()
-            .map_or(1, |a| a.frame_count().max(1))
+        self.sampler.frame_count().max(1)
     }
 
     pub fn fps(&self) -> f32 {
-        self.animation
-            .as_ref()
+        self.sampler
+            .animation()
             .map_or(faceret::io::DEFAULT_FPS, |a| a.fps)
     }
 
     /// The positions of `frame` (clamped to the last frame) into `out`.
     pub fn fill(&mut self, frame: usize, out: &mut Vec<[f32; 3]>) {
-        let Some(anim) = &self.animation else {
-            out.clear();
-            out.extend_from_slice(&self.rig.positions);
-            return;
-        };
-        let frame = frame.min(anim.frame_count().saturating_sub(1));
-        match (&anim.data, &self.binding) {
-            (AnimationData::Weights { names, values }, Some(binding)) => {
-                let k = names.len();
-                let curves = &values[frame * k..(frame + 1) * k];
-                self.weights.clear();
-                self.weights.resize(binding.target_count, 0.0);
-                for &(c, t) in &binding.pairs {
-                    self.weights[t] = curves[c];
-                }
-                self.rig.blend_into(&self.weights, out);
-            }
-            (
-                AnimationData::Shapes {
-                    vertex_count,
-                    positions,
-                },
-                _,
-            ) => {
-                out.clear();
-                out.extend_from_slice(&positions[frame * vertex_count..(frame + 1) * vertex_count]);
-            }
-            _ => {
-                out.clear();
-                out.extend_from_slice(&self.rig.positions);
-            }
-        }
+        self.sampler.frame_into(frame, &mut self.weights, out);
     }
 }
 
@@ -307,7 +265,7 @@ impl FileRole {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use faceret::MorphTarget;
+    use faceret::{AnimationData, MorphTarget};
 
     fn quad() -> Mesh {
         Mesh {
@@ -390,7 +348,7 @@ mod tests {
         assert_ne!(a, b, "the test animation moves");
         let lm_path = sibling_landmarks(&src).unwrap();
         assert_eq!(lm_path.file_name().unwrap(), "source_landmarks.json");
-        let lm = Landmarks::load(&lm_path, &t.rig).unwrap();
+        let lm = Landmarks::load(&lm_path, t.rig()).unwrap();
         assert_eq!(lm.indices.len(), 88);
         let regions = lm.regions.unwrap();
         assert_eq!(regions.len(), 3311);

@@ -157,9 +157,9 @@ impl Session {
             FileRole::SourceLandmarks | FileRole::TargetLandmarks => {
                 let source = role == FileRole::SourceLandmarks;
                 let rig = if source {
-                    self.source.as_ref().map(|t| &t.rig)
+                    self.source.as_ref().map(|t| t.rig())
                 } else {
-                    self.right_track().map(|t| &t.rig)
+                    self.right_track().map(|t| t.rig())
                 }
                 .ok_or_else(|| {
                     anyhow!(
@@ -411,7 +411,7 @@ impl Session {
         };
         if rest {
             out.positions.clear();
-            out.positions.extend_from_slice(&source.rig.positions);
+            out.positions.extend_from_slice(&source.rig().positions);
         } else {
             source.fill(frame, &mut out.positions);
         }
@@ -445,7 +445,7 @@ impl Session {
                 .right_track()
                 .ok_or_else(|| anyhow!("no target mesh"))?;
             out.positions.clear();
-            out.positions.extend_from_slice(&t.rig.positions);
+            out.positions.extend_from_slice(&t.rig().positions);
             topology = t.topology.clone();
         } else {
             match kind {
@@ -541,9 +541,9 @@ impl Session {
         indices: Vec<u32>,
     ) -> anyhow::Result<()> {
         let rig = if right {
-            self.right_track().map(|t| &t.rig)
+            self.right_track().map(|t| t.rig())
         } else {
-            self.source.as_ref().map(|t| &t.rig)
+            self.source.as_ref().map(|t| t.rig())
         }
         .ok_or_else(|| anyhow!("no mesh on that side"))?;
         if indices.iter().any(|&i| i as usize >= rig.vertex_count()) {
@@ -578,7 +578,7 @@ fn file_label(path: &Path) -> String {
 
 fn find_landmarks(track: &Track) -> Option<Landmarks> {
     let path = sibling_landmarks(track.path.as_deref()?)?;
-    Landmarks::load(&path, &track.rig).ok()
+    Landmarks::load(&path, track.rig()).ok()
 }
 
 /// Normals and colours for the positions in `out`; bumps its version.
@@ -714,7 +714,7 @@ mod tests {
         };
         let dir = tempfile::tempdir().unwrap();
         let out_path = dir.path().join("anim_retargeted.glb");
-        let mut rest = gt.rig.clone();
+        let mut rest = gt.rig().clone();
         rest.morph_targets.clear();
         faceret::io::gltf_write::write_glb(&out_path, &rest, &[anim]).unwrap();
 

@@ -169,7 +169,7 @@ mod tests {
         let (mut s, mut t) = bench_pair(9409).unwrap();
         assert_eq!(s.vertex_count(), 9409);
         assert_eq!(t.vertex_count(), 9409);
-        assert_eq!(s.rig.triangle_count(), 2 * 96 * 96);
+        assert_eq!(s.rig().triangle_count(), 2 * 96 * 96);
         assert_eq!((s.frame_count(), t.frame_count()), (FRAMES, FRAMES));
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for track in [&mut s, &mut t] {

@@ -15,7 +15,7 @@ pub mod retarget;
 pub mod runtime;
 pub mod tables;
 
-pub use animation::{Animation, AnimationData};
+pub use animation::{Animation, AnimationData, RigSampler};
 pub use error::{Error, Result};
 pub use mesh::{Mesh, MorphTarget, Part};
 pub use retarget::{Direction, RetargetOptions, Retargeter};

@@ -87,7 +87,7 @@ impl FrameSource for EngineFrames<'_> {
             let m = chunk.min(n - f);
             input.clear();
             for i in f..f + m {
-                self.source.frame_into(i, &mut weights, &mut frame);
+                self.source.frames.frame_into(i, &mut weights, &mut frame);
                 input.extend_from_slice(&frame);
             }
             let t = Instant::now();

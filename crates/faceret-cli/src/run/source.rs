@@ -4,27 +4,10 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use faceret::names::{bind_curves, CurveBinding};
 use faceret::output::curves::BindingReport;
-use faceret::{Animation, AnimationData, Mesh};
+use faceret::{Animation, AnimationData, Mesh, RigSampler};
 
 use super::RunArgs;
-
-/// Where the source frames come from.
-enum Frames {
-    /// A rig driven by weight curves (glTF morph animation, Live Link Face CSV).
-    Weights {
-        rig: Mesh,
-        binding: CurveBinding,
-        curves: usize,
-        values: Vec<f32>,
-    },
-    /// Explicit positions (an OBJ sequence).
-    Shapes {
-        vertex_count: usize,
-        positions: Vec<[f32; 3]>,
-    },
-}
 
 /// The take, ready to be played frame by frame.
 pub struct Source {
@@ -36,36 +19,8 @@ pub struct Source {
     pub notes: Vec<String>,
     /// How the curves bound to the rig (weights animations).
     pub binding: Option<BindingReport>,
-    frames: Frames,
-}
-
-impl Source {
-    /// Frame `f`'s positions into `out` (`weights` is scratch).
-    pub fn frame_into(&self, f: usize, weights: &mut Vec<f32>, out: &mut Vec<[f32; 3]>) {
-        match &self.frames {
-            Frames::Weights {
-                rig,
-                binding,
-                curves,
-                values,
-            } => {
-                weights.clear();
-                weights.resize(binding.target_count, 0.0);
-                let row = &values[f * curves..(f + 1) * curves];
-                for &(c, t) in &binding.pairs {
-                    weights[t] = row[c];
-                }
-                rig.blend_into(weights, out);
-            }
-            Frames::Shapes {
-                vertex_count,
-                positions,
-            } => {
-                out.clear();
-                out.extend_from_slice(&positions[f * vertex_count..(f + 1) * vertex_count]);
-            }
-        }
-    }
+    /// The frames: the take played on the source character.
+    pub frames: RigSampler,
 }
 
 /// Reads the take named by `args` (`check` refuses a character of the wrong size early).
@@ -81,7 +36,8 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
         check(rig.vertex_count())?;
         let anim = faceret::io::livelink::load_livelink_csv(csv)
             .with_context(|| format!("cannot read the curves {}", csv.display()))?;
-        return weights_source(input, rig, anim, Vec::new());
+        let what = format!("{} on the rig {}", csv.display(), input.display());
+        return sampled_source(input, &what, rig, anim, Vec::new());
     }
     if input.is_dir() {
         let scene = faceret::io::objseq::load_obj_sequence_fps(input, fps)
@@ -94,27 +50,11 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
             .into_iter()
             .next()
             .with_context(|| format!("{}: no frames", input.display()))?;
-        let AnimationData::Shapes {
-            vertex_count,
-            positions,
-        } = anim.data
-        else {
+        if !matches!(anim.data, AnimationData::Shapes { .. }) {
             bail!("{}: not an OBJ sequence", input.display());
-        };
+        }
         check(mesh.vertex_count())?;
-        let count = positions.len() / vertex_count.max(1);
-        return Ok(Source {
-            name: anim.name,
-            fps: anim.fps,
-            frames: Frames::Shapes {
-                vertex_count,
-                positions,
-            },
-            count,
-            vertex_count,
-            notes: Vec::new(),
-            binding: None,
-        });
+        return sampled_source(input, &input.display().to_string(), mesh, anim, Vec::new());
     }
     let scene = faceret::io::load_scene(input, fps)
         .with_context(|| format!("cannot read {}", input.display()))?;
@@ -143,7 +83,7 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
             "{total} animations in the file: retargeting the first (--animation)"
         ));
     }
-    weights_source(input, mesh, anim, notes)
+    sampled_source(input, &input.display().to_string(), mesh, anim, notes)
 }
 
 fn pick_animation(input: &Path, animations: &[Animation], sel: &str) -> Result<usize> {
@@ -167,9 +107,16 @@ fn pick_animation(input: &Path, animations: &[Animation], sel: &str) -> Result<u
     })
 }
 
-fn weights_source(input: &Path, rig: Mesh, anim: Animation, notes: Vec<String>) -> Result<Source> {
+/// The take `anim` played on `rig` (the curves bound to its morph targets once); `what` names
+/// the files in errors.
+fn sampled_source(
+    input: &Path,
+    what: &str,
+    rig: Mesh,
+    anim: Animation,
+    notes: Vec<String>,
+) -> Result<Source> {
     let count = anim.frame_count();
-    let vertex_count = rig.vertex_count();
     if count == 0 {
         bail!(
             "{}: the animation '{}' has no frames",
@@ -177,46 +124,21 @@ fn weights_source(input: &Path, rig: Mesh, anim: Animation, notes: Vec<String>) 
             anim.name
         );
     }
-    let mut report = None;
-    let frames = match anim.data {
-        AnimationData::Weights { names, values } => {
-            let binding = bind_curves(&names, &rig).with_context(|| {
-                format!(
-                    "{}: the animation's curves drive none of the rig's morph targets",
-                    input.display()
-                )
-            })?;
-            report = Some(BindingReport::new(&names, &binding, &rig));
-            Frames::Weights {
-                rig,
-                binding,
-                curves: names.len(),
-                values,
-            }
+    let (name, fps) = (anim.name.clone(), anim.fps);
+    let frames = RigSampler::new(what, rig, anim)?;
+    let binding = match (frames.binding(), frames.animation().map(|a| &a.data)) {
+        (Some(b), Some(AnimationData::Weights { names, .. })) => {
+            Some(BindingReport::new(names, b, frames.rig()))
         }
-        AnimationData::Shapes {
-            vertex_count: v,
-            positions,
-        } => {
-            if v != vertex_count {
-                bail!(
-                    "{}: the animation's frames have {v} vertices but the mesh has {vertex_count}",
-                    input.display()
-                );
-            }
-            Frames::Shapes {
-                vertex_count: v,
-                positions,
-            }
-        }
+        _ => None,
     };
     Ok(Source {
-        name: anim.name,
-        fps: anim.fps,
-        frames,
+        name,
+        fps,
         count,
-        vertex_count,
+        vertex_count: frames.rig().vertex_count(),
         notes,
-        binding: report,
+        binding,
+        frames,
     })
 }
