@@ -88,6 +88,41 @@ pub fn load_session(args: &ViewArgs) -> anyhow::Result<(Session, Vec<String>)> {
 /// Opens the viewer window and runs until it is closed. With `--screenshot-at` or
 /// `--bench-frames` it closes itself when done and returns what it did.
 pub fn run(args: ViewArgs) -> anyhow::Result<()> {
+    check_scripted_run(&args)?;
+    let (session, messages) = load_session(&args)?;
+    let automated = args.bench_frames.is_some() || !args.screenshots.is_empty();
+    if automated {
+        // Scripted runs report what they loaded (the window's status line is not read).
+        for m in &messages {
+            println!("{m}");
+        }
+    }
+    let title = match &session.source {
+        Some(t) => format!("faceret viewer — {}", t.label),
+        None => "faceret viewer".to_string(),
+    };
+    let outcome: app::Outcome = Arc::new(Mutex::new(None));
+    let startup = startup(&args, session, messages, outcome.clone());
+    eframe::run_native(
+        "faceret viewer",
+        native_options(&args, title),
+        Box::new(move |cc| Ok(Box::new(ViewerApp::new(cc, startup)))),
+    )
+    .map_err(|e| anyhow!("{e}"))
+    .context(
+        "cannot open the viewer window (no display? on a headless machine run it under \
+         `xvfb-run -a`; see the README's Viewer section for the packages)",
+    )?;
+    let result = outcome.lock().map(|o| o.clone()).unwrap_or(None);
+    match result {
+        Some(Err(e)) => Err(anyhow!(e)),
+        None if automated => Err(anyhow!("the viewer closed before it finished")),
+        _ => Ok(()),
+    }
+}
+
+/// The benchmark and screenshot options make sense (before any file is read).
+fn check_scripted_run(args: &ViewArgs) -> anyhow::Result<()> {
     if args.bench_synthetic.is_some() && args.bench_frames.is_none() {
         return Err(anyhow!("--bench-synthetic needs --bench-frames N"));
     }
@@ -104,20 +139,17 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
             return Err(anyhow!("{}: screenshots are written as .png", p.display()));
         }
     }
-    let (session, messages) = load_session(&args)?;
-    let automated = args.bench_frames.is_some() || !args.screenshots.is_empty();
-    if automated {
-        // Scripted runs report what they loaded (the window's status line is not read).
-        for m in &messages {
-            println!("{m}");
-        }
-    }
-    let title = match &session.source {
-        Some(t) => format!("faceret viewer — {}", t.label),
-        None => "faceret viewer".to_string(),
-    };
-    let outcome: app::Outcome = Arc::new(Mutex::new(None));
-    let startup = Startup {
+    Ok(())
+}
+
+/// What the app starts with, from the command line and the loaded session.
+fn startup(
+    args: &ViewArgs,
+    session: Session,
+    messages: Vec<String>,
+    outcome: app::Outcome,
+) -> Startup {
+    Startup {
         session,
         frame: args.frame,
         play: args.play,
@@ -130,15 +162,20 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         screenshots: args.screenshots.clone(),
         bench_frames: args.bench_frames,
         messages,
-        outcome: outcome.clone(),
-    };
+        outcome,
+    }
+}
+
+/// The window: its title and size, OpenGL (glow) with a depth buffer, no vsync while
+/// benchmarking.
+fn native_options(args: &ViewArgs, title: String) -> eframe::NativeOptions {
     let (w, h) = args.window_size;
     // Multisampling doubles the frame time of Mesa's software rasteriser; opt in on a GPU.
     let msaa = std::env::var("FACERET_VIEWER_MSAA")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0u16);
-    let options = eframe::NativeOptions {
+    eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title(title)
             .with_inner_size([w, h])
@@ -153,21 +190,5 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         },
         persist_window: false,
         ..Default::default()
-    };
-    eframe::run_native(
-        "faceret viewer",
-        options,
-        Box::new(move |cc| Ok(Box::new(ViewerApp::new(cc, startup)))),
-    )
-    .map_err(|e| anyhow!("{e}"))
-    .context(
-        "cannot open the viewer window (no display? on a headless machine run it under \
-         `xvfb-run -a`; see the README's Viewer section for the packages)",
-    )?;
-    let result = outcome.lock().map(|o| o.clone()).unwrap_or(None);
-    match result {
-        Some(Err(e)) => Err(anyhow!(e)),
-        None if automated => Err(anyhow!("the viewer closed before it finished")),
-        _ => Ok(()),
     }
 }
