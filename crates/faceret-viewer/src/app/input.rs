@@ -72,48 +72,40 @@ impl ViewerApp {
         vp: &ViewProjection,
         response: &egui::Response,
     ) {
-        if self.editor_on(side).is_some() && self.editor_input(ui, rect, side, vp, response) {
+        let view = InView {
+            ui,
+            rect,
+            side,
+            vp,
+            response,
+        };
+        if self.editor_on(side).is_some() && self.editor_input(&view) {
             return;
         }
-        self.camera_input(ui, rect, response);
+        self.camera_input(&view);
     }
 
     /// The landmark editor's mouse: true when it took the input (a drag or a click).
-    fn editor_input(
-        &mut self,
-        ui: &egui::Ui,
-        rect: Rect,
-        side: usize,
-        vp: &ViewProjection,
-        response: &egui::Response,
-    ) -> bool {
-        if response.drag_started_by(PointerButton::Primary) {
-            self.start_landmark_drag(ui, rect, side, vp, response);
+    fn editor_input(&mut self, view: &InView) -> bool {
+        if view.response.drag_started_by(PointerButton::Primary) {
+            self.start_landmark_drag(view);
         }
         if self.editor.as_ref().and_then(|e| e.dragging).is_some() {
-            self.drag_landmark(ui, rect, side, vp, response);
+            self.drag_landmark(view);
             return true;
         }
-        if response.clicked_by(PointerButton::Primary) {
-            self.click_in_editor(rect, side, vp, response);
+        if view.response.clicked_by(PointerButton::Primary) {
+            self.click_in_editor(view);
             return true;
         }
         false
     }
 
     /// Starts dragging a landmark that was under the cursor when the button went down.
-    fn start_landmark_drag(
-        &mut self,
-        ui: &egui::Ui,
-        rect: Rect,
-        side: usize,
-        vp: &ViewProjection,
-        response: &egui::Response,
-    ) {
-        let origin = ui.input(|i| i.pointer.press_origin());
-        if let Some(p) = origin.or(response.interact_pointer_pos()) {
-            let (x, y) = local(rect, p);
-            if let Some(n) = self.editable_landmark_at(side, vp, x, y) {
+    fn start_landmark_drag(&mut self, view: &InView) {
+        let origin = view.ui.input(|i| i.pointer.press_origin());
+        if let Some(p) = origin.or(view.response.interact_pointer_pos()) {
+            if let Some(n) = self.landmark_at(view, p) {
                 if let Some(ed) = &mut self.editor {
                     ed.dragging = Some((n, None));
                 }
@@ -123,17 +115,11 @@ impl ViewerApp {
 
     /// A landmark being dragged: follows the vertex under the cursor (ringed), and moves there
     /// when the button is released.
-    fn drag_landmark(
-        &mut self,
-        ui: &egui::Ui,
-        rect: Rect,
-        side: usize,
-        vp: &ViewProjection,
-        response: &egui::Response,
-    ) {
-        let target = response
+    fn drag_landmark(&mut self, view: &InView) {
+        let target = view
+            .response
             .interact_pointer_pos()
-            .and_then(|p| self.vertex_at(side, rect, vp, p));
+            .and_then(|p| self.vertex_at(view, p));
         if let (Some(ed), Some(v)) = (&mut self.editor, target) {
             if let Some((landmark, _)) = ed.dragging {
                 ed.dragging = Some((landmark, Some(v)));
@@ -145,55 +131,57 @@ impl ViewerApp {
             .and_then(|e| e.dragging)
             .and_then(|d| d.1)
         {
-            let buf = self.views[side].buffers.lock().expect("view buffers");
-            if let Some(s) = buf.positions.get(v as usize).and_then(|&q| vp.project(q)) {
-                ui.painter_at(rect).circle_stroke(
+            let buf = self.views[view.side].buffers.lock().expect("view buffers");
+            if let Some(s) = buf
+                .positions
+                .get(v as usize)
+                .and_then(|&q| view.vp.project(q))
+            {
+                let rect = view.rect;
+                view.ui.painter_at(rect).circle_stroke(
                     Pos2::new(rect.left() + s.x, rect.top() + s.y),
                     7.0,
                     Stroke::new(2.0, Color32::from_rgb(255, 214, 90)),
                 );
             }
         }
-        if response.drag_stopped() {
+        if view.response.drag_stopped() {
             self.drop_landmark();
         }
     }
 
     /// A click on a landmark selects it; anywhere else on the mesh places the current one.
-    fn click_in_editor(
-        &mut self,
-        rect: Rect,
-        side: usize,
-        vp: &ViewProjection,
-        response: &egui::Response,
-    ) {
-        let at = response.interact_pointer_pos();
-        let on_mark = at.and_then(|p| {
-            let (x, y) = local(rect, p);
-            self.editable_landmark_at(side, vp, x, y)
-        });
-        if let Some(n) = on_mark {
+    fn click_in_editor(&mut self, view: &InView) {
+        let at = view.response.interact_pointer_pos();
+        if let Some(n) = at.and_then(|p| self.landmark_at(view, p)) {
             if let Some(ed) = &mut self.editor {
                 let _ = ed.editor.select(n);
             }
             return;
         }
-        if let Some(v) = at.and_then(|p| self.vertex_at(side, rect, vp, p)) {
+        if let Some(v) = at.and_then(|p| self.vertex_at(view, p)) {
             self.place_landmark(v);
         }
     }
 
-    /// The mesh vertex under the screen point `p` of view `side`.
-    fn vertex_at(&self, side: usize, rect: Rect, vp: &ViewProjection, p: Pos2) -> Option<u32> {
-        let buf = self.views[side].buffers.lock().ok()?;
+    /// The editable landmark drawn at the screen point `p`.
+    fn landmark_at(&self, view: &InView, p: Pos2) -> Option<usize> {
+        let (x, y) = view.local(p);
+        self.editable_landmark_at(view.side, view.vp, x, y)
+    }
+
+    /// The mesh vertex under the screen point `p`.
+    fn vertex_at(&self, view: &InView, p: Pos2) -> Option<u32> {
+        let buf = self.views[view.side].buffers.lock().ok()?;
         let topo = buf.topology.as_ref()?;
-        let (x, y) = local(rect, p);
-        pick_vertex(&buf.positions, &topo.triangles, &vp.ray(x, y)).map(|h| h.vertex)
+        let (x, y) = view.local(p);
+        pick_vertex(&buf.positions, &topo.triangles, &view.vp.ray(x, y)).map(|h| h.vertex)
     }
 
     /// Orbit (left drag), pan (right or middle drag, shift+left drag), zoom (wheel, pinch),
     /// reset (double click).
-    fn camera_input(&mut self, ui: &egui::Ui, rect: Rect, response: &egui::Response) {
+    fn camera_input(&mut self, view: &InView) {
+        let (ui, response) = (view.ui, view.response);
         let shift = ui.input(|i| i.modifiers.shift);
         let d = response.drag_delta();
         if response.dragged_by(PointerButton::Primary) && !shift {
@@ -202,7 +190,7 @@ impl ViewerApp {
             || response.dragged_by(PointerButton::Middle)
             || (response.dragged_by(PointerButton::Primary) && shift)
         {
-            self.camera.pan_by(d.x, d.y, rect.height());
+            self.camera.pan_by(d.x, d.y, view.rect.height());
         }
         if response.hovered() {
             let (scroll, zoom) = ui.input(|i| (i.smooth_scroll_delta.y, i.zoom_delta()));
@@ -219,7 +207,18 @@ impl ViewerApp {
     }
 }
 
-/// `p` in the view's own coordinates.
-fn local(rect: Rect, p: Pos2) -> (f32, f32) {
-    (p.x - rect.left(), p.y - rect.top())
+/// One view's pointer this pass: where the view is, its projection, its response.
+struct InView<'a> {
+    ui: &'a egui::Ui,
+    rect: Rect,
+    side: usize,
+    vp: &'a ViewProjection,
+    response: &'a egui::Response,
+}
+
+impl InView<'_> {
+    /// `p` in the view's own coordinates.
+    fn local(&self, p: Pos2) -> (f32, f32) {
+        (p.x - self.rect.left(), p.y - self.rect.top())
+    }
 }
