@@ -1,6 +1,7 @@
 //! `faceret bench BUNDLE`: per-frame latency at batch 1 and throughput at batch 64, with 1 and
 //! 2 threads, then — in the same run, on the same bundle — onnxruntime-python and PyTorch eager
-//! with the FLOP count per frame and the machine's measured FLOP rate (tests/engine_bench.py).
+//! with the FLOP count per frame and the machine's measured FLOP rate (tests/engine_bench.py,
+//! found at run time: see [`crate::locate`]).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -34,7 +35,10 @@ pub struct BenchArgs {
     /// Skip the Python comparison (onnxruntime-python, PyTorch eager, FLOPs).
     #[arg(long)]
     no_python: bool,
-    /// The Python interpreter for tests/engine_bench.py (default: the checkout's venv).
+    /// The Python interpreter for tests/engine_bench.py (default: $FACERET_VENV's, else the
+    /// .venv of the checkout the script is in, else python3). The script is found at run time:
+    /// $FACERET_ENGINE_BENCH, engine_bench.py beside the program, or tests/engine_bench.py of
+    /// the checkout around the current folder or the program.
     #[arg(long)]
     python: Option<PathBuf>,
     /// Print the results as JSON.
@@ -134,28 +138,29 @@ fn measure(args: &BenchArgs, backend: Backend, threads: usize) -> Result<(Row, S
     ))
 }
 
-fn python_for(args: &BenchArgs) -> PathBuf {
+/// The interpreter for `script`: `--python`, else `$FACERET_VENV`'s, else the `.venv` of the
+/// checkout the script is in, else `python3`.
+fn python_for(args: &BenchArgs, script: &Path) -> PathBuf {
     if let Some(p) = &args.python {
         return p.clone();
     }
-    let checkout = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let checkout_venv = || {
+        let checkout = script.parent()?.parent()?;
+        Some(checkout.join(".venv"))
+    };
     let venv = std::env::var_os("FACERET_VENV")
+        .filter(|v| !v.is_empty())
         .map(PathBuf::from)
-        .unwrap_or_else(|| checkout.join(".venv"));
-    let py = venv.join("bin/python");
-    if py.is_file() {
-        py
-    } else {
-        PathBuf::from("python3")
+        .or_else(checkout_venv);
+    match venv.map(|v| v.join("bin/python")) {
+        Some(py) if py.is_file() => py,
+        _ => PathBuf::from("python3"),
     }
 }
 
 fn python_side(args: &BenchArgs) -> std::result::Result<Value, String> {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/engine_bench.py");
-    if !script.is_file() {
-        return Err(format!("{} not found", script.display()));
-    }
-    let python = python_for(args);
+    let script = crate::locate::engine_bench_script()?;
+    let python = python_for(args, &script);
     let threads: Vec<String> = args.threads.iter().map(|t| t.to_string()).collect();
     let out = Command::new(&python)
         .arg(&script)

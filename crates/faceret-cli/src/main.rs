@@ -2,6 +2,7 @@
 
 mod bench;
 mod inspect;
+mod locate;
 mod run;
 mod tables;
 #[cfg(feature = "viewer")]

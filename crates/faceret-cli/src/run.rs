@@ -41,7 +41,8 @@ pub struct RunArgs {
     /// The source character with its animation: a .glb/.gltf with a morph-target animation, a
     /// folder of .obj frames, or (with --curves) a rig with morph targets (.glb/.gltf/.obj).
     input: PathBuf,
-    /// The model bundle (a folder with faceret.json); models/demo when not given.
+    /// The model bundle (a folder with faceret.json). Default: $FACERET_MODELS/demo, else
+    /// models/demo of the current folder or a parent, or of the program's folder or a parent.
     #[arg(long)]
     model: Option<PathBuf>,
     /// The output GLB (default: next to the input, NAME_retargeted.glb; with --into, next to
@@ -122,24 +123,12 @@ pub fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
     s.parse::<Backend>().map_err(|e| e.to_string())
 }
 
-/// The bundle folder: `--model`, else `models/demo` of the current folder or of this checkout.
+/// The bundle folder: `--model`, else the demo bundle found at run time ([`crate::locate`]).
 pub fn resolve_model(model: Option<&Path>) -> Result<PathBuf> {
-    if let Some(m) = model {
-        return Ok(m.to_path_buf());
+    match model {
+        Some(m) => Ok(m.to_path_buf()),
+        None => crate::locate::demo_bundle(),
     }
-    let here = PathBuf::from("models/demo");
-    if here.join("faceret.json").is_file() {
-        return Ok(here);
-    }
-    let checkout = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo");
-    if checkout.join("faceret.json").is_file() {
-        return Ok(checkout);
-    }
-    bail!(
-        "no --model given and no demo bundle found (looked for models/demo/faceret.json here and \
-         in {}); train one with `faceret-train fit ... --out models/NAME` or pass --model",
-        checkout.display()
-    )
 }
 
 /// The output forms of the GLB.
