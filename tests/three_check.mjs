@@ -28,6 +28,8 @@ globalThis.fetch = async (url, options) =>
 
 const THREE = await import("three");
 const { GLTFLoader } = await import("three/examples/jsm/loaders/GLTFLoader.js");
+// EXT_meshopt_compression, as a web page loading a gltfpack / glTF-Transform file sets it up.
+const { MeshoptDecoder } = await import("three/examples/jsm/libs/meshopt_decoder.module.js");
 
 function usage(message) {
   console.error(`${message}\nusage: node tests/three_check.mjs FILE.glb --times T,T,... [--clip NAME] [--positions MESH]...`);
@@ -54,7 +56,7 @@ const warnings = [];
 const gltf = await new Promise((resolve, reject) => {
   const warn = console.warn;
   console.warn = (...m) => warnings.push(m.join(" "));
-  new GLTFLoader().parse(buffer, "", (g) => { console.warn = warn; resolve(g); }, (e) => { console.warn = warn; reject(e); });
+  new GLTFLoader().setMeshoptDecoder(MeshoptDecoder).parse(buffer, "", (g) => { console.warn = warn; resolve(g); }, (e) => { console.warn = warn; reject(e); });
 }).catch((e) => { console.error(`${file}: ${e?.message ?? e}`); process.exit(2); });
 
 const clips = gltf.animations;

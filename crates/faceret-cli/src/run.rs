@@ -185,7 +185,7 @@ impl TargetRig {
             TargetRig::Avatar(a) => format!(
                 "the avatar's face mesh '{}' ({} morph targets)",
                 a.1.name,
-                a.1.local.morph_targets.len()
+                a.1.placed.morph_targets.len()
             ),
         }
     }

@@ -176,7 +176,7 @@ fn expected_avatar(file: &Path, b_rest: &Mesh) -> Expected {
         .iter()
         .find(|a| a.name == "talk_retargeted")
         .expect("the retargeted animation");
-    let (face_weights, positions) = sample(&face.local, anim);
+    let (face_weights, positions) = sample(&face.placed, anim);
     let curves = match &anim.data {
         AnimationData::Weights { names, .. } => names.clone(),
         _ => panic!("weights"),

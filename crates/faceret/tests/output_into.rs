@@ -139,7 +139,12 @@ fn new_targets_land_on_every_primitive_in_local_space() {
     assert_eq!(face.name, "Face");
     assert_eq!(face.spans.len(), 2);
     assert_eq!(face.nodes, vec![0]);
-    assert!((face.fit.similarity.scale - 0.01).abs() < 1e-9);
+    // B is fitted to the face as the reader places it: the node scales the local metres by 2.
+    assert!(
+        (face.fit.similarity.scale - 0.02).abs() < 1e-7,
+        "{:?}",
+        face.fit
+    );
     // One new target: every vertex moves +1 cm in B's x.
     let target = MorphTarget {
         name: "push".into(),

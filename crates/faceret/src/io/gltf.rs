@@ -87,6 +87,27 @@ pub fn load_gltf(path: &Path, fps: f32) -> Result<Scene> {
     })
 }
 
+/// The values of the accessors `indices` of the glTF file at `path`, each flattened to
+/// `count × components` floats, read as [`load_gltf`] reads geometry (meshopt views decoded,
+/// normalised integers mapped, sparse values applied, every range checked): for rewriting
+/// parts of a file ([`crate::output::into`] extends the avatar's own weight animations).
+pub(crate) fn accessor_floats(path: &Path, indices: &[usize]) -> Result<Vec<Vec<f32>>> {
+    let bytes = read_regular_file(path)?;
+    let (document, data) = open(&bytes, path).map_err(|m| Error::format(path, m))?;
+    indices
+        .iter()
+        .map(|&i| {
+            let accessor = document
+                .accessors()
+                .nth(i)
+                .ok_or_else(|| format!("accessor {i} does not exist"))?;
+            let (kind, normalized) = (accessor.data_type(), accessor.normalized());
+            read_components(&accessor, &data, |b| decode_float(kind, normalized, b))
+        })
+        .collect::<Fallible<Vec<_>>>()
+        .map_err(|m| Error::format(path, m))
+}
+
 /// A FIFO or device named `x.glb` would block or never end.
 fn read_regular_file(path: &Path) -> Result<Vec<u8>> {
     let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;

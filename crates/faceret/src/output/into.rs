@@ -1,28 +1,36 @@
 //! Into the user's own file: the whole avatar written back — every node, mesh, skin, material,
-//! texture, animation and extension kept as it was — with the retargeted animation added to its
-//! face mesh.
+//! texture, animation and extension kept as it was, compressed buffers included — with the
+//! retargeted animation added to its face mesh.
 //!
 //! # Finding the face
 //!
-//! The face is the mesh (all of its triangle primitives, in order) or the single primitive
-//! whose vertices are the bundle's target character B, vertex for vertex: the same count and
-//! the same shape up to a similarity (a face the bundle knows in centimetres sits in a metre
-//! avatar, under a node transform, turned). The similarity is fitted ([`Similarity::fit`]) from
-//! B's rest shape to the primitive's own local positions (the accessor data, before any node
-//! transform or skinning: where glTF applies morph targets), and must leave no vertex further
-//! than 1e-4 of the face's size. `part` (`--part`) picks a mesh by mesh or node name, or one
-//! primitive as `mesh#index`.
+//! The avatar is read by faceret's glTF reader ([`crate::io::gltf`]: meshopt and quantised
+//! data decoded, every primitive placed by its node, a skinned one by its bind pose), so the
+//! face is found in the same space, and with the same vertices, as `faceret-train fit` saw
+//! when it trained on the file. The face is the mesh (all of its triangle primitives, in
+//! order, as one node shows it) or the single primitive whose vertices are the bundle's target
+//! character B, vertex for vertex: the same count and the same shape up to a similarity (a face
+//! the bundle knows in centimetres sits in a metre avatar, turned, moved). The similarity is
+//! fitted ([`Similarity::fit`]) from B's rest shape to the placed positions and must leave no
+//! vertex further than 1e-4 of the face's size (a quantised face's rounding is ~1e-5). `part`
+//! (`--part`) picks a mesh by mesh or node name, or one primitive as `mesh#index`.
 //!
 //! # What is added
 //!
-//! Motion found in B's space is carried into the face's local space through the similarity:
-//! offsets by `scale · rotation`, normal offsets by the rotation. Either
+//! Motion found in B's space is carried into the placed space through the similarity (offsets
+//! by `scale · rotation`, normal offsets by the rotation), then into each primitive's own data
+//! space, where glTF applies morph targets (before the node transform and skinning): the
+//! reader placed the primitive by a matrix `T` ([`crate::mesh::GltfSource::transform`]), so an
+//! offset `d` is stored as `linear(T)⁻¹ · d` and a normal offset as `linear(T)ᵀ · n / ∛|det|`
+//! (normals go by the inverse transpose; renormalised, the uniform part of the scale drops
+//! out). Reading the output again gives exactly the placed motion. Either
 //!
 //! * [`IntoForm::Rig`]: weights for the face mesh's own morph targets (solved against them by
 //!   [`crate::output::rig`]); every other mesh with morph targets of the same names (teeth,
 //!   eyes; names compared by [`canonical_name`]) gets the same weights; or
 //! * [`IntoForm::Targets`]: new morph targets appended to every primitive of the face mesh
-//!   (zero on primitives that are not B's), with `NORMAL` offsets where the primitive has
+//!   (zero on primitives that are not B's), `FLOAT` accessors (allowed beside quantised
+//!   positions by `KHR_mesh_quantization`), with `NORMAL` offsets where the primitive has
 //!   normals, named in `extras.targetNames`, and their weights; the face's own targets stay at
 //!   0 in this animation.
 //!
@@ -34,24 +42,26 @@
 //!
 //! The output is one binary glTF: all the input's buffers merged into its binary chunk (each
 //! at a 16-byte boundary, buffer views shifted to match), images given by URI (files beside a
-//! `.gltf`, data URIs) embedded as buffer views, and the new data appended. Buffers that hold
-//! no data (a meshopt fallback buffer) stay separate. The JSON is carried as [`Value`]s, so
-//! extensions and extras faceret does not know survive untouched.
+//! `.gltf`, data URIs) embedded as buffer views, and the new data appended, uncompressed.
+//! Meshopt-compressed buffer views keep their compressed bytes (their
+//! `EXT_meshopt_compression` references shifted like the views); buffers that hold no data
+//! (the meshopt fallback buffer) stay separate. Nothing is decoded and encoded again. The JSON
+//! is carried as [`Value`]s, so extensions and extras faceret does not know survive untouched.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+use nalgebra::{Matrix3, Vector3};
 use serde_json::{json, Map, Value};
 
 use crate::error::{Error, Result};
-use crate::mesh::{Mesh, MorphTarget};
+use crate::io::region::{pieces, select_piece, Piece, Region};
+use crate::mesh::{GltfSource, Mesh, MorphTarget};
 use crate::names::canonical_name;
 use crate::output::similarity::{Similarity, SimilarityFit};
 
 /// The largest relative residual of the similarity between B and the face.
 pub const MAX_RELATIVE_RESIDUAL: f64 = 1e-4;
-/// Largest accessor read (elements × components).
-const MAX_ACCESSOR_VALUES: usize = 1 << 28;
 
 const FLOAT: u64 = 5126;
 const ARRAY_BUFFER: u64 = 34962;
@@ -59,8 +69,8 @@ const GLB_MAGIC: u32 = 0x4654_6C67;
 const CHUNK_JSON: u32 = 0x4E4F_534A;
 const CHUNK_BIN: u32 = 0x004E_4942;
 
-/// A glTF file read for rewriting: its JSON as written and the bytes of its buffers and
-/// external images.
+/// A glTF file read for rewriting: its JSON as written, the bytes of its buffers and external
+/// images, and the file as faceret's reader places it.
 #[derive(Debug, Clone)]
 pub struct Avatar {
     pub path: PathBuf,
@@ -71,21 +81,63 @@ pub struct Avatar {
     images: Vec<Option<(Vec<u8>, String)>>,
     /// Files the avatar refers to (external buffers and images).
     files: Vec<PathBuf>,
+    /// Every primitive of the scene as [`crate::io::gltf::load_gltf`] reads it.
+    placed: Mesh,
 }
 
 /// One primitive of the face and where its vertices sit in B's vertex order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PrimitiveSpan {
     pub primitive: usize,
+    /// B's vertices `first_vertex .. first_vertex + local_vertices.len()` are this
+    /// primitive's vertices `local_vertices` (its own indices, ascending: those its triangles
+    /// use).
     pub first_vertex: usize,
+    pub local_vertices: Vec<u32>,
+    /// The primitive's vertex count (its `POSITION` accessor's).
     pub vertex_count: usize,
     /// Whether the primitive has a `NORMAL` attribute (its targets may then carry normals).
     pub has_normals: bool,
+    /// Placed offsets into the primitive's data space: `linear(T)⁻¹`.
+    pub to_local: Matrix3<f64>,
+    /// Placed normal offsets into its data space: `linear(T)ᵀ / ∛|det linear(T)|`.
+    pub normal_to_local: Matrix3<f64>,
+}
+
+impl PrimitiveSpan {
+    fn new(
+        source: &GltfSource,
+        first_vertex: usize,
+        local_vertices: Vec<u32>,
+        has_normals: bool,
+    ) -> Option<PrimitiveSpan> {
+        let m = &source.transform;
+        let linear = Matrix3::new(
+            m[0], m[4], m[8], //
+            m[1], m[5], m[9], //
+            m[2], m[6], m[10],
+        )
+        .cast::<f64>();
+        let det = linear.determinant();
+        if !(det.is_finite() && det.abs() > 1e-30) {
+            return None;
+        }
+        Some(PrimitiveSpan {
+            primitive: source.primitive,
+            first_vertex,
+            local_vertices,
+            vertex_count: source.vertex_count,
+            has_normals,
+            to_local: linear.try_inverse()?,
+            normal_to_local: linear.transpose() / det.abs().cbrt(),
+        })
+    }
 }
 
 /// The face mesh found in an avatar.
 #[derive(Debug, Clone)]
 pub struct FaceMesh {
+    /// The glTF mesh, and its name as faceret shows it (`MESH#p` for one primitive).
     pub mesh: usize,
     pub name: String,
     /// The nodes that show the mesh (each gets a weights channel).
@@ -94,10 +146,11 @@ pub struct FaceMesh {
     pub spans: Vec<PrimitiveSpan>,
     /// Primitives in the mesh (all get the same morph targets).
     pub primitive_count: usize,
-    /// The face in its local space: positions and triangles in B's order, and its own morph
-    /// targets (merged by name over the spans).
-    pub local: Mesh,
-    /// B's rest shape → the face's local space.
+    /// The face as faceret's reader places it (node or bind-pose transform applied; the world
+    /// positions glTF viewers show at rest), in B's vertex order, with the mesh's own morph
+    /// targets in the file's order (placed the same way).
+    pub placed: Mesh,
+    /// B's rest shape → the placed face.
     pub fit: SimilarityFit,
 }
 
@@ -105,7 +158,7 @@ impl FaceMesh {
     /// The face's own morph targets carried into B's space (for solving weights against them).
     pub fn targets_in_b_space(&self) -> Vec<MorphTarget> {
         let s = &self.fit.similarity;
-        self.local
+        self.placed
             .morph_targets
             .iter()
             .map(|t| MorphTarget {
@@ -152,9 +205,12 @@ pub struct IntoReport {
 
 impl Avatar {
     /// Reads a `.glb` or `.gltf` (with its buffer and image files). The file is first read by
-    /// [`crate::io::gltf::load_gltf`], so a malformed one gets the same error as anywhere else.
+    /// [`crate::io::gltf::load_gltf`], so a malformed one gets the same error as anywhere else,
+    /// and the face is found in what that reader makes of it.
     pub fn load(path: &Path) -> Result<Avatar> {
-        crate::io::gltf::load_gltf(path, crate::io::DEFAULT_FPS)?;
+        let placed = crate::io::gltf::load_gltf(path, crate::io::DEFAULT_FPS)?
+            .mesh
+            .ok_or_else(|| Error::format(path, "the file holds no mesh"))?;
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let (json, blob) = split_container(&bytes).map_err(|m| Error::format(path, m))?;
         let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
@@ -198,6 +254,7 @@ impl Avatar {
             buffers,
             images,
             files,
+            placed,
         })
     }
 
@@ -211,6 +268,11 @@ impl Avatar {
         &self.json
     }
 
+    /// The whole file as faceret's reader places it.
+    pub fn placed(&self) -> &Mesh {
+        &self.placed
+    }
+
     fn context(&self) -> String {
         self.path.display().to_string()
     }
@@ -219,40 +281,46 @@ impl Avatar {
         Error::format(&self.path, message)
     }
 
+    fn source(&self, part: usize) -> Option<&GltfSource> {
+        self.placed.parts.get(part).and_then(|p| p.gltf.as_ref())
+    }
+
     /// The mesh (or one primitive) that is B: see the module docs.
     pub fn find_face(&self, b_rest: &[[f32; 3]], part: Option<&str>) -> Result<FaceMesh> {
         let n = b_rest.len();
-        let meshes = array(&self.json, "meshes");
-        let mut seen = Vec::new();
+        let mut seen: Vec<String> = Vec::new();
         let mut matches = Vec::new();
-        for (m, mesh) in meshes.iter().enumerate() {
-            let name = mesh_name(mesh, m);
-            let prims = array(mesh, "primitives");
-            let triangles: Vec<usize> = (0..prims.len())
-                .filter(|&p| {
-                    is_triangles(&prims[p]) && prims[p]["attributes"].get("POSITION").is_some()
-                })
-                .collect();
-            let mut candidates: Vec<(String, Vec<usize>)> = vec![(name.clone(), triangles.clone())];
-            if triangles.len() > 1 {
-                candidates.extend(triangles.iter().map(|&p| (format!("{name}#{p}"), vec![p])));
+        for piece in pieces(&self.placed) {
+            let mut candidates: Vec<(String, Vec<usize>)> =
+                vec![(piece.name.clone(), piece.parts.clone())];
+            if piece.parts.len() > 1 {
+                for &p in &piece.parts {
+                    if let Some(s) = self.source(p) {
+                        candidates.push((format!("{}#{}", piece.name, s.primitive), vec![p]));
+                    }
+                }
             }
             for (label, chosen) in candidates {
                 if let Some(part) = part {
-                    let by_node = self.nodes_of(m).iter().any(|&i| {
-                        self.json["nodes"][i].get("name").and_then(Value::as_str) == Some(part)
-                    });
-                    let whole = chosen.len() == triangles.len();
-                    if !(label == part || (whole && by_node)) {
+                    let whole = chosen.len() == piece.parts.len();
+                    if !(label == part || (whole && piece.node.as_deref() == Some(part))) {
                         continue;
                     }
                 }
-                let count: usize = chosen.iter().map(|&p| self.position_count(&prims[p])).sum();
-                seen.push(format!("{label} ({count} vertices)"));
+                let one = Piece {
+                    parts: chosen.clone(),
+                    ..piece.clone()
+                };
+                let region = select_piece(&self.placed, &one)?;
+                let count = region.to_full.len();
+                let shown = format!("{label} ({count} vertices)");
+                if !seen.contains(&shown) {
+                    seen.push(shown);
+                }
                 if count != n || count == 0 {
                     continue;
                 }
-                let face = self.face_of(m, &chosen, b_rest)?;
+                let face = self.face_of(&label, &chosen, &region, b_rest)?;
                 matches.push((label, face));
             }
         }
@@ -268,7 +336,8 @@ impl Avatar {
                         "'{label}' has the bundle's {n} target vertices but not its shape (after \
                          the best scale, rotation and translation a vertex is {:.3}% of the \
                          face's size away): it is not the character the bundle was trained on, \
-                         or its vertices are in another order",
+                         or its vertices are in another order (glTF-Transform's meshopt \
+                         reorders them: fit the bundle on the file you animate)",
                         100.0 * face.fit.relative_residual()
                     )));
                 }
@@ -286,7 +355,8 @@ impl Avatar {
             many => {
                 let first_mesh = many[0].1.mesh;
                 if many.iter().all(|(_, f)| f.mesh == first_mesh) {
-                    // A one-primitive match inside its own mesh: the whole mesh is listed first.
+                    // A one-primitive match inside its own mesh, or one mesh shown by several
+                    // nodes: the whole mesh as the first node shows it is listed first.
                     return Ok(many[0].1.clone());
                 }
                 let names: Vec<&str> = many.iter().map(|(l, _)| l.as_str()).collect();
@@ -308,248 +378,69 @@ impl Avatar {
             .collect()
     }
 
-    fn position_count(&self, primitive: &Value) -> usize {
-        primitive["attributes"]
-            .get("POSITION")
-            .and_then(Value::as_u64)
-            .and_then(|a| self.json["accessors"].get(a as usize))
-            .and_then(|a| a.get("count"))
-            .and_then(Value::as_u64)
-            .unwrap_or(0) as usize
-    }
-
-    /// Reads the chosen primitives of mesh `m` and fits B to them.
-    fn face_of(&self, m: usize, chosen: &[usize], b_rest: &[[f32; 3]]) -> Result<FaceMesh> {
-        let mesh = &self.json["meshes"][m];
-        let prims = array(mesh, "primitives");
-        let names = target_names(mesh, prims);
-        let mut local = Mesh::default();
+    /// The face made of the reader's parts `chosen` (primitives of one mesh as one node shows
+    /// it; `region` their vertices), with B fitted to it.
+    fn face_of(
+        &self,
+        label: &str,
+        chosen: &[usize],
+        region: &Region,
+        b_rest: &[[f32; 3]],
+    ) -> Result<FaceMesh> {
+        let sources: Vec<&GltfSource> = chosen.iter().filter_map(|&p| self.source(p)).collect();
+        let Some(first) = sources.first() else {
+            return Err(self.fail(format!("'{label}' is not a glTF mesh")));
+        };
+        let m = first.mesh;
+        let prims = array(&self.json["meshes"][m], "primitives");
         let mut spans = Vec::new();
-        let mut targets: Vec<Vec<[f32; 3]>> = vec![Vec::new(); names.len()];
-        for &p in chosen {
-            let prim = &prims[p];
-            if prim
-                .get("extensions")
-                .and_then(|e| e.get("KHR_draco_mesh_compression"))
-                .is_some()
-            {
-                return Err(self.fail(format!(
-                    "mesh '{}' is Draco-compressed: --into cannot add morph targets to it \
-                     (decompress it first, e.g. gltf-transform copy)",
-                    mesh_name(mesh, m)
-                )));
-            }
-            let positions = self.read_vec3(prim["attributes"]["POSITION"].as_u64())?;
-            let first = local.positions.len();
-            let count = positions.len();
-            let tris = self.primitive_triangles(prim, count)?;
-            local
-                .triangles
-                .extend(tris.iter().map(|t| t.map(|i| i + first as u32)));
-            local.positions.extend(positions);
-            let prim_targets = array(prim, "targets");
-            for (t, deltas) in targets.iter_mut().enumerate() {
-                let d = match prim_targets.get(t).and_then(|x| x.get("POSITION")) {
-                    Some(a) => self.read_vec3(a.as_u64())?,
-                    None => vec![[0.0; 3]; count],
-                };
-                if d.len() != count {
-                    return Err(self.fail(format!(
-                        "mesh '{}' primitive {p}: morph target {t} has {} offsets for {count} \
-                         vertices",
-                        mesh_name(mesh, m),
-                        d.len()
-                    )));
-                }
-                deltas.extend(d);
-            }
-            spans.push(PrimitiveSpan {
-                primitive: p,
-                first_vertex: first,
-                vertex_count: count,
-                has_normals: prim["attributes"].get("NORMAL").is_some(),
-            });
+        for s in &sources {
+            let (lo, hi) = (s.first_vertex, s.first_vertex + s.vertex_count);
+            let from = region.to_full.partition_point(|&v| (v as usize) < lo);
+            let to = region.to_full.partition_point(|&v| (v as usize) < hi);
+            let local = region.to_full[from..to]
+                .iter()
+                .map(|&v| v - lo as u32)
+                .collect();
+            let has_normals = prims
+                .get(s.primitive)
+                .is_some_and(|p| p["attributes"].get("NORMAL").is_some());
+            let span = PrimitiveSpan::new(s, from, local, has_normals).ok_or_else(|| {
+                self.fail(format!(
+                    "'{label}' primitive {}: its node transform is singular, so offsets cannot \
+                     be carried into its data",
+                    s.primitive
+                ))
+            })?;
+            spans.push(span);
         }
-        local.morph_targets = names
-            .into_iter()
-            .zip(targets)
-            .map(|(name, deltas)| MorphTarget { name, deltas })
+        // The mesh's own targets, in the file's order (the reader merged them by name).
+        let morph_targets = first
+            .targets
+            .iter()
+            .filter_map(|&t| region.mesh.morph_targets.get(t).cloned())
             .collect();
-        local.validate(&format!(
-            "{}: mesh '{}'",
-            self.context(),
-            mesh_name(mesh, m)
-        ))?;
-        let fit = Similarity::fit(b_rest, &local.positions).ok_or_else(|| {
+        let placed = Mesh {
+            positions: region.mesh.positions.clone(),
+            triangles: region.mesh.triangles.clone(),
+            parts: Vec::new(),
+            morph_targets,
+        };
+        placed.validate(&format!("{}: mesh '{label}'", self.context()))?;
+        let fit = Similarity::fit(b_rest, &placed.positions).ok_or_else(|| {
             self.fail(format!(
-                "mesh '{}': the bundle's target character has no extent to fit",
-                mesh_name(mesh, m)
+                "mesh '{label}': the bundle's target character has no extent to fit"
             ))
         })?;
         Ok(FaceMesh {
             mesh: m,
-            name: mesh_name(mesh, m),
+            name: first.mesh_label(),
             nodes: self.nodes_of(m),
             spans,
             primitive_count: prims.len(),
-            local,
+            placed,
             fit,
         })
-    }
-
-    fn primitive_triangles(&self, prim: &Value, count: usize) -> Result<Vec<[u32; 3]>> {
-        let indices: Vec<u32> = match prim.get("indices").and_then(Value::as_u64) {
-            Some(a) => {
-                let (values, components) = self.read_accessor(a as usize)?;
-                if components != 1 {
-                    return Err(self.fail(format!("accessor {a}: indices must be scalars")));
-                }
-                values.iter().map(|&x| x as u32).collect()
-            }
-            None => (0..count as u32).collect(),
-        };
-        if let Some(bad) = indices.iter().find(|&&i| i as usize >= count) {
-            return Err(self.fail(format!("index {bad} ≥ vertex count {count}")));
-        }
-        let v = &indices;
-        let n = v.len();
-        Ok(
-            match prim.get("mode").and_then(Value::as_u64).unwrap_or(4) {
-                5 => (0..n.saturating_sub(2))
-                    .map(|i| [v[i], v[i + 1 + i % 2], v[i + 2 - i % 2]])
-                    .collect(),
-                6 => (1..n.saturating_sub(1))
-                    .map(|i| [v[i], v[i + 1], v[0]])
-                    .collect(),
-                _ => v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-            },
-        )
-    }
-
-    fn read_vec3(&self, accessor: Option<u64>) -> Result<Vec<[f32; 3]>> {
-        let a = accessor.ok_or_else(|| self.fail("an attribute is not an accessor index"))?;
-        let (values, components) = self.read_accessor(a as usize)?;
-        if components != 3 {
-            return Err(self.fail(format!("accessor {a} is not VEC3")));
-        }
-        Ok(values
-            .chunks_exact(3)
-            .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32])
-            .collect())
-    }
-
-    /// An accessor's values (normalised integers mapped as the glTF spec says) and its
-    /// component count; every byte range checked.
-    fn read_accessor(&self, index: usize) -> Result<(Vec<f64>, usize)> {
-        let bad = |m: String| self.fail(format!("accessor {index}: {m}"));
-        let a = self.json["accessors"]
-            .get(index)
-            .ok_or_else(|| bad("does not exist".into()))?;
-        let count = a.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
-        let kind = a.get("componentType").and_then(Value::as_u64).unwrap_or(0);
-        let components = match a.get("type").and_then(Value::as_str) {
-            Some("SCALAR") => 1,
-            Some("VEC2") => 2,
-            Some("VEC3") => 3,
-            Some("VEC4") => 4,
-            Some("MAT2") => 4,
-            Some("MAT3") => 9,
-            Some("MAT4") => 16,
-            other => return Err(bad(format!("unknown type {other:?}"))),
-        };
-        let size = component_size(kind).ok_or_else(|| bad(format!("component type {kind}")))?;
-        let normalized = a
-            .get("normalized")
-            .and_then(Value::as_bool)
-            .unwrap_or(false);
-        let total = count
-            .checked_mul(components)
-            .filter(|&t| t <= MAX_ACCESSOR_VALUES && count > 0)
-            .ok_or_else(|| bad(format!("{count} elements")))?;
-        let element = components * size;
-        let mut out = vec![0.0f64; total];
-        if let Some(view) = a.get("bufferView").and_then(Value::as_u64) {
-            let (bytes, stride) = self.view_bytes(view as usize).map_err(bad)?;
-            let stride = stride.unwrap_or(element);
-            let offset = a.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
-            let needed = (count - 1)
-                .checked_mul(stride)
-                .and_then(|x| x.checked_add(offset + element));
-            if stride < element || needed.is_none_or(|x| x > bytes.len()) {
-                return Err(bad(format!("{count} elements overrun buffer view {view}")));
-            }
-            for i in 0..count {
-                let at = offset + i * stride;
-                for c in 0..components {
-                    let b = &bytes[at + c * size..at + (c + 1) * size];
-                    out[i * components + c] = decode(kind, normalized, b);
-                }
-            }
-        }
-        if let Some(sparse) = a.get("sparse") {
-            let n = sparse.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
-            let ind = &sparse["indices"];
-            let val = &sparse["values"];
-            let ikind = ind
-                .get("componentType")
-                .and_then(Value::as_u64)
-                .unwrap_or(0);
-            let isize = component_size(ikind).ok_or_else(|| bad("sparse index type".into()))?;
-            let range = |v: &Value, each: usize| -> Result<&[u8]> {
-                let view = v
-                    .get("bufferView")
-                    .and_then(Value::as_u64)
-                    .unwrap_or(u64::MAX);
-                let (bytes, _) = self.view_bytes(view as usize).map_err(bad)?;
-                let offset = v.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
-                n.checked_mul(each)
-                    .and_then(|len| bytes.get(offset..offset.checked_add(len)?))
-                    .ok_or_else(|| bad("sparse data overrun their buffer views".into()))
-            };
-            let (ib, vb) = (range(ind, isize)?, range(val, element)?);
-            for s in 0..n {
-                let i = decode(ikind, false, &ib[s * isize..(s + 1) * isize]) as usize;
-                if i >= count {
-                    return Err(bad(format!("sparse index {i} ≥ count {count}")));
-                }
-                for c in 0..components {
-                    let b = &vb[s * element + c * size..s * element + (c + 1) * size];
-                    out[i * components + c] = decode(kind, normalized, b);
-                }
-            }
-        }
-        Ok((out, components))
-    }
-
-    fn view_bytes(&self, view: usize) -> std::result::Result<(&[u8], Option<usize>), String> {
-        let v = self.json["bufferViews"]
-            .get(view)
-            .ok_or_else(|| format!("buffer view {view} does not exist"))?;
-        if v.get("extensions")
-            .and_then(|e| e.get("EXT_meshopt_compression"))
-            .is_some()
-        {
-            return Err(format!(
-                "buffer view {view} is meshopt-compressed, which --into does not read yet"
-            ));
-        }
-        let buffer = v.get("buffer").and_then(Value::as_u64).unwrap_or(u64::MAX) as usize;
-        let data = self
-            .buffers
-            .get(buffer)
-            .and_then(|b| b.as_deref())
-            .ok_or_else(|| format!("buffer view {view}: buffer {buffer} holds no data"))?;
-        let offset = v.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
-        let length = v.get("byteLength").and_then(Value::as_u64).unwrap_or(0) as usize;
-        let bytes = offset
-            .checked_add(length)
-            .and_then(|end| data.get(offset..end))
-            .ok_or_else(|| format!("buffer view {view} is outside its buffer"))?;
-        let stride = v
-            .get("byteStride")
-            .and_then(Value::as_u64)
-            .map(|s| s as usize);
-        Ok((bytes, stride))
     }
 }
 
@@ -590,7 +481,7 @@ pub fn into_bytes(
         json: &mut json,
         bin: &mut bin,
     };
-    let face_targets = face.local.morph_targets.len();
+    let face_targets = face.placed.morph_targets.len();
     let mut driven = Vec::new();
     let mut channels: Vec<(usize, Vec<f32>)> = Vec::new(); // (node, frames × mesh targets)
     let mut added_targets = 0;
@@ -614,7 +505,7 @@ pub fn into_bytes(
             driven.push((face.name.clone(), face_targets));
             // Every other mesh with targets of the same names follows.
             let by_name: HashMap<String, usize> = face
-                .local
+                .placed
                 .morph_targets
                 .iter()
                 .enumerate()
@@ -654,7 +545,7 @@ pub fn into_bytes(
         } => {
             step = is_step;
             let t = targets.len();
-            let v = face.local.vertex_count();
+            let v = face.placed.vertex_count();
             if t == 0
                 || weights.len() != frames * t
                 || normal_offsets.len() != t
@@ -701,6 +592,7 @@ pub fn into_bytes(
                 nw.extend(std::iter::repeat_n(json!(0.0), added_targets));
             }
         }
+        extend_weight_animations(avatar, &mut w, face, face_targets, added_targets)?;
     }
     let times: Vec<f32> = (0..frames)
         .map(|f| (f as f64 / f64::from(animation.fps)) as f32)
@@ -754,7 +646,8 @@ pub fn into_bytes(
     ))
 }
 
-/// Appends `targets` (B space) to every primitive of the face mesh.
+/// Appends `targets` (B space) to every primitive of the face mesh, in each primitive's own
+/// data space (see the module docs).
 fn add_targets(
     w: &mut Writer,
     face: &FaceMesh,
@@ -763,7 +656,7 @@ fn add_targets(
 ) -> Result<()> {
     let s = &face.fit.similarity;
     let m = face.mesh;
-    let existing = face.local.morph_targets.len();
+    let existing = face.placed.morph_targets.len();
     let prim_count = face.primitive_count;
     for p in 0..prim_count {
         let span = face.spans.iter().find(|sp| sp.primitive == p);
@@ -781,17 +674,18 @@ fn add_targets(
             let mut entry = Map::new();
             match span {
                 Some(sp) => {
-                    let range = sp.first_vertex..sp.first_vertex + sp.vertex_count;
-                    let d: Vec<[f32; 3]> = target.deltas[range.clone()]
-                        .iter()
-                        .map(|&x| s.offset(x))
-                        .collect();
+                    let mut d = vec![[0.0f32; 3]; sp.vertex_count];
+                    let mut n = vec![[0.0f32; 3]; if has_normals { sp.vertex_count } else { 0 }];
+                    for (j, &local) in sp.local_vertices.iter().enumerate() {
+                        let b = sp.first_vertex + j;
+                        d[local as usize] = apply(&sp.to_local, s.offset(target.deltas[b]));
+                        if has_normals {
+                            let placed = s.normal_offset(normal_offsets[t][b]);
+                            n[local as usize] = apply(&sp.normal_to_local, placed);
+                        }
+                    }
                     entry.insert("POSITION".into(), json!(w.vec3(&d, true)?));
                     if has_normals {
-                        let n: Vec<[f32; 3]> = normal_offsets[t][range]
-                            .iter()
-                            .map(|&x| s.normal_offset(x))
-                            .collect();
                         entry.insert("NORMAL".into(), json!(w.vec3(&n, false)?));
                     }
                 }
@@ -814,7 +708,7 @@ fn add_targets(
     }
     // Names and default weights.
     let mut names: Vec<String> = face
-        .local
+        .placed
         .morph_targets
         .iter()
         .map(|t| t.name.clone())
@@ -845,6 +739,93 @@ fn add_targets(
         Some(_) => {} // extras of another kind: left as they are (targets stay unnamed)
     }
     Ok(())
+}
+
+/// The avatar's own animations that play the face's weights must give a value for every target
+/// the face now has (glTF: a weights output holds keys × targets values): their outputs are
+/// written again with zeros for the `added` targets after the `old` ones (for `CUBICSPLINE`,
+/// after each of a key's in-tangents, values and out-tangents). The old output accessors stay,
+/// unused (a meshopt-compressed one keeps its bytes). A sampler that also drives a node of
+/// another mesh is copied for the face's channels.
+fn extend_weight_animations(
+    avatar: &Avatar,
+    w: &mut Writer,
+    face: &FaceMesh,
+    old: usize,
+    added: usize,
+) -> Result<()> {
+    // (animation, sampler, output accessor, also drives other nodes)
+    let mut jobs: Vec<(usize, usize, usize, bool)> = Vec::new();
+    for (a, anim) in array(&avatar.json, "animations").iter().enumerate() {
+        let drives_face = |channel: &Value| drives_weights_of(channel, &face.nodes);
+        for channel in array(anim, "channels").iter().filter(|c| drives_face(c)) {
+            let Some(s) = channel.get("sampler").and_then(Value::as_u64) else {
+                continue;
+            };
+            let s = s as usize;
+            let Some(output) = anim["samplers"][s].get("output").and_then(Value::as_u64) else {
+                continue;
+            };
+            let shared = array(anim, "channels").iter().any(|c| {
+                c.get("sampler").and_then(Value::as_u64) == Some(s as u64) && !drives_face(c)
+            });
+            if !jobs.iter().any(|j| j.0 == a && j.1 == s) {
+                jobs.push((a, s, output as usize, shared));
+            }
+        }
+    }
+    if jobs.is_empty() || old == 0 {
+        return Ok(());
+    }
+    let outputs: Vec<usize> = jobs.iter().map(|j| j.2).collect();
+    let values = crate::io::gltf::accessor_floats(&avatar.path, &outputs)?;
+    for (&(a, s, _, shared), values) in jobs.iter().zip(values) {
+        if values.len() % old != 0 {
+            return Err(avatar.fail(format!(
+                "animation {a} sampler {s}: {} weights are not a multiple of the face's {old}                  morph targets",
+                values.len()
+            )));
+        }
+        let mut extended = Vec::with_capacity(values.len() / old * (old + added));
+        for block in values.chunks_exact(old) {
+            extended.extend_from_slice(block);
+            extended.extend(std::iter::repeat_n(0.0f32, added));
+        }
+        let accessor = w.scalars(&extended, false)?;
+        let anim = &mut w.json["animations"][a];
+        let sampler = if shared {
+            let mut copy = anim["samplers"][s].clone();
+            copy["output"] = json!(accessor);
+            let new = push(anim, "samplers", copy);
+            if let Some(Value::Array(channels)) = anim.get_mut("channels") {
+                for c in channels.iter_mut() {
+                    let mine = drives_weights_of(c, &face.nodes);
+                    if mine && c.get("sampler").and_then(Value::as_u64) == Some(s as u64) {
+                        c["sampler"] = json!(new);
+                    }
+                }
+            }
+            new
+        } else {
+            s
+        };
+        anim["samplers"][sampler]["output"] = json!(accessor);
+    }
+    Ok(())
+}
+
+/// Whether an animation channel plays the morph weights of one of `nodes`.
+fn drives_weights_of(channel: &Value, nodes: &[usize]) -> bool {
+    let target = &channel["target"];
+    let node = target.get("node").and_then(Value::as_u64);
+    target.get("path").and_then(Value::as_str) == Some("weights")
+        && node.is_some_and(|n| nodes.contains(&(n as usize)))
+}
+
+/// `m · d` in f32.
+fn apply(m: &Matrix3<f64>, d: [f32; 3]) -> [f32; 3] {
+    let q = m * Vector3::new(f64::from(d[0]), f64::from(d[1]), f64::from(d[2]));
+    [q.x as f32, q.y as f32, q.z as f32]
 }
 
 /// Appends binary data and accessors to the rewritten file.
@@ -1026,10 +1007,6 @@ fn bounds3(data: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
     }
 }
 
-fn is_triangles(prim: &Value) -> bool {
-    matches!(prim.get("mode").and_then(Value::as_u64).unwrap_or(4), 4..=6)
-}
-
 fn mesh_name(mesh: &Value, index: usize) -> String {
     mesh.get("name")
         .and_then(Value::as_str)
@@ -1065,32 +1042,6 @@ fn target_names(mesh: &Value, prims: &[Value]) -> Vec<String> {
         names.push(name);
     }
     names
-}
-
-fn component_size(kind: u64) -> Option<usize> {
-    match kind {
-        5120 | 5121 => Some(1),
-        5122 | 5123 => Some(2),
-        5125 | 5126 => Some(4),
-        _ => None,
-    }
-}
-
-fn decode(kind: u64, normalized: bool, b: &[u8]) -> f64 {
-    let u = b
-        .iter()
-        .rev()
-        .fold(0u32, |acc, &x| (acc << 8) | u32::from(x));
-    match (kind, normalized) {
-        (5126, _) => f64::from(f32::from_bits(u)),
-        (5120, true) => (f64::from(u as u8 as i8) / 127.0).max(-1.0),
-        (5121, true) => f64::from(u) / 255.0,
-        (5122, true) => (f64::from(u as u16 as i16) / 32767.0).max(-1.0),
-        (5123, true) => f64::from(u) / 65535.0,
-        (5120, false) => f64::from(u as u8 as i8),
-        (5122, false) => f64::from(u as u16 as i16),
-        _ => f64::from(u),
-    }
 }
 
 /// The JSON and binary chunk of a `.glb`, or the JSON of a `.gltf`.
