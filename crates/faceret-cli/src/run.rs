@@ -11,6 +11,7 @@
 //! orchestrates: the forms live in the library.
 
 mod frames;
+mod part;
 mod source;
 
 use std::path::{Path, PathBuf};
@@ -25,7 +26,7 @@ use faceret::output::compact::{compact, Compact};
 use faceret::output::guard::OutputGuard;
 use faceret::output::into::{write_into, Avatar, FaceMesh, IntoAnimation, IntoForm};
 use faceret::output::rig::{RigFit, RigOptions, RigSolver};
-use faceret::output::similarity::Similarity;
+use faceret::output::similarity::{Similarity, SimilarityFit};
 use faceret::output::stats::ErrorStats;
 use faceret::output::units::{character_units, parse_units, Units};
 use faceret::output::{curves, exact, obj, FrameSource};
@@ -34,13 +35,20 @@ use faceret::{
 };
 
 use frames::EngineFrames;
+use part::Wanted;
 use source::load_source;
 
 #[derive(Args)]
 pub struct RunArgs {
     /// The source character with its animation: a .glb/.gltf with a morph-target animation, a
     /// folder of .obj frames, or (with --curves) a rig with morph targets (.glb/.gltf/.obj).
+    /// It may be a whole avatar: the mesh that is the bundle's source character is used.
     input: PathBuf,
+    /// The input's mesh that is the source character, by glTF mesh or node name, OBJ object or
+    /// group, or material (default: the whole file when it has the character's vertex count,
+    /// else the mesh whose vertices are the character's, else the one with the morph targets).
+    #[arg(long, value_name = "NAME")]
+    source_part: Option<String>,
     /// The model bundle (a folder with faceret.json); models/demo when not given.
     #[arg(long)]
     model: Option<PathBuf>,
@@ -76,9 +84,10 @@ pub struct RunArgs {
     /// an average target's full-weight fit error).
     #[arg(long, default_value_t = 0.0)]
     smooth: f64,
-    /// B's rig to solve weights for, instead of the bundle's b_rest.glb: a mesh with B's
-    /// vertices (in any scale and placement) and its morph targets.
-    #[arg(long)]
+    /// B's rig and mesh to write on, instead of the bundle's b_rest.glb: a file with B's mesh
+    /// (in any scale and placement; in an avatar, the mesh --part names or the one that is B)
+    /// with its morph targets. Every form is written on its mesh, in its space.
+    #[arg(long, conflicts_with = "into")]
     target_rig: Option<PathBuf>,
     /// Write the rig's weights as a Live Link Face CSV (ARKit column names where B's targets
     /// have ARKit names).
@@ -88,8 +97,9 @@ pub struct RunArgs {
     /// mesh (the mesh whose vertices are the bundle's B).
     #[arg(long)]
     into: Option<PathBuf>,
-    /// With --into: the face mesh, by mesh or node name (or MESH#PRIMITIVE).
-    #[arg(long, requires = "into")]
+    /// With --into or --target-rig: B's mesh in that file, by mesh or node name (--into also
+    /// takes MESH#PRIMITIVE; --target-rig also OBJ objects, groups and materials).
+    #[arg(long, visible_alias = "target-part", value_name = "NAME")]
     part: Option<String>,
     /// B's mesh unit for errors printed in mm: m, cm, mm, in or metres per unit (default: the
     /// bundle's, else guessed from the face's size).
@@ -154,10 +164,13 @@ enum Form {
 enum TargetRig {
     /// The bundle's target rest mesh (with its targets).
     Bundle(Mesh),
-    /// `--target-rig`: a mesh in its own space, and its targets carried into B's space.
+    /// `--target-rig`: B's mesh in the file's own space, B's rest shape → it, its targets
+    /// carried into B's space, and which mesh of the file it is (when it has several).
     File {
         mesh: Mesh,
+        fit: SimilarityFit,
         in_b_space: Vec<MorphTarget>,
+        note: Option<String>,
     },
     /// `--into`: the avatar's face mesh.
     Avatar(Box<(Avatar, FaceMesh)>),
@@ -170,6 +183,24 @@ impl TargetRig {
             TargetRig::Bundle(m) => m.morph_targets.clone(),
             TargetRig::File { in_b_space, .. } => in_b_space.clone(),
             TargetRig::Avatar(a) => a.1.targets_in_b_space(),
+        }
+    }
+
+    /// The mesh a plain GLB is written on: `--target-rig`'s (in its file's space), else B's
+    /// rest mesh; no parts.
+    fn written_mesh(&self, bundle_rest: &Mesh) -> Mesh {
+        let mesh = match self {
+            TargetRig::File { mesh, .. } => mesh.clone(),
+            _ => bundle_rest.clone(),
+        };
+        strip_parts(mesh)
+    }
+
+    /// B's space → the written mesh's, when it is not the bundle's.
+    fn placement(&self) -> Option<&Similarity> {
+        match self {
+            TargetRig::File { fit, .. } => Some(&fit.similarity),
+            _ => None,
         }
     }
 
@@ -197,22 +228,27 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let given_units = args.units.as_deref().map(parse_units).transpose()?;
     let (mut engine, model) = open_engine(args, batch)?;
     let expected = engine.source_vertex_count();
-    let check = |n: usize| -> Result<()> {
-        if n == expected {
-            return Ok(());
-        }
-        let c = engine.source();
-        bail!(
-            "{}: the source character has {n} vertices but the bundle {} expects {expected} (its \
-             source character '{}', {}); retarget an animation of that character",
-            args.input.display(),
-            model.display(),
-            c.name,
-            c.rest_path.display()
-        )
+    let c = engine.source();
+    let bundle_file = format!("'{}', {}", c.name, c.rest_path.display());
+    let wanted = Wanted {
+        what: if args.reverse {
+            "target character"
+        } else {
+            "source character"
+        },
+        rest: &c.rest.positions,
+        bundle_file: &bundle_file,
+        option: "--source-part",
     };
-    let source = load_source(args, &check)?;
-    check(source.vertex_count)?;
+    let source = load_source(args, &wanted)?;
+    if source.vertex_count != expected {
+        bail!(
+            "{}: {} vertices, but the bundle {} expects {expected}",
+            args.input.display(),
+            source.vertex_count,
+            model.display()
+        );
+    }
     announce_source(args, &source)?;
 
     let target = engine.target().clone();
@@ -223,7 +259,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
         &target.rest.positions,
         &target.landmarks,
     )?;
-    let rig = target_rig(args, &target.rest)?;
+    let rig = target_rig(args, &target)?;
+    if let TargetRig::File {
+        note: Some(note), ..
+    } = &rig
+    {
+        crate::emit(&format!("note: --target-rig: {note}\n"))?;
+    }
     let rig_targets = rig.targets();
     let plan = plan(args, &rig, &rig_targets)?;
     let (n, vo) = (source.count, engine.target_vertex_count());
@@ -625,12 +667,8 @@ fn write_glb_output(
         }
         (_, Form::Rig) => {
             let fit = results.fit.as_ref().context("the rig fit is missing")?;
-            let mesh = match rig {
-                TargetRig::File { mesh, .. } => mesh.clone(),
-                _ => animation.rest.clone(),
-            };
             let anim = weights_animation(fit.target_names.clone(), fit.weights.clone());
-            write_glb(path, &strip_parts(mesh), &[anim]).with_context(cannot)?;
+            write_glb(path, &rig.written_mesh(animation.rest), &[anim]).with_context(cannot)?;
             Ok(format!(
                 "rig: {} morph targets, one weight each per frame",
                 fit.target_names.len()
@@ -641,22 +679,35 @@ fn write_glb_output(
                 .compacted
                 .as_ref()
                 .context("the compact form is missing")?;
-            let mesh = c.mesh(&strip_parts(animation.rest.clone()));
+            let mut mesh = c.mesh(&rig.written_mesh(animation.rest));
+            let mut normal_offsets = c.normal_offsets.clone();
+            if let Some(s) = rig.placement() {
+                for t in &mut mesh.morph_targets {
+                    t.deltas.iter_mut().for_each(|d| *d = s.offset(*d));
+                }
+                for n in normal_offsets.iter_mut().flatten() {
+                    *n = s.normal_offset(*n);
+                }
+            }
             let names = c.targets.iter().map(|t| t.name.clone()).collect();
             let anim = weights_animation(names, c.weights.clone());
-            let normals = TargetNormals::Given(&c.normal_offsets);
+            let normals = TargetNormals::Given(&normal_offsets);
             write_glb_with(path, &mesh, &[anim], normals).with_context(cannot)?;
             Ok(format!("compact: {} morph targets", c.targets.len()))
         }
         (_, Form::Exact) => {
-            let mut rest = strip_parts(animation.rest.clone());
+            let mut rest = rig.written_mesh(animation.rest);
             rest.morph_targets.clear();
+            let mut positions = std::mem::take(&mut results.kept);
+            if let Some(s) = rig.placement() {
+                positions.iter_mut().for_each(|p| *p = s.apply(*p));
+            }
             let anim = Animation {
                 name: animation.name.to_string(),
                 fps: animation.fps,
                 data: AnimationData::Shapes {
                     vertex_count: rest.vertex_count(),
-                    positions: std::mem::take(&mut results.kept),
+                    positions,
                 },
             };
             write_glb(path, &rest, &[anim]).with_context(cannot)?;
@@ -749,8 +800,10 @@ fn write_avatar(
     write_into(avatar, face, &anim, out).with_context(|| format!("cannot write {}", out.display()))
 }
 
-/// B's rig: `--into`'s face mesh, `--target-rig`, or the bundle's target rest mesh.
-fn target_rig(args: &RunArgs, rest: &Mesh) -> Result<TargetRig> {
+/// B's rig: `--into`'s face mesh, `--target-rig` (its mesh that is B), or the bundle's target
+/// rest mesh.
+fn target_rig(args: &RunArgs, target: &faceret::bundle::Character) -> Result<TargetRig> {
+    let rest = &target.rest;
     if let Some(path) = &args.into {
         let avatar = Avatar::load(path)
             .with_context(|| format!("cannot read the avatar {}", path.display()))?;
@@ -758,31 +811,35 @@ fn target_rig(args: &RunArgs, rest: &Mesh) -> Result<TargetRig> {
         return Ok(TargetRig::Avatar(Box::new((avatar, face))));
     }
     let Some(path) = &args.target_rig else {
+        if let Some(part) = &args.part {
+            bail!("--part {part}: names B's mesh in --into or --target-rig, and neither is given");
+        }
         return Ok(TargetRig::Bundle(rest.clone()));
     };
-    let mesh = faceret::io::load_mesh(path)
+    let file = faceret::io::load_mesh(path)
         .with_context(|| format!("cannot read the target rig {}", path.display()))?;
-    if mesh.vertex_count() != rest.vertex_count() {
-        bail!(
-            "{}: the target rig has {} vertices but the bundle's target character has {}",
-            path.display(),
-            mesh.vertex_count(),
-            rest.vertex_count()
-        );
-    }
-    let fit = Similarity::fit(&rest.positions, &mesh.positions)
-        .with_context(|| format!("{}: cannot place the target rig", path.display()))?;
-    if fit.relative_residual() > faceret::output::into::MAX_RELATIVE_RESIDUAL {
-        bail!(
+    let bundle_file = format!("'{}', {}", target.name, target.rest_path.display());
+    let wanted = Wanted {
+        what: "target character",
+        rest: &rest.positions,
+        bundle_file: &bundle_file,
+        option: "--part",
+    };
+    let picked = part::pick(path, file, args.part.as_deref(), &wanted)?;
+    let fit =
+        match &picked.fit {
+            Some(fit) if picked.is_the_character() => fit.clone(),
+            other => bail!(
             "{}: the target rig has B's {} vertices but not its shape (a vertex is {:.3}% of the \
              mesh's size away after the best scale, rotation and translation)",
             path.display(),
-            mesh.vertex_count(),
-            100.0 * fit.relative_residual()
-        );
-    }
-    let s = fit.similarity;
-    let in_b_space = mesh
+            picked.mesh.vertex_count(),
+            100.0 * other.as_ref().map_or(f64::INFINITY, |f| f.relative_residual())
+        ),
+        };
+    let s = &fit.similarity;
+    let in_b_space = picked
+        .mesh
         .morph_targets
         .iter()
         .map(|t| MorphTarget {
@@ -790,7 +847,12 @@ fn target_rig(args: &RunArgs, rest: &Mesh) -> Result<TargetRig> {
             deltas: t.deltas.iter().map(|&d| s.offset_back(d)).collect(),
         })
         .collect();
-    Ok(TargetRig::File { mesh, in_b_space })
+    Ok(TargetRig::File {
+        mesh: picked.mesh,
+        fit,
+        in_b_space,
+        note: picked.note,
+    })
 }
 
 /// `dir/STEM{suffix}` beside `path` (a folder: beside it).

@@ -1,5 +1,7 @@
 //! The source take of `faceret run`: a glTF morph-target animation, a folder of OBJ frames, or
 //! a rig driven by a Live Link Face CSV, turned into frames of the bundle's source character.
+//! The file may be a whole avatar: its mesh that is the character is picked as
+//! `faceret-train fit` picks it ([`super::part`]).
 
 use std::path::Path;
 
@@ -8,6 +10,7 @@ use faceret::names::{bind_curves, CurveBinding};
 use faceret::output::curves::BindingReport;
 use faceret::{Animation, AnimationData, Mesh};
 
+use super::part::{self, Wanted};
 use super::RunArgs;
 
 /// Where the source frames come from.
@@ -68,9 +71,11 @@ impl Source {
     }
 }
 
-/// Reads the take named by `args` (`check` refuses a character of the wrong size early).
-pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Result<Source> {
+/// Reads the take named by `args`: frames of the character `wanted` (the bundle's input
+/// character), picked out of the file (`--source-part`).
+pub fn load_source(args: &RunArgs, wanted: &Wanted) -> Result<Source> {
     let input = &args.input;
+    let part = args.source_part.as_deref();
     let fps = args.fps.unwrap_or(faceret::io::DEFAULT_FPS);
     if !(fps.is_finite() && fps > 0.0) {
         bail!("--fps must be a positive number, not {fps}");
@@ -78,10 +83,10 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
     if let Some(csv) = &args.curves {
         let rig = faceret::io::load_mesh(input)
             .with_context(|| format!("cannot read the rig {}", input.display()))?;
-        check(rig.vertex_count())?;
+        let (rig, notes) = character_rig(input, rig, part, wanted)?;
         let anim = faceret::io::livelink::load_livelink_csv(csv)
             .with_context(|| format!("cannot read the curves {}", csv.display()))?;
-        return weights_source(input, rig, anim, Vec::new());
+        return weights_source(input, rig, anim, notes);
     }
     if input.is_dir() {
         let scene = faceret::io::objseq::load_obj_sequence_fps(input, fps)
@@ -101,8 +106,21 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
         else {
             bail!("{}: not an OBJ sequence", input.display());
         };
-        check(mesh.vertex_count())?;
+        if mesh.vertex_count() != vertex_count {
+            bail!(
+                "{}: the first frame has {} vertices but the frames {vertex_count}",
+                input.display(),
+                mesh.vertex_count()
+            );
+        }
+        // The first frame's objects and groups tell the parts apart (frames are posed, so
+        // no shape is compared and nothing is carried: the frames are taken as they are).
+        let picked = part::pick(input, mesh, part, wanted)?;
         let count = positions.len() / vertex_count.max(1);
+        let (vertex_count, positions) = match &picked.to_full {
+            None => (vertex_count, positions),
+            Some(to_full) => (to_full.len(), gather(&positions, vertex_count, to_full)),
+        };
         return Ok(Source {
             name: anim.name,
             fps: anim.fps,
@@ -112,7 +130,7 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
             },
             count,
             vertex_count,
-            notes: Vec::new(),
+            notes: picked.note.into_iter().collect(),
             binding: None,
         });
     }
@@ -124,7 +142,7 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
             input.display()
         )
     })?;
-    check(mesh.vertex_count())?;
+    let (mesh, mut notes) = character_rig(input, mesh, part, wanted)?;
     let total = scene.animations.len();
     let chosen = match &args.animation {
         Some(sel) => pick_animation(input, &scene.animations, sel)?,
@@ -137,13 +155,33 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
             input.display()
         );
     };
-    let mut notes = Vec::new();
     if total > 1 && args.animation.is_none() {
         notes.push(format!(
             "{total} animations in the file: retargeting the first (--animation)"
         ));
     }
     weights_source(input, mesh, anim, notes)
+}
+
+/// The character's rig out of a file's mesh, in the bundle's space; notes say what was done.
+fn character_rig(
+    input: &Path,
+    mesh: Mesh,
+    part: Option<&str>,
+    wanted: &Wanted,
+) -> Result<(Mesh, Vec<String>)> {
+    let mut picked = part::pick(input, mesh, part, wanted)?;
+    let mut notes: Vec<String> = picked.note.take().into_iter().collect();
+    notes.extend(picked.carry_into_bundle_space());
+    Ok((picked.mesh, notes))
+}
+
+/// The vertices `to_full` of every frame of `vertex_count` positions.
+fn gather(positions: &[[f32; 3]], vertex_count: usize, to_full: &[u32]) -> Vec<[f32; 3]> {
+    positions
+        .chunks_exact(vertex_count.max(1))
+        .flat_map(|frame| to_full.iter().map(|&v| frame[v as usize]))
+        .collect()
 }
 
 fn pick_animation(input: &Path, animations: &[Animation], sel: &str) -> Result<usize> {

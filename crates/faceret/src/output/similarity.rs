@@ -96,6 +96,30 @@ impl Similarity {
         self.scale * self.rotation * p + self.translation
     }
 
+    /// A point carried over, in f32.
+    pub fn apply(&self, p: [f32; 3]) -> [f32; 3] {
+        let q = self.point(Vector3::new(p[0].into(), p[1].into(), p[2].into()));
+        [q.x as f32, q.y as f32, q.z as f32]
+    }
+
+    /// The similarity that undoes this one (`scale > 0`).
+    pub fn inverse(&self) -> Similarity {
+        let rotation = self.rotation.transpose();
+        Similarity {
+            scale: 1.0 / self.scale,
+            translation: -(rotation * self.translation) / self.scale,
+            rotation,
+        }
+    }
+
+    /// Whether it moves no point of a mesh of size `size` by more than `tolerance · size`
+    /// (within a box of that size around the origin): the identity up to rounding.
+    pub fn is_identity(&self, size: f64, tolerance: f64) -> bool {
+        (self.scale - 1.0).abs() <= tolerance
+            && (self.rotation - Matrix3::identity()).norm() <= tolerance
+            && self.translation.norm() <= tolerance * size.max(f64::MIN_POSITIVE)
+    }
+
     /// An offset (morph-target delta) carried over: `scale · rotation · d`.
     pub fn offset(&self, d: [f32; 3]) -> [f32; 3] {
         let q = self.scale * self.rotation * Vector3::new(d[0].into(), d[1].into(), d[2].into());
@@ -148,6 +172,16 @@ mod tests {
         for k in 0..3 {
             assert!((back[k] - [1.0, 2.0, 3.0][k]).abs() < 1e-5, "{back:?}");
         }
+        let inverse = fit.similarity.inverse();
+        let round_trip = inverse.apply(fit.similarity.apply(from[7]));
+        for k in 0..3 {
+            assert!((round_trip[k] - from[7][k]).abs() < 1e-4, "{round_trip:?}");
+        }
+        assert!(!fit.similarity.is_identity(fit.size, 1e-5));
+        assert!(Similarity::fit(&from, &from)
+            .unwrap()
+            .similarity
+            .is_identity(1.0, 1e-6));
         // A mirrored copy fits too, through a reflection.
         let mirrored: Vec<[f32; 3]> = to.iter().map(|p| [-p[0], p[1], p[2]]).collect();
         let fit = Similarity::fit(&from, &mirrored).unwrap();
