@@ -102,7 +102,8 @@ pub struct RunArgs {
     #[arg(long, visible_alias = "target-part", value_name = "NAME")]
     part: Option<String>,
     /// B's mesh unit for errors printed in mm: m, cm, mm, in or metres per unit (default: the
-    /// bundle's, else guessed from the face's size).
+    /// bundle manifest's `units`, else read off the face: brow middle to chin under 1 unit is
+    /// metres, up to 60 centimetres, more millimetres).
     #[arg(long)]
     units: Option<String>,
     /// Inference backend: ort (ONNX Runtime), native (faceret's own executor, the fastest on

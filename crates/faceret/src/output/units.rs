@@ -1,18 +1,24 @@
 //! How long one unit of a mesh is, so that errors can be printed in millimetres.
 //!
 //! glTF says metres, but faceret's own characters (the ICT-FaceKit rigs, the demo) are in
-//! centimetres, and OBJ files say nothing. In order of preference: the user's `--units`, a
-//! `units` entry of the bundle manifest (`characters.a|b.units` or top-level `units`: `"m"`,
-//! `"cm"`, `"mm"`, `"in"` or metres per unit as a number), else a guess from the face's size:
-//! the span (largest bounding-box side) of the 68 ibug landmarks, chin to brows and ear to ear,
-//! is about 0.15 m on a human face; the unit that brings the span closest to that (on a log
-//! scale) wins: span < 1.5 → metres, < 47 → centimetres, else millimetres. A stylised face
-//! within a factor of ten of human size is read right.
+//! centimetres, and OBJ files say nothing, so a file's convention is no evidence. In order of
+//! preference:
+//!
+//! 1. the user's `--units`;
+//! 2. the bundle manifest: `characters.a|b.units`, or the top-level `units`, either keyed by
+//!    character as `faceret-train fit` writes it (`"units": {"a": "cm", "b": "m"}`) or one
+//!    value for both; a value is `"m"`, `"cm"`, `"mm"`, `"in"` or metres per unit as a number;
+//! 3. the face's size, by the rule `fit` uses (`python/faceret_train/units.py`): the distance
+//!    from the brow middle (between ibug 21 and 22) to the chin (ibug 8) is 8–14 cm on people
+//!    and within 3–40 cm on stylised characters, so read in the mesh's units it says which unit
+//!    it is: under 1 → metres, 1 to 60 → centimetres, more → millimetres.
 
 use crate::error::{Error, Result};
 
-/// A typical span of the 68 ibug landmarks on a human face, in metres.
-const TYPICAL_FACE_SPAN_M: f64 = 0.15;
+/// ibug landmarks of the face height: the two inner brow ends and the chin.
+const BROW_LEFT: usize = 21;
+const BROW_RIGHT: usize = 22;
+const CHIN: usize = 8;
 
 /// Where a unit came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,8 +27,8 @@ pub enum UnitSource {
     Given,
     /// The bundle manifest.
     Manifest,
-    /// Guessed from the landmark span (in mesh units).
-    FaceSize { span: f64 },
+    /// Read off the face: the brow-middle-to-chin distance, in mesh units.
+    FaceSize { height: f64 },
 }
 
 /// A mesh unit: its length in metres, its name and where that came from.
@@ -38,15 +44,14 @@ impl Units {
         self.metres_per_unit * 1000.0
     }
 
-    /// "cm (guessed from the face's size: landmark span 20.3 units; --units to set)" and alike.
+    /// "cm (read off the face: brow to chin 11.3 units; --units sets it)" and alike.
     pub fn describe(&self) -> String {
         let name = unit_name(self.metres_per_unit);
         match &self.source {
             UnitSource::Given => format!("{name} (--units)"),
             UnitSource::Manifest => format!("{name} (the bundle's manifest)"),
-            UnitSource::FaceSize { span } => format!(
-                "{name} (guessed from the face's size: landmark span {span:.3} units; --units \
-                 sets it)"
+            UnitSource::FaceSize { height } => format!(
+                "{name} (read off the face: brow to chin {height:.3} units; --units sets it)"
             ),
         }
     }
@@ -80,8 +85,8 @@ pub fn parse_units(text: &str) -> Result<f64> {
 }
 
 /// The unit of character `side_key` ("a" or "b") of a bundle: `given` (metres per unit), else
-/// the manifest's, else the guess from the landmark span of `positions` at `landmarks` (the
-/// first 68 are used).
+/// the manifest's, else read off the face at `positions` and its `landmarks` (ibug order, the
+/// first 68 used; see the module docs).
 pub fn character_units(
     given: Option<f64>,
     manifest: &serde_json::Value,
@@ -95,18 +100,13 @@ pub fn character_units(
             source: UnitSource::Given,
         });
     }
-    let entry = manifest
-        .get("characters")
-        .and_then(|c| c.get(side_key))
-        .and_then(|c| c.get("units"))
-        .or_else(|| manifest.get("units"));
-    if let Some(value) = entry {
+    if let Some(value) = manifest_entry(manifest, side_key) {
         let m = match value {
             serde_json::Value::String(s) => parse_units(s),
             serde_json::Value::Number(n) => parse_units(&n.to_string()),
             other => Err(Error::invalid(
                 "bundle manifest",
-                format!("'units' is {other}, not a unit name or a number"),
+                format!("'units' of '{side_key}' is {other}, not a unit name or a number"),
             )),
         }?;
         return Ok(Units {
@@ -114,47 +114,73 @@ pub fn character_units(
             source: UnitSource::Manifest,
         });
     }
-    let span = landmark_span(positions, landmarks);
+    let height = face_height(positions, landmarks)?;
     Ok(Units {
-        metres_per_unit: guess_from_span(span),
-        source: UnitSource::FaceSize { span },
+        metres_per_unit: units_from_height(height)?,
+        source: UnitSource::FaceSize { height },
     })
 }
 
-/// The largest side of the bounding box of the first 68 landmarks (all vertices when there
-/// are no landmarks).
-pub fn landmark_span(positions: &[[f32; 3]], landmarks: &[u32]) -> f64 {
-    let points: Vec<[f32; 3]> = if landmarks.is_empty() {
-        positions.to_vec()
-    } else {
-        landmarks
-            .iter()
-            .take(68)
-            .filter_map(|&i| positions.get(i as usize).copied())
-            .collect()
-    };
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for p in &points {
-        for k in 0..3 {
-            lo[k] = lo[k].min(f64::from(p[k]));
-            hi[k] = hi[k].max(f64::from(p[k]));
-        }
-    }
-    (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max)
+/// The manifest's unit of one character: `characters.X.units`, else `units.X` when `units`
+/// is keyed by character, else `units` itself.
+fn manifest_entry<'m>(
+    manifest: &'m serde_json::Value,
+    side_key: &str,
+) -> Option<&'m serde_json::Value> {
+    let own = manifest
+        .get("characters")
+        .and_then(|c| c.get(side_key))
+        .and_then(|c| c.get("units"));
+    own.or_else(|| match manifest.get("units")? {
+        serde_json::Value::Object(by_side) => by_side.get(side_key),
+        value => Some(value),
+    })
 }
 
-/// Metres, centimetres or millimetres: whichever puts `span` closest to a human face's.
-pub fn guess_from_span(span: f64) -> f64 {
-    let candidates = [1.0, 0.01, 0.001];
-    let score = |m: f64| ((span * m) / TYPICAL_FACE_SPAN_M).ln().abs();
-    if !(span.is_finite() && span > 0.0) {
-        return 1.0;
+/// The distance from the brow middle (between ibug 21 and 22) to the chin (ibug 8), in mesh
+/// units, computed in f64 as `face_height` in `python/faceret_train/units.py`.
+pub fn face_height(positions: &[[f32; 3]], landmarks: &[u32]) -> Result<f64> {
+    let point = |l: usize| -> Result<[f64; 3]> {
+        let v = *landmarks.get(l).ok_or_else(|| {
+            Error::invalid(
+                "face size",
+                format!("{} landmarks, need the 68 ibug ones", landmarks.len()),
+            )
+        })?;
+        let p = positions.get(v as usize).ok_or_else(|| {
+            Error::invalid(
+                "face size",
+                format!(
+                    "landmark {l} is vertex {v}, past the mesh's {}",
+                    positions.len()
+                ),
+            )
+        })?;
+        Ok(p.map(f64::from))
+    };
+    let (left, right, chin) = (point(BROW_LEFT)?, point(BROW_RIGHT)?, point(CHIN)?);
+    let d: Vec<f64> = (0..3)
+        .map(|k| 0.5 * (left[k] + right[k]) - chin[k])
+        .collect();
+    Ok((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt())
+}
+
+/// Metres per unit of a face `height` units from brow middle to chin: under 1 → metres, up to
+/// 60 → centimetres, more → millimetres (`units_from_size` in `units.py`).
+pub fn units_from_height(height: f64) -> Result<f64> {
+    if !(height.is_finite() && height > 0.0) {
+        return Err(Error::invalid(
+            "face size",
+            format!("the brow-to-chin distance is {height}, not a length"),
+        ));
     }
-    candidates
-        .into_iter()
-        .min_by(|&a, &b| score(a).total_cmp(&score(b)))
-        .unwrap_or(1.0)
+    Ok(if height < 1.0 {
+        1.0
+    } else if height <= 60.0 {
+        0.01
+    } else {
+        0.001
+    })
 }
 
 #[cfg(test)]
@@ -162,15 +188,37 @@ mod tests {
     use super::*;
 
     #[test]
-    fn spans_pick_the_plausible_unit() {
-        assert_eq!(guess_from_span(0.16), 1.0);
-        assert_eq!(guess_from_span(1.4), 1.0);
-        assert_eq!(guess_from_span(1.6), 0.01);
-        assert_eq!(guess_from_span(20.0), 0.01);
-        assert_eq!(guess_from_span(46.0), 0.01);
-        assert_eq!(guess_from_span(48.0), 0.001);
-        assert_eq!(guess_from_span(160.0), 0.001);
-        assert_eq!(guess_from_span(0.0), 1.0);
+    fn heights_pick_the_unit_as_python_does() {
+        assert_eq!(units_from_height(0.11).unwrap(), 1.0);
+        assert_eq!(units_from_height(0.999).unwrap(), 1.0);
+        assert_eq!(units_from_height(1.0).unwrap(), 0.01);
+        assert_eq!(units_from_height(11.0).unwrap(), 0.01);
+        assert_eq!(units_from_height(60.0).unwrap(), 0.01);
+        assert_eq!(units_from_height(60.001).unwrap(), 0.001);
+        assert_eq!(units_from_height(110.0).unwrap(), 0.001);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(units_from_height(bad).is_err(), "{bad}");
+        }
+    }
+
+    /// 68 landmarks on vertices 0..68, the brows at y = `h`, the chin at 0.
+    fn face(h: f32) -> (Vec<[f32; 3]>, Vec<u32>) {
+        let mut p = vec![[0.0f32, 0.5 * h, 0.0]; 68];
+        p[BROW_LEFT] = [-1.0, h, 0.0];
+        p[BROW_RIGHT] = [1.0, h, 0.0];
+        p[CHIN] = [0.0, 0.0, 0.0];
+        (p, (0..68).collect())
+    }
+
+    #[test]
+    fn the_face_height_is_brow_middle_to_chin() {
+        let (p, l) = face(11.5);
+        assert!((face_height(&p, &l).unwrap() - 11.5).abs() < 1e-12);
+        assert!(face_height(&p, &l[..20]).is_err(), "too few landmarks");
+        assert!(
+            face_height(&p[..10], &l).is_err(),
+            "a landmark past the mesh"
+        );
     }
 
     #[test]
@@ -179,15 +227,41 @@ mod tests {
         assert_eq!(parse_units("0.0254").unwrap(), 0.0254);
         assert!(parse_units("furlong").is_err());
         assert!(parse_units("-1").is_err());
-        let p = vec![[0.0, 0.0, 0.0], [0.0, 20.0, 0.0]];
+        let (p, l) = face(11.5);
         let none = serde_json::json!({});
-        let u = character_units(None, &none, "b", &p, &[]).unwrap();
+        let u = character_units(None, &none, "b", &p, &l).unwrap();
         assert_eq!(u.metres_per_unit, 0.01);
-        assert!(u.describe().starts_with("cm (guessed"), "{}", u.describe());
-        let m = serde_json::json!({"characters": {"b": {"units": "mm"}}});
-        let u = character_units(None, &m, "b", &p, &[]).unwrap();
+        assert!(
+            u.describe().starts_with("cm (read off the face"),
+            "{}",
+            u.describe()
+        );
+        let (metres, _) = face(0.115);
+        let u = character_units(None, &none, "b", &metres, &l).unwrap();
+        assert_eq!(u.metres_per_unit, 1.0);
+        // What `faceret-train fit` writes: one unit per character.
+        let fitted = serde_json::json!({"units": {"a": "cm", "b": "m"}});
+        let u = character_units(None, &fitted, "b", &p, &l).unwrap();
+        assert_eq!((u.metres_per_unit, u.source), (1.0, UnitSource::Manifest));
+        let u = character_units(None, &fitted, "a", &p, &l).unwrap();
+        assert_eq!(u.metres_per_unit, 0.01);
+        // A keyed entry without this character: read off the face.
+        let only_a = serde_json::json!({"units": {"a": "mm"}});
+        let u = character_units(None, &only_a, "b", &p, &l).unwrap();
+        assert_eq!(u.source, UnitSource::FaceSize { height: 11.5 });
+        let own = serde_json::json!({"characters": {"b": {"units": "mm"}}, "units": "m"});
+        let u = character_units(None, &own, "b", &p, &l).unwrap();
         assert_eq!((u.metres_per_unit, u.source), (0.001, UnitSource::Manifest));
-        let u = character_units(Some(1.0), &m, "b", &p, &[]).unwrap();
+        let both = serde_json::json!({"units": 0.0254});
+        assert_eq!(
+            character_units(None, &both, "a", &p, &l)
+                .unwrap()
+                .metres_per_unit,
+            0.0254
+        );
+        let bad = serde_json::json!({"units": {"b": "furlong"}});
+        assert!(character_units(None, &bad, "b", &p, &l).is_err());
+        let u = character_units(Some(1.0), &own, "b", &p, &l).unwrap();
         assert_eq!(u.source, UnitSource::Given);
         assert_eq!(unit_name(0.01), "cm");
     }
