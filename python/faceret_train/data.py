@@ -28,7 +28,7 @@ from .livelink import load_livelink_csv
 from .mesh import Mesh
 from .names import rig_weights
 from .objseq import load_obj_sequence
-from .region import PartChoice, select_part
+from .region import PartChoice, pieces, select_part
 from .tables import PoolingTables
 
 
@@ -144,6 +144,136 @@ def animation_frames(
             raise file_error(p, str(e)) from None
         frames.append(rig.blend(w).astype(np.float32))
     return np.ascontiguousarray(np.concatenate(frames), np.float32)
+
+
+#: The largest distance, relative to the mesh's size, between a file's mesh and a bundle's
+#: character after the best similarity for them to count as the same mesh (as `faceret run`:
+#: MAX_RELATIVE_RESIDUAL in crates/faceret/src/output/into.rs; a quantised copy of the avatar
+#: fixture is 3e-4 off, another character or a reordered copy whole percents).
+SAME_MESH_RESIDUAL = 1e-3
+
+
+def placement(
+    rest: NDArray[np.floating], positions: NDArray[np.floating]
+) -> tuple[float, NDArray[np.float64], NDArray[np.float64], float]:
+    """(s, Q, t, relative residual): `positions ≈ s Q rest + t` by least squares (Umeyama; Q
+    orthogonal, a reflection allowed, as `Similarity::fit` in similarity.rs), and the largest
+    remaining distance over the diagonal of `positions`' bounding box."""
+    a = np.asarray(rest, np.float64)
+    b = np.asarray(positions, np.float64)
+    ma, mb = a.mean(axis=0), b.mean(axis=0)
+    xa, xb = a - ma, b - mb
+    var = float((xa * xa).sum())
+    if a.shape != b.shape or not var > 0:
+        return 1.0, np.eye(3), np.zeros(3), float("inf")
+    u, sig, vt = np.linalg.svd(xb.T @ xa)
+    q = u @ vt
+    s = float(sig.sum() / var)
+    t = mb - s * q @ ma
+    size = float(np.linalg.norm(b.max(axis=0) - b.min(axis=0)))
+    worst = float(np.linalg.norm(s * a @ q.T + t - b, axis=1).max())
+    return s, q, t, worst / size if size > 0 else worst
+
+
+def rig_of(
+    path: str | Path, character: Character, part: str | list[str] | None = None
+) -> PartChoice:
+    """The mesh of the rig file `path` that is the bundle's `character` (its A or B), picked
+    as `faceret run` picks it (crates/faceret-cli/src/run/part.rs): the part `part` names; else
+    the whole file when it has the character's vertex count; else the mesh whose vertices are
+    the character's (the count, and the shape up to a similarity); else the mesh with the morph
+    targets (`region.select_part`), which must then have the count. A mesh that is the
+    character up to a similarity other than the identity (the same face exported in metres) is
+    carried into the character's space. `description` says what was picked."""
+    return _rig_in(load_mesh(path), path, character, part)
+
+
+def frames_of_part(
+    path: str | Path,
+    character: Character,
+    rig: str | Path | None = None,
+    part: str | list[str] | None = None,
+) -> NDArray[np.float32]:
+    """Frames (F, V, 3) of the bundle's `character` from the animation file `path` (a Live Link
+    Face CSV, glTF weights or OBJ frames of the rig file's or the character's vertices) played
+    on `rig`: the mesh of that file `rig_of` picks, or the character's own rest mesh when
+    `rig` is None."""
+    if rig is None:
+        return animation_frames(path, character.mesh)
+    full = load_mesh(rig)
+    choice = _rig_in(full, rig, character, part)
+    part_of = None if choice.region is None else (choice.region.to_full, full.vertex_count)
+    return animation_frames(path, choice.mesh, part_of)
+
+
+def _rig_in(
+    full: Mesh, path: str | Path, character: Character, part: str | list[str] | None
+) -> PartChoice:
+    n = character.vertex_count
+    if part:
+        choice = select_part(full, part, path)
+    elif full.vertex_count == n:
+        choice = PartChoice(full, f"using all of {Path(path).name}", None, Path(path).name)
+    else:
+        choice = _same_mesh(full, character, path) or select_part(full, None, path)
+    if choice.mesh.vertex_count != n:
+        others = ", ".join(f"'{p.name}' ({p.vertices} vertices)" for p in pieces(full))
+        raise file_error(
+            Path(path),
+            f"{choice.label} has {choice.mesh.vertex_count} vertices but the bundle's character "
+            f"'{character.name}' has {n} (the file has {others})",
+        )
+    residual = placement(character.mesh.positions, choice.mesh.positions)[3]
+    if residual > SAME_MESH_RESIDUAL:
+        choice.description += (
+            f" (but not the bundle's character in shape: a vertex is {100 * residual:.2f}% of "
+            "the face's size off after the best similarity; another character, or its vertices "
+            "in another order)"
+        )
+    return _in_space_of(choice, character)
+
+
+def _same_mesh(full: Mesh, character: Character, path: str | Path) -> PartChoice | None:
+    """The mesh of `full` that is `character` up to a similarity (the best fitting one)."""
+    best: tuple[float, PartChoice] | None = None
+    for piece in pieces(full):
+        if piece.vertices != character.vertex_count:
+            continue
+        choice = select_part(full, piece.node or piece.name, path)
+        if choice.mesh.vertex_count != character.vertex_count:
+            continue
+        residual = placement(character.mesh.positions, choice.mesh.positions)[3]
+        if residual <= SAME_MESH_RESIDUAL and (best is None or residual < best[0]):
+            choice.description = (
+                f"using mesh '{piece.name}' ({choice.mesh.vertex_count:,} vertices) of "
+                f"{Path(path).name}: its vertices are the bundle's character's"
+            )
+            best = (residual, choice)
+    return None if best is None else best[1]
+
+
+def _in_space_of(choice: PartChoice, character: Character) -> PartChoice:
+    """`choice` carried into `character`'s space when it is the character placed otherwise."""
+    s, q, t, residual = placement(character.mesh.positions, choice.mesh.positions)
+    size = float(np.ptp(choice.mesh.positions, axis=0).max())
+    # A similarity within the same-mesh tolerance is rounding (a quantised copy), not a move.
+    tol = SAME_MESH_RESIDUAL
+    moved = abs(s - 1) > tol or float(np.abs(q - np.eye(3)).max()) > tol
+    moved = moved or float(np.linalg.norm(t)) > tol * max(size, 1e-30)
+    if residual > tol or not moved:
+        return choice
+    m = choice.mesh
+    back = (np.asarray(m.positions, np.float64) - t) @ q / s
+    deltas = np.asarray(m.morph_deltas, np.float64) @ q / s
+    choice.mesh = Mesh(
+        positions=back.astype(np.float32),
+        triangles=m.triangles,
+        parts=m.parts,
+        morph_names=list(m.morph_names),
+        morph_deltas=deltas.astype(np.float32).reshape(m.morph_deltas.shape),
+    )
+    choice.description += f" (scaled by {s:.6g}, turned and moved: carried into the bundle's space)"
+    return choice
 
 
 def deformation(frames: NDArray[np.float32], rest: NDArray[np.float32]) -> NDArray[np.float64]:

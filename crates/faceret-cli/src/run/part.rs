@@ -59,7 +59,8 @@ impl Picked {
     pub fn carry_into_bundle_space(&mut self) -> Option<String> {
         let fit = self.fit.as_ref()?;
         let s = &fit.similarity;
-        if !self.is_the_character() || s.is_identity(fit.size, 1e-5) {
+        // Within the same-mesh tolerance a similarity is rounding (a quantised copy), not a move.
+        if !self.is_the_character() || s.is_identity(fit.size, MAX_RELATIVE_RESIDUAL) {
             return None;
         }
         let inverse = s.inverse();

@@ -12,7 +12,7 @@
 //! character B, vertex for vertex: the same count and the same shape up to a similarity (a face
 //! the bundle knows in centimetres sits in a metre avatar, turned, moved). The similarity is
 //! fitted ([`Similarity::fit`]) from B's rest shape to the placed positions and must leave no
-//! vertex further than 1e-4 of the face's size (a quantised face's rounding is ~1e-5). `part`
+//! vertex further than [`MAX_RELATIVE_RESIDUAL`] of the face's size. `part`
 //! (`--part`) picks a mesh by mesh or node name, or one primitive as `mesh#index`.
 //!
 //! # What is added
@@ -60,8 +60,11 @@ use crate::mesh::{GltfSource, Mesh, MorphTarget};
 use crate::names::canonical_name;
 use crate::output::similarity::{Similarity, SimilarityFit};
 
-/// The largest relative residual of the similarity between B and the face.
-pub const MAX_RELATIVE_RESIDUAL: f64 = 1e-4;
+/// The largest relative residual of the similarity between B and the face: 0.1 % of the face's
+/// size (0.2 mm on a 20 cm face). Quantisation rounds: `gltf-transform quantize` (16 bits on
+/// the skinned data's grid) moves tests/fixtures/avatar.glb's face 0.03 %; another character
+/// with the same vertex count, or the same mesh reordered, is off by whole percents.
+pub const MAX_RELATIVE_RESIDUAL: f64 = 1e-3;
 
 const FLOAT: u64 = 5126;
 const ARRAY_BUFFER: u64 = 34962;
