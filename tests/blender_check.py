@@ -45,6 +45,17 @@ def main() -> None:
     if "FINISHED" not in result:
         print(f"{args.file}: Blender's glTF importer failed: {result}", file=sys.stderr)
         sys.exit(2)
+    # The pose the file shows at t = 0 (its nodes' transforms, as the importer poses them, or
+    # its own animations' first keys: faceret's avatars' idle loop starts at the node pose).
+    # Blender's rest pose is no stand-in: it is guessed from the inverse bind matrices, which
+    # glTF-Transform's quantize rescales (the quantised avatar would stand 2 m lower).
+    scene.frame_set(0)
+    loaded_pose = {
+        (o.name, b.name): b.matrix_basis.copy()
+        for o in scene.objects
+        if o.type == "ARMATURE"
+        for b in o.pose.bones
+    }
     # Every animated datablock (objects, armatures, shape-key sets) plays the clip or nothing.
     animated = [o.animation_data for o in scene.objects if o.animation_data]
     animated += [
@@ -64,14 +75,11 @@ def main() -> None:
                     ad.action = strip.action
                     if getattr(strip, "action_slot", None) is not None:
                         ad.action_slot = strip.action_slot
-    # A stopped armature keeps the pose its animation last left: back to the rest pose (the
-    # bind pose of faceret's avatars).
-    from mathutils import Matrix
-
+    # A stopped armature keeps the pose its animation last left: back to the pose at t = 0.
     for o in scene.objects:
         if o.type == "ARMATURE" and not (o.animation_data and o.animation_data.action):
             for bone in o.pose.bones:
-                bone.matrix_basis = Matrix.Identity(4)
+                bone.matrix_basis = loaded_pose[(o.name, bone.name)]
     samples = []
     for t in (float(x) for x in args.times.split(",")):
         frame = t * args.fps

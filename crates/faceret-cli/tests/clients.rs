@@ -1,7 +1,9 @@
 //! Every output form of `faceret run` in the programs people open it with: three.js's
 //! GLTFLoader and AnimationMixer (tests/three_check.mjs, in Node) and Blender's glTF importer
 //! (tests/blender_check.py, with the `bpy` module), on the engine_tiny fixture bundle, plain and
-//! into the procedural avatar tests/fixtures/avatar_tiny (multi-mesh, skinned, metres).
+//! into the procedural avatar tests/fixtures/avatar_tiny (multi-mesh, skinned, metres), as
+//! `.glb`, `.gltf`, quantised (KHR_mesh_quantization) and meshopt-compressed
+//! (EXT_meshopt_compression, which three.js decodes with its MeshoptDecoder).
 //!
 //! For each form the weights the client plays and the face's world positions it shows at
 //! several times must be what faceret's own reader says the file holds, and the Khronos
@@ -299,6 +301,18 @@ fn validator_errors(file: &Path) -> u64 {
     r["numErrors"].as_u64().unwrap()
 }
 
+/// Whether Blender's importer reads the file: Blender 5.0's refuses EXT_meshopt_compression
+/// ("Extension EXT_meshopt_compression is not available on this addon version").
+fn blender_reads(file: Option<&Path>) -> bool {
+    let meshopt = file.is_some_and(|f| {
+        std::fs::read(f).is_ok_and(|b| b.windows(23).any(|w| w == b"EXT_meshopt_compression"))
+    });
+    if meshopt {
+        eprintln!("note: Blender's glTF importer does not read EXT_meshopt_compression");
+    }
+    !meshopt
+}
+
 #[test]
 fn every_output_form_plays_right_in_three_js_and_blender() {
     let dir = tempfile::tempdir().unwrap();
@@ -309,23 +323,27 @@ fn every_output_form_plays_right_in_three_js_and_blender() {
         .unwrap();
     let node = node_available();
     let blender = blender_python();
-    let avatar = repo().join("tests/fixtures/avatar_tiny/avatar.glb");
-    let avatar_gltf = repo().join("tests/fixtures/avatar_tiny/avatar.gltf");
-    let cases: [(&str, &[&str], Option<&Path>); 7] = [
+    let tiny = repo().join("tests/fixtures/avatar_tiny");
+    let avatar = tiny.join("avatar.glb");
+    let avatar_gltf = tiny.join("avatar.gltf");
+    let quantized = tiny.join("avatar_quantized.glb");
+    let meshopt = tiny.join("avatar_meshopt.glb");
+    let compact: &[&str] = &["--compact", "--components", "3"];
+    let cases: [(&str, &[&str], Option<&Path>); 12] = [
         ("rig", &["--rig"], None),
-        ("compact", &["--compact", "--components", "3"], None),
+        ("compact", compact, None),
         ("exact", &["--exact"], None),
         ("into_rig", &["--rig"], Some(&avatar)),
-        (
-            "into_compact",
-            &["--compact", "--components", "3"],
-            Some(&avatar),
-        ),
+        ("into_compact", compact, Some(&avatar)),
         ("into_exact", &["--exact"], Some(&avatar)),
         ("into_gltf_rig", &["--rig"], Some(&avatar_gltf)),
+        ("quantized_rig", &["--rig"], Some(&quantized)),
+        ("quantized_compact", compact, Some(&quantized)),
+        ("meshopt_rig", &["--rig"], Some(&meshopt)),
+        ("meshopt_compact", compact, Some(&meshopt)),
+        ("meshopt_exact", &["--exact"], Some(&meshopt)),
     ];
     let model = fixture();
-    let input_errors = if node { validator_errors(&avatar) } else { 0 };
     let mut table = Vec::new();
     for (label, form, into) in cases {
         let out = dir.path().join(format!("{label}.glb"));
@@ -351,8 +369,9 @@ fn every_output_form_plays_right_in_three_js_and_blender() {
         let step = form[0] == "--exact";
         // Positions agree to f32 rounding of the mesh's size (the avatar is in metres).
         let tolerance = if into.is_some() { 2e-6 } else { 2e-4 };
-        let mut row = format!("{label:>14}:");
+        let mut row = format!("{label:>17}:");
         if node {
+            let input_errors = into.map_or(0, validator_errors);
             let errors = validator_errors(&out);
             assert!(
                 errors <= input_errors,
@@ -385,7 +404,7 @@ fn every_output_form_plays_right_in_three_js_and_blender() {
                 );
             }
         }
-        if let Some(python) = &blender {
+        if let Some(python) = blender.as_ref().filter(|_| blender_reads(into)) {
             let mut cmd = Command::new(python);
             cmd.arg(repo().join("tests/blender_check.py"))
                 .arg(&out)
