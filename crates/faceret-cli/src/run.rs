@@ -7,8 +7,10 @@
 //! morph target per frame (`--exact`, limited); written as B's GLB or into the user's avatar
 //! (`--into`); and/or an OBJ per frame (`--obj-seq`) and the rig's weights as a Live Link Face
 //! CSV (`--curves-out`). Frames stream through the engine in batches; no form keeps the whole
-//! take's vertices in memory (the exact form's limit bounds it). This module only
-//! orchestrates: the forms live in the library.
+//! take's vertices in memory (the exact form's limit bounds it). The input, a `--curves` rig
+//! and `--target-rig` may be whole avatars: the mesh that is the bundle's character is picked
+//! as `faceret-train fit` picks it ([`part`]). This module only orchestrates: the forms live in
+//! the library.
 
 mod frames;
 mod part;

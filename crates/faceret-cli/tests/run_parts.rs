@@ -243,6 +243,42 @@ fn a_target_rig_avatar_gets_every_form_in_its_own_space() {
     assert_eq!(n0, ["jawOpen", "eyeBlink_L"]);
     assert_eq!(n1, ["jawOpen", "eyeBlinkLeft"]);
     assert!(w0.iter().zip(&w1).all(|(a, b)| (a - b).abs() < 1e-4));
+    // The avatar's head by name; a name that is not B, or with nowhere to look, is refused.
+    run(
+        &["--rig", rig[0], rig[1], "--target-part", "HeadMesh"],
+        &on_rig,
+    );
+    let e = failed(&faceret(&[
+        "run",
+        a_rig.to_str().unwrap(),
+        "--curves",
+        csv.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "-o",
+        on_rig.to_str().unwrap(),
+        rig[0],
+        rig[1],
+        "--part",
+        "Teeth",
+    ]));
+    assert!(
+        e.contains("'Teeth' has 128 vertices but the bundle's target character has 375"),
+        "{e}"
+    );
+    let e = failed(&faceret(&[
+        "run",
+        a_rig.to_str().unwrap(),
+        "--curves",
+        csv.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "-o",
+        on_rig.to_str().unwrap(),
+        "--part",
+        "Head",
+    ]));
+    assert!(e.contains("neither is given"), "{e}");
     let head = mesh(&on_rig);
     assert!(
         Similarity::fit(&placed.placed.positions, &head.positions)
