@@ -47,8 +47,8 @@ from numpy.typing import NDArray
 from .atomic import write_text_atomic
 from .baselines import BASELINES
 from .bundle import Bundle, OrtRetargeter, load_bundle, update_metrics
-from .data import Character, animation_frames, load_mesh
-from .errors import FaceretError, file_error
+from .data import Character, frames_of_part, rig_of
+from .errors import FaceretError
 from .mesh import Mesh
 from .names import ARKIT_NAMES, rig_weights
 from .units import MM_PER_UNIT, check_units, face_height, infer_units
@@ -183,14 +183,11 @@ def per_shape_table(
 
 
 def _frames_on(path: Path, rig_path: Path | None, fallback: Character, what: str) -> np.ndarray:
-    rig = load_mesh(rig_path) if rig_path is not None else fallback.mesh
-    if rig.vertex_count != fallback.vertex_count:
-        raise file_error(
-            rig_path or path,
-            f"the {what} rig has {rig.vertex_count} vertices, the bundle's has "
-            f"{fallback.vertex_count}",
-        )
-    return animation_frames(path, rig)
+    """The frames of the bundle's character `fallback` (its A or B) from `path`, played on
+    `rig_path` (picked out of a whole avatar as `faceret run` picks it) or on its own rest."""
+    if rig_path is not None:
+        print(f"{what}: {rig_of(rig_path, fallback).description}")
+    return frames_of_part(path, fallback, rig=rig_path)
 
 
 def pick_figure_frames(motion: NDArray[np.float64], count: int) -> list[int]:
@@ -270,8 +267,8 @@ def evaluate(
         "model_ms_per_frame": model_s / max(src.shape[0], 1) * 1e3,
         "methods": table,
     }
-    a_rig = load_mesh(source_rig) if source_rig else b.a.mesh
-    b_rig = load_mesh(target_rig) if target_rig else b.b.mesh
+    a_rig = rig_of(source_rig, b.a).mesh if source_rig else b.a.mesh
+    b_rig = rig_of(target_rig, b.b).mesh if target_rig else b.b.mesh
     names, shape_src, shape_truth = per_shape_frames(a_rig, b_rig)
     if names:
         shape_preds = {"model": runner.a_to_b(shape_src)}
