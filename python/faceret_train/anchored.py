@@ -394,16 +394,20 @@ class AnchoredGraph(nn.Module):
         self.register_buffer("a_to_b", state["a_to_b"].float().T.contiguous())
         self.register_buffer("b_to_a", state["b_to_a"].float().T.contiguous())
 
-    def _map(self, x: Tensor, src: str, dst: str, turn: Tensor) -> Tensor:
+    def code(self, x: Tensor, src: str, turn: Tensor) -> Tensor:
+        """(F, 264): frames `x` of `src` as codes in the other character's latent."""
         # only 2-D matrix products: they take any frame count, 0 included, in every runtime
         f = x.shape[0]
         lm: Tensor = getattr(self, f"{src}_landmarks")
         rest_in: Tensor = getattr(self, f"{src}_rest")
-        rest: Tensor = getattr(self, f"{dst}_rest")
-        k, v = lm.shape[0], rest.shape[0]
         z = x.index_select(1, lm) - rest_in.index_select(0, lm)  # (F, 88, 3)
-        z = z.reshape(f, k * 3) @ turn  # into dst's latent
+        return z.reshape(f, lm.shape[0] * 3) @ turn
+
+    def motion(self, z: Tensor, dst: str) -> Tensor:
+        """(F, V, 3): `dst`'s decoder on codes `z`, before the vertex bound."""
+        f = z.shape[0]
         rbf_t: Tensor = getattr(self, f"{dst}_rbf_t")  # (88, V)
+        k, v = rbf_t.shape
         zt = z.reshape(f, k, 3).transpose(1, 2).reshape(f * 3, k)
         prior = (zt @ rbf_t).reshape(f, 3, v).transpose(1, 2)
         c = soft_clamp(
@@ -413,8 +417,11 @@ class AnchoredGraph(nn.Module):
             getattr(self, f"{dst}_soft"),
         )
         residual = (c @ getattr(self, f"{dst}_u")) @ getattr(self, f"{dst}_vt")
-        motion = bound_lengths(prior + residual.reshape(f, v, 3), self.bounds[dst])
-        return rest + motion
+        return prior + residual.reshape(f, v, 3)
+
+    def _map(self, x: Tensor, src: str, dst: str, turn: Tensor) -> Tensor:
+        motion = bound_lengths(self.motion(self.code(x, src, turn), dst), self.bounds[dst])
+        return getattr(self, f"{dst}_rest") + motion
 
     def forward(
         self,

@@ -41,7 +41,7 @@ KIND_GCN = "gcn"
 # the fitted tensors (and their ranks) each closed-form or gcn kind needs, per character
 _METHOD_TENSORS = {
     KIND_ANCHORED: {"rbf": 2, "basis": 2, "lo": 1, "hi": 1, "soft": 1, "u": 2, "vt": 2},
-    KIND_GCN: {"rbf": 2},
+    KIND_GCN: {"rbf": 2, "basis": 2, "lo": 1, "hi": 1, "soft": 1, "u": 2, "vt": 2},
 }
 
 _SCALARS = (str, int, float, bool, type(None))

@@ -7,13 +7,16 @@ Why not the paper's free latent: nothing but the adversarial term ties E_A's cod
 nodes (the anchored latent as input) — mapped from A to B by the learned alignment T_AB
 (`align.py`, `moments` by default). What the networks learn is each decoder:
 
-    D_c(z) = RBF_c(z) + σ_c · G_c(z / ζ_c)
+    D_c(z) = A_c(z) + σ_c · G_c(z / ζ_c)
 
-the RBF through the character's rest landmarks (the closed-form prior of `anchored`) plus a
+the closed-form decoder of `anchored` (A_c: the RBF through the rest landmarks and the ridge
+residual on the code's clamped coordinates, fitted on the character's own frames) plus a
 graph-convolution decoder G_c of the paper's shape (pooled graph convolutions, unpooling to the
 mesh by the landmark regions, mesh graph convolutions, batch normalisation, ELU), with σ_c, ζ_c
-the root-mean-square training displacement and code. Losses per step, on a batch of 32 frames
-of A and of B (x; z = the code; T = T_AB or T_BA):
+the root-mean-square training displacement and code. (On the RBF alone the paper-sized G_c
+reconstructs poorly — measured 0.87 relative error on the style pair, worse than the RBF — so
+it learns what the closed form leaves: non-linear detail, smoothness, the adversarial match.)
+Losses per step, on a batch of 32 frames of A and of B (x; z = the code; T = T_AB or T_BA):
 
 - L_rec = |D_A(z_a) − x_a|² + |D_B(z_b) − x_b|²                  (each on its own frames)
 - L_cyc = |D_A(T_BA E_B(D_B(T_AB z_a))) − x_a|² + the same from B  (E_c: the landmarks' motion)
@@ -41,10 +44,20 @@ import torch
 from torch import Tensor, nn
 
 from .align import AlignConfig, fit_alignment, similarity_matrix
-from .anchored import bound_lengths, frame_between, landmark_motion, rbf_weights
+from .anchored import (
+    AnchoredConfig,
+    AnchoredGraph,
+    bound_lengths,
+    fit_decoder,
+    frame_between,
+    landmark_motion,
+    soft_clamp,
+)
+from .anchored import Decoder as ClosedFormDecoder
 from .data import Character, CharacterData, prepare_character
 from .errors import FaceretError, config_from_json
 from .model import (
+    LANDMARKS,
     Decoder,
     Discriminator,
     GatherOps,
@@ -53,6 +66,7 @@ from .model import (
     batch_norms,
     set_statistics_tracking,
 )
+from .train import CharacterState
 
 NAME = "gcn"
 NORMALISATION = "none (landmark codes and displacements in units of their training rms)"
@@ -76,7 +90,6 @@ class GcnConfig:
     w_temp: float = 0.1
     iterations: int = 2000
     log_every: int = 50
-    displacement_bound: float = 2.0
     calibration_frames: int = 1024
     frames: int | None = None
     test_fraction: float = 0.2
@@ -100,17 +113,29 @@ class GcnConfig:
 
 
 class CharacterDecoder(nn.Module):
-    """D_c(z) = RBF_c(z) + σ_c · G_c(z / ζ_c) on node-major codes (88, B, 3) → (V, B, 3)."""
+    """D_c(z) = A_c(z) + σ_c · G_c(z / ζ_c) on node-major codes (88, B, 3) → (V, B, 3)."""
 
-    def __init__(self, ch: Character, shape: NetShape, sigma: float, zeta: float) -> None:
+    def __init__(
+        self, closed: ClosedFormDecoder, shape: NetShape, sigma: float, zeta: float
+    ) -> None:
         super().__init__()
         self.net = Decoder(shape)
-        self.register_buffer("rbf", torch.from_numpy(rbf_weights(ch).astype(np.float32)))
+        # the last layer starts at zero: D_c starts as the closed form, and training moves it
+        # only where the losses ask
+        nn.init.zeros_(self.net.out.conv.weight)
+        nn.init.zeros_(self.net.out.conv.bias)
+        for name in ("rbf", "basis", "lo", "hi", "soft", "u", "vt"):
+            self.register_buffer(name, torch.from_numpy(getattr(closed, name).astype(np.float32)))
         self.sigma, self.zeta = float(sigma), float(zeta)
 
     def prior(self, z: Tensor) -> Tensor:
+        """A_c(z): the anchored configuration's decoder (before its vertex bound)."""
         k, b, c = z.shape
-        return (self.rbf @ z.reshape(k, b * c)).reshape(-1, b, c)
+        rbf = self.rbf @ z.reshape(k, b * c)  # (V, B·3)
+        flat = z.permute(1, 0, 2).reshape(b, k * c)
+        coeff = soft_clamp(flat @ self.basis, self.lo, self.hi, self.soft)
+        residual = ((coeff @ self.u) @ self.vt).reshape(b, -1, c).permute(1, 0, 2)
+        return rbf.reshape(-1, b, c) + residual
 
     def learned(self, z: Tensor, ops: Any) -> Tensor:
         return self.net(z / self.zeta, ops) * self.sigma
@@ -161,6 +186,7 @@ class GcnTrainer:
         data_b: CharacterData,
         t_ab: np.ndarray,
         t_ba: np.ndarray,
+        closed: tuple[ClosedFormDecoder, ClosedFormDecoder],
     ) -> None:
         torch.manual_seed(cfg.seed)
         self.cfg = cfg
@@ -175,8 +201,8 @@ class GcnTrainer:
         zet = [_rms_length(c.reshape(c.shape[0], -1, 3)) for c in self.codes]
         self.sigma = [max(s, 1e-12) for s in sig]
         self.decoders = nn.ModuleList(
-            CharacterDecoder(ch, cfg.net_shape, s, max(z, 1e-12))
-            for ch, s, z in zip(self.chars, self.sigma, zet, strict=True)
+            CharacterDecoder(d, cfg.net_shape, s, max(z, 1e-12))
+            for d, s, z in zip(closed, self.sigma, zet, strict=True)
         )
         self.discs = nn.ModuleList(Discriminator(cfg.net_shape) for _ in range(2))
         set_statistics_tracking(self.decoders, False)
@@ -279,41 +305,39 @@ class GcnTrainer:
 
 
 class GcnGraph(nn.Module):
-    """The exported graph (docs/bundle.md): landmarks → code → T → D_other on the bundle's
-    table inputs (GatherOps) → the vertex bound → absolute positions."""
+    """The exported graph (docs/bundle.md): the anchored graph's code and closed-form decoder
+    (AnchoredGraph), plus σ · G(z / ζ) on the bundle's table inputs (GatherOps), then the
+    vertex bound and the rest shape."""
 
     def __init__(self, state: dict[str, Any]) -> None:
         super().__init__()
         cfg = GcnConfig.from_json(state["config"])
+        self.closed = AnchoredGraph(state)
         self.decoders = nn.ModuleList()
-        self.bounds: list[float] = []
         for key in ("a", "b"):
             dec = Decoder(cfg.net_shape)
             dec.load_state_dict(state[f"{key}_decoder"])
             self.decoders.append(dec.eval())
-            self.register_buffer(f"{key}_rbf", state[f"{key}_rbf"].float())
-            self.register_buffer(f"{key}_landmarks", state[f"{key}_landmarks"].long())
-            self.register_buffer(f"{key}_rest", state[f"{key}_rest"].float())
-            self.bounds.append(float(state[f"{key}_bound"]))
         self.sigma = [float(s) for s in state["sigma"]]
         self.zeta = [float(s) for s in state["zeta"]]
-        self.register_buffer("a_to_b", state["a_to_b"].float().T.contiguous())
-        self.register_buffer("b_to_a", state["b_to_a"].float().T.contiguous())
+        # what the learned part gives for the rest pose, subtracted so rest maps to rest
+        for i, key in enumerate("ab"):
+            tables = CharacterState.from_json(state[key]).character.tables
+            zero = torch.zeros(LANDMARKS, 1, 3)
+            with torch.no_grad():
+                offset = self.decoders[i](zero, GatherOps.from_tables(tables))[:, 0]
+            self.register_buffer(f"{key}_rest_offset", offset * self.sigma[i])
 
     def _map(self, x: Tensor, src: str, dst: int, turn: Tensor, ops: GatherOps) -> Tensor:
-        f = x.shape[0]
-        lm: Tensor = getattr(self, f"{src}_landmarks")
-        rest_in: Tensor = getattr(self, f"{src}_rest")
         key = "ab"[dst]
-        rest: Tensor = getattr(self, f"{key}_rest")
-        rbf: Tensor = getattr(self, f"{key}_rbf")
-        k, v = lm.shape[0], rest.shape[0]
-        z = (x.index_select(1, lm) - rest_in.index_select(0, lm)).reshape(f, k * 3) @ turn
-        zn = z.reshape(f, k, 3).transpose(0, 1)  # (88, F, 3)
-        prior = (rbf @ zn.reshape(k, f * 3)).reshape(v, f, 3)
-        g = self.decoders[dst](zn / self.zeta[dst], ops) * self.sigma[dst]
-        motion = (prior + g).transpose(0, 1)
-        return rest + bound_lengths(motion, self.bounds[dst])
+        z = self.closed.code(x, src, turn)  # (F, 264)
+        f = z.shape[0]
+        zn = z.reshape(f, -1, 3).transpose(0, 1)  # (88, F, 3)
+        g = (self.decoders[dst](zn / self.zeta[dst], ops) * self.sigma[dst]).transpose(0, 1)
+        g = g - getattr(self, f"{key}_rest_offset")
+        motion = bound_lengths(self.closed.motion(z, key) + g, self.closed.bounds[key])
+        rest: Tensor = getattr(self.closed, f"{key}_rest")
+        return rest + motion
 
     def forward(
         self,
@@ -339,8 +363,8 @@ class GcnGraph(nn.Module):
             b_mesh_nbr_idx, b_mesh_nbr_w, b_assign, b_pool_w, b_pooled_nbr_idx, b_pooled_nbr_w
         )
         return (
-            self._map(a_vertices, "a", 1, self.a_to_b, ops_b),
-            self._map(b_vertices, "b", 0, self.b_to_a, ops_a),
+            self._map(a_vertices, "a", 1, self.closed.a_to_b, ops_b),
+            self._map(b_vertices, "b", 0, self.closed.b_to_a, ops_a),
         )
 
 
@@ -368,7 +392,6 @@ def fit_gcn(
     from tqdm import tqdm
 
     from .checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, CHECKPOINT_VERSION, save_checkpoint
-    from .train import CharacterState
 
     if config.iterations < 1:
         raise FaceretError("--iterations must be ≥ 1 for --config gcn")
@@ -394,7 +417,15 @@ def fit_gcn(
         similarity_matrix(1.0 / s, r.T, k),
         AlignConfig(method=config.align, seed=config.seed),
     )
-    trainer = GcnTrainer(config, datas[0], datas[1], alignment.a_to_b, alignment.b_to_a)
+    closed = tuple(fit_decoder(d, AnchoredConfig()) for d in datas)
+    trainer = GcnTrainer(
+        config,
+        datas[0],
+        datas[1],
+        alignment.a_to_b,
+        alignment.b_to_a,
+        closed,  # type: ignore[arg-type]
+    )
     bar = tqdm(range(config.iterations), desc="gcn", disable=not progress)
     train_started = time.perf_counter()
     for it in bar:
@@ -408,10 +439,6 @@ def fit_gcn(
                 callback(it + 1, losses)
     train_seconds = time.perf_counter() - train_started
     trainer.calibrate()
-    bounds = [
-        config.displacement_bound * float(np.sqrt((m.numpy() ** 2).sum(axis=2)).max())
-        for m in trainer.motion
-    ]
     summary = {
         "fit_seconds": round(time.perf_counter() - started, 3),
         "train_seconds": round(train_seconds, 3),
@@ -435,12 +462,13 @@ def fit_gcn(
         "summary": summary,
         "log": trainer.log,
     }
-    for key, ch, dec, bound in zip("ab", trainer.chars, trainer.decoders, bounds, strict=True):
+    for key, ch, dec, cf in zip("ab", trainer.chars, trainer.decoders, closed, strict=True):
         state[f"{key}_decoder"] = dec.net.state_dict()
-        state[f"{key}_rbf"] = dec.rbf.clone()
         state[f"{key}_landmarks"] = torch.from_numpy(ch.landmarks.astype(np.int64))
         state[f"{key}_rest"] = torch.from_numpy(ch.mesh.positions.astype(np.float32))
-        state[f"{key}_bound"] = bound
+        for name in ("rbf", "basis", "lo", "hi", "soft", "u", "vt"):
+            state[f"{key}_{name}"] = torch.from_numpy(np.ascontiguousarray(getattr(cf, name)))
+        state[f"{key}_bound"] = cf.bound
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
     if export:
