@@ -41,6 +41,7 @@ from .align import AlignConfig, fit_alignment, similarity_matrix
 from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
 from .data import Character, CharacterData, prepare_character
 from .errors import config_from_json
+from .mesh import Mesh
 from .region import vertex_components
 
 NAME = "anchored"
@@ -58,6 +59,7 @@ class AnchoredConfig:
     latent_floor: float = 1e-9  # code directions below this share of the largest are dropped
     coefficient_margin: float = 0.25  # codes may leave the training range by this share of it
     displacement_bound: float = 2.0  # × the largest training displacement, never exceeded
+    rig_poses: int = 4  # random mixes per morph target added to the decoder's frames (0: none)
     validation_fraction: float = 0.2
     validation_block: int = 30  # frames per held-out block
     frames: int | None = None
@@ -289,6 +291,25 @@ def attach_floating(ch: Character, rbf: F64, vt: F64) -> tuple[F64, F64, int]:
     return rbf, vt3.reshape(vt.shape), int(floating.size)
 
 
+def rig_poses(mesh: Mesh, per_shape: int, seed: int) -> NDArray[np.float32]:
+    """Poses of the character's own rig for its decoder: each morph target alone at 1, then
+    `per_shape` × (targets) random mixes of two to four targets (weights 0.2–1, seeded); none
+    without morph targets or with `per_shape` 0. Performances move shapes together (both eyes
+    look the same way, the jaw opens with the lips), so a decoder fitted on them alone cannot
+    tell those shapes apart; the rig's own shapes can, and they are the character's own data
+    (no pairs with the other character)."""
+    m = len(mesh.morph_names)
+    if m == 0 or per_shape <= 0:
+        return np.zeros((0, mesh.vertex_count, 3), np.float32)
+    rng = np.random.default_rng(seed + 101)
+    mixes = np.zeros((per_shape * m, m), np.float32)
+    for row in mixes:
+        picked = rng.choice(m, size=min(m, int(rng.integers(2, 5))), replace=False)
+        row[picked] = rng.uniform(0.2, 1.0, picked.size)
+    weights = np.concatenate([np.eye(m, dtype=np.float32), mixes])
+    return mesh.blend(weights).astype(np.float32)
+
+
 def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     """D_c from the character's own training frames; λ on held-out blocks, reported on the
     8:2 test split."""
@@ -297,8 +318,10 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     held = _blocks(train.shape[0], cfg)
     fit_part, held_part = train[~held], train[held]
     moments = _Moments(ch, rbf)
-    for s in range(0, fit_part.shape[0], chunk):
-        moments.add(fit_part[s : s + chunk])
+    poses = rig_poses(ch.mesh, cfg.rig_poses, cfg.seed)
+    for part in (fit_part, poses):
+        for s in range(0, part.shape[0], chunk):
+            moments.add(part[s : s + chunk])
     scores: dict[float, float] = {}
     if held_part.shape[0]:
         basis = moments.basis(cfg.latent_floor)
@@ -341,6 +364,7 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
         "rank": r,
         "energy_kept": kept,
         "floating_vertices": floating,
+        "rig_poses": int(poses.shape[0]),
         "max_training_motion": moments.max_motion,
         "displacement_bound": float(bound),
         "test_rec_error": test_err,

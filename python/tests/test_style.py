@@ -170,7 +170,8 @@ def _write_take(path: Path, mesh: Mesh, weights: np.ndarray, name: str) -> Path:
 def test_fit_warns_when_the_decoder_amplifies(
     tmp_path: Path, demo_pair: tuple[Character, Character]
 ) -> None:
-    """B trained on barely-moving frames: A's motion would take it far past its own range."""
+    """B trained on barely-moving frames (and not on its rig's own poses): A's motion would
+    take it far past its own range."""
     a, b = demo_pair
     src = _write_take(tmp_path / "a.glb", a.mesh, random_take(1, 300), "a")
     tgt = _write_take(tmp_path / "b.glb", b.mesh, 0.05 * random_take(2, 300), "b")
@@ -181,7 +182,7 @@ def test_fit_warns_when_the_decoder_amplifies(
         target=b,
         target_anims=[tgt],
         out_dir=tmp_path / "bundle",
-        config=replace(AnchoredConfig(), align="similarity"),
+        config=replace(AnchoredConfig(), align="similarity", rig_poses=0),
         progress=False,
         export=False,
         warn=warnings.append,
