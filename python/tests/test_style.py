@@ -189,3 +189,26 @@ def test_fit_warns_when_the_decoder_amplifies(
     )
     assert summary["amplification"]["a_to_b"]["ratio"] > 2.0
     assert any("A → B: the decoder amplifies" in w for w in warnings)
+
+
+def test_rig_poses_teach_the_decoder_each_shape_alone(
+    demo_pair: tuple[Character, Character],
+) -> None:
+    """Trained on a performance alone, B's decoder mixes up shapes that move together; with
+    its rig's own poses it decodes each shape alone far better (A's shapes mapped to B)."""
+    a, b = demo_pair
+    take = random_take(2, 600)
+    names = list(BLENDSHAPES)
+    for left, right in (("eyeBlink_L", "eyeBlink_R"), ("mouthSmile_L", "mouthSmile_R")):
+        take[:, names.index(right)] = take[:, names.index(left)]  # always together
+    take[:, names.index("mouthFunnel")] = 0.8 * take[:, names.index("jawOpen")]
+    data_b = data_of(b, take)
+    s, r = frame_between(a, b)
+    t = similarity_matrix(s, r, 88)
+    shapes = np.eye(len(a.mesh.morph_names), dtype=np.float32)
+    errors = {}
+    for poses in (0, 4):
+        dec = fit_decoder(data_b, replace(AnchoredConfig(), rig_poses=poses))
+        errors[poses] = _retarget_error(a, b, dec, t, shapes)
+    print(errors)
+    assert errors[4] < 0.8 * errors[0]
