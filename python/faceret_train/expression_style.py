@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FaceretError
+from .stylise import parse_presets
 
 SIDES = ("_L", "_R")
 # preset → {target: {source shape: coefficient}}; a trailing "*" stands for each side
@@ -57,31 +58,8 @@ MAX_AMOUNT = 2.0
 
 def parse_expression_style(text: str) -> list[tuple[str, float]]:
     """`wide-jaw,high-smile=0.5` → [("wide-jaw", 1.0), ("high-smile", 0.5)]."""
-    out: list[tuple[str, float]] = []
-    for item in text.split(","):
-        item = item.strip()
-        if not item:
-            continue
-        name, sep, amount_text = item.partition("=")
-        name = name.strip()
-        if name not in PRESETS:
-            raise FaceretError(
-                f"--expression-style: unknown preset '{name}' (known: {', '.join(PRESETS)})"
-            )
-        amount = DEFAULT_AMOUNT
-        if sep:
-            try:
-                amount = float(amount_text)
-            except ValueError:
-                raise FaceretError(
-                    f"--expression-style: '{item}': the amount is not a number"
-                ) from None
-        if not (np.isfinite(amount) and 0.0 <= amount <= MAX_AMOUNT):
-            raise FaceretError(
-                f"--expression-style: '{item}': the amount must be between 0 and {MAX_AMOUNT}"
-            )
-        out.append((name, amount))
-    return out
+    defaults = {name: DEFAULT_AMOUNT for name in PRESETS}
+    return parse_presets(text, defaults, "--expression-style", MAX_AMOUNT)
 
 
 def _expand(rule: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:

@@ -33,8 +33,11 @@ MAX_AMOUNT = 0.6
 Warp = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 
-def parse_stylise(text: str) -> list[tuple[str, float]]:
-    """`wide-mouth,big-eyes=0.3` → [("wide-mouth", 0.25), ("big-eyes", 0.3)]."""
+def parse_presets(
+    text: str, defaults: dict[str, float], option: str, max_amount: float
+) -> list[tuple[str, float]]:
+    """`a,b=0.3` → [("a", defaults["a"]), ("b", 0.3)]: preset names with optional amounts in
+    [0, max_amount]; `option` names the command-line flag in errors."""
     out: list[tuple[str, float]] = []
     for item in text.split(","):
         item = item.strip()
@@ -42,22 +45,25 @@ def parse_stylise(text: str) -> list[tuple[str, float]]:
             continue
         name, sep, amount_text = item.partition("=")
         name = name.strip()
-        if name not in PRESETS:
+        if name not in defaults:
             raise FaceretError(
-                f"--stylise: unknown preset '{name}' (known: {', '.join(sorted(PRESETS))})"
+                f"{option}: unknown preset '{name}' (known: {', '.join(sorted(defaults))})"
             )
-        amount = PRESETS[name]
+        amount = defaults[name]
         if sep:
             try:
                 amount = float(amount_text)
             except ValueError:
-                raise FaceretError(f"--stylise: '{item}': the amount is not a number") from None
-        if not (np.isfinite(amount) and 0.0 <= amount <= MAX_AMOUNT):
-            raise FaceretError(
-                f"--stylise: '{item}': the amount must be between 0 and {MAX_AMOUNT}"
-            )
+                raise FaceretError(f"{option}: '{item}': the amount is not a number") from None
+        if not (np.isfinite(amount) and 0.0 <= amount <= max_amount):
+            raise FaceretError(f"{option}: '{item}': the amount must be between 0 and {max_amount}")
         out.append((name, amount))
     return out
+
+
+def parse_stylise(text: str) -> list[tuple[str, float]]:
+    """`wide-mouth,big-eyes=0.3` → [("wide-mouth", 0.25), ("big-eyes", 0.3)]."""
+    return parse_presets(text, PRESETS, "--stylise", MAX_AMOUNT)
 
 
 def _bump(
@@ -167,6 +173,7 @@ __all__ = [
     "PRESETS",
     "apply_warp",
     "min_jacobian",
+    "parse_presets",
     "parse_stylise",
     "preset_warp",
     "stylise",
