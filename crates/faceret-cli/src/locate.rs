@@ -8,10 +8,12 @@
 //! silent fallback); the current folder and its parents (a checkout you work in); then the
 //! program's folder and its parents (`target/release/faceret` of a checkout finds
 //! `../../models/demo`; a copy of the program with `models/` or the script beside it works
-//! too). The errors say where they looked and what to pass instead.
+//! too) — the search of [`faceret::locate`], which finds the ONNX Runtime library the same
+//! way. The errors say where they looked and what to pass instead.
 
-use std::collections::HashSet;
 use std::path::{Path, PathBuf};
+
+use faceret::locate::{env_path, Places};
 
 /// The folder holding the bundles (`$FACERET_MODELS/demo` is the default bundle).
 pub const MODELS_ENV: &str = "FACERET_MODELS";
@@ -23,78 +25,6 @@ const DEMO: &str = "models/demo";
 /// The benchmark script, relative to a checkout, and its name beside the program.
 const ENGINE_BENCH: &str = "tests/engine_bench.py";
 const ENGINE_BENCH_BESIDE: &str = "engine_bench.py";
-
-/// Where the search starts: the current folder and the program's folder.
-#[derive(Debug, Clone)]
-pub struct Places {
-    pub cwd: Option<PathBuf>,
-    pub program_dir: Option<PathBuf>,
-}
-
-impl Places {
-    /// This process's current folder and program.
-    pub fn here() -> Places {
-        Places {
-            cwd: std::env::current_dir().ok(),
-            program_dir: std::env::current_exe()
-                .ok()
-                .and_then(|e| e.parent().map(Path::to_path_buf)),
-        }
-    }
-
-    /// `rel` in the current folder and its parents, then in the program's folder (`beside`,
-    /// when given, instead of `rel` there) and its parents; each place once. The current
-    /// folder's own candidate stays relative, as a user would type it.
-    fn candidates(&self, rel: &str, beside: Option<&str>) -> Vec<PathBuf> {
-        let mut out = Vec::new();
-        let mut seen = HashSet::new();
-        let mut push = |shown: PathBuf, absolute: PathBuf| {
-            if seen.insert(absolute) {
-                out.push(shown);
-            }
-        };
-        if let Some(cwd) = &self.cwd {
-            push(PathBuf::from(rel), cwd.join(rel));
-            for dir in cwd.ancestors().skip(1) {
-                push(dir.join(rel), dir.join(rel));
-            }
-        }
-        if let Some(dir) = &self.program_dir {
-            if let Some(b) = beside {
-                push(dir.join(b), dir.join(b));
-            }
-            for d in dir.ancestors() {
-                push(d.join(rel), d.join(rel));
-            }
-        }
-        out
-    }
-
-    /// The search in words, for errors.
-    fn described(&self, what: &str) -> String {
-        let mut parts = Vec::new();
-        if let Some(cwd) = &self.cwd {
-            parts.push(format!(
-                "the current folder ({}) and its parents",
-                cwd.display()
-            ));
-        }
-        if let Some(dir) = &self.program_dir {
-            parts.push(format!(
-                "the program's folder ({}) and its parents",
-                dir.display()
-            ));
-        }
-        format!("looked for {what} in {}", parts.join(" and in "))
-    }
-}
-
-/// An environment variable's value, when set and not empty.
-fn env_path(name: &str) -> Option<PathBuf> {
-    std::env::var_os(name)
-        .filter(|v| !v.is_empty())
-        .map(PathBuf::from)
-}
 
 /// The bundle `faceret run` uses without `--model`: `$FACERET_MODELS/demo`, else `models/demo`
 /// found as the module docs say.
@@ -175,37 +105,6 @@ mod tests {
     fn touch(p: &Path) {
         std::fs::create_dir_all(p.parent().unwrap()).unwrap();
         std::fs::write(p, b"{}").unwrap();
-    }
-
-    #[test]
-    fn the_cwd_and_its_parents_come_before_the_programs_folder() {
-        let t = tempfile::tempdir().unwrap();
-        let root = t.path();
-        let places = Places {
-            cwd: Some(root.join("work/deep")),
-            program_dir: Some(root.join("checkout/target/release")),
-        };
-        let got = places.candidates(DEMO, None);
-        assert_eq!(
-            got[0],
-            PathBuf::from(DEMO),
-            "the current folder's stays relative"
-        );
-        assert_eq!(got[1], root.join("work").join(DEMO));
-        let program = got
-            .iter()
-            .position(|p| *p == root.join("checkout/target/release").join(DEMO))
-            .unwrap();
-        let checkout = got
-            .iter()
-            .position(|p| *p == root.join("checkout").join(DEMO))
-            .unwrap();
-        assert!(program < checkout);
-        // Shared parents are listed once.
-        let n = got.iter().filter(|p| **p == root.join(DEMO)).count();
-        assert_eq!(n, 1);
-        let with_beside = places.candidates(ENGINE_BENCH, Some(ENGINE_BENCH_BESIDE));
-        assert!(with_beside.contains(&root.join("checkout/target/release/engine_bench.py")));
     }
 
     #[test]

@@ -20,6 +20,7 @@ use faceret::{Backend, RetargetOptions, Retargeter};
 const BATCH: usize = 64;
 
 fn bundles() -> Vec<PathBuf> {
+    // A benchmark runs from its own checkout, never shipped: the build path is the checkout's.
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     if let Ok(list) = std::env::var("FACERET_BENCH_BUNDLES") {
         // cargo runs benches in the package folder: relative paths are the workspace's.

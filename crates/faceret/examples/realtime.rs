@@ -33,6 +33,8 @@ fn peak_rss_kib() -> Option<u64> {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // An example runs from its own checkout, never shipped: the build path is the checkout's
+    // (the default bundle, models/demo).
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let mut bundle: Option<PathBuf> = None;
     let mut frames = 600usize;

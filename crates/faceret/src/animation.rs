@@ -93,12 +93,12 @@ impl Animation {
                 positions,
             } => {
                 if *vertex_count != rig.vertex_count() {
-                    return Err(Error::invalid(
+                    return Err(Error::vertex_count(
                         &self.name,
-                        format!(
-                            "frames have {vertex_count} vertices but the mesh has {}",
-                            rig.vertex_count()
-                        ),
+                        "each frame",
+                        *vertex_count,
+                        "the mesh",
+                        rig.vertex_count(),
                     ));
                 }
                 copy_shape_frame(*vertex_count, positions, frame, out);
@@ -135,20 +135,16 @@ impl RigSampler {
     pub fn new(what: &str, rig: Mesh, animation: Animation) -> Result<RigSampler> {
         let binding = match &animation.data {
             AnimationData::Weights { names, .. } => {
-                Some(bind_curves(names, &rig).map_err(|e| match e {
-                    Error::Invalid { message, .. } => Error::invalid(what, message),
-                    other => other,
-                })?)
+                Some(bind_curves(names, &rig).map_err(|e| e.in_context(what))?)
             }
             AnimationData::Shapes { vertex_count, .. } => {
                 if *vertex_count != rig.vertex_count() {
-                    return Err(Error::invalid(
+                    return Err(Error::vertex_count(
                         what,
-                        format!(
-                            "the animation's frames have {vertex_count} vertices but the mesh \
-                             has {}",
-                            rig.vertex_count()
-                        ),
+                        "each frame of the animation",
+                        *vertex_count,
+                        "the mesh",
+                        rig.vertex_count(),
                     ));
                 }
                 None
@@ -366,7 +362,7 @@ mod tests {
             .to_string();
         assert_eq!(
             err,
-            "seq_dir: the animation's frames have 3 vertices but the mesh has 4"
+            "seq_dir: each frame of the animation has 3 vertices, but the mesh has 4"
         );
     }
 }

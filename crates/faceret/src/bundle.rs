@@ -358,27 +358,27 @@ fn load_character(
     let context = rest_path.display().to_string();
     rest.validate(&context)?;
     if rest.vertex_count() as u64 != raw.vertices {
-        return Err(Error::invalid(
+        return Err(Error::vertex_count(
             context,
+            "the rest mesh",
+            rest.vertex_count(),
             format!(
-                "the rest mesh has {} vertices but {} says characters.{key}.vertices = {}",
-                rest.vertex_count(),
-                manifest.display(),
-                raw.vertices
+                "characters.{key}.vertices of {} (character {key})",
+                manifest.display()
             ),
+            usize::try_from(raw.vertices).unwrap_or(usize::MAX),
         ));
     }
     let landmarks = LandmarkFile::load(&landmarks_path)?
         .landmarks88(&rest.positions, &landmarks_path.display().to_string())?;
-    let tables = PoolingTables::compute(&rest.positions, &rest.edges(), &landmarks).map_err(
-        |e| match e {
-            Error::Invalid { message, .. } => Error::invalid(
-                format!("{} with {}", rest_path.display(), landmarks_path.display()),
-                message,
-            ),
-            other => other,
-        },
-    )?;
+    let tables =
+        PoolingTables::compute(&rest.positions, &rest.edges(), &landmarks).map_err(|e| {
+            e.in_context(format!(
+                "{} with {}",
+                rest_path.display(),
+                landmarks_path.display()
+            ))
+        })?;
     Ok(Character {
         name: raw.name.clone(),
         rest_path,

@@ -146,10 +146,7 @@ impl LandmarkFile {
 }
 
 fn retag(e: Error, context: &str) -> Error {
-    match e {
-        Error::Invalid { message, .. } => Error::invalid(context, message),
-        other => other,
-    }
+    e.in_context(context)
 }
 
 fn checked_indices(

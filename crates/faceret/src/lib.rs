@@ -1,13 +1,21 @@
 //! faceret: facial animation retargeting between characters of different shape and topology.
 //!
 //! Data flows one way: files ([`io`]) → meshes and animations ([`mesh`], [`animation`]) →
-//! landmarks and pooling tables ([`landmarks`], [`tables`]) → network → animations → files.
+//! landmarks and pooling tables ([`landmarks`], [`tables`]) → network ([`bundle`],
+//! [`runtime`]) → animations ([`retarget`]) → files ([`output`]).
+//!
+//! The modules are layers, each importing only its own and lower ones: [`error`], [`backend`]
+//! and [`locate`] at the bottom, then [`mesh`] / [`animation`] / [`names`], [`io`],
+//! [`landmarks`] / [`tables`], [`bundle`], [`runtime`], [`retarget`]; [`output`] stands on
+//! `io` and the meshes alone. ARCHITECTURE.md draws them; `tests/layers.rs` checks them.
 
 pub mod animation;
+pub mod backend;
 pub mod bundle;
 pub mod error;
 pub mod io;
 pub mod landmarks;
+pub mod locate;
 pub mod mesh;
 pub mod names;
 pub mod output;
@@ -16,7 +24,7 @@ pub mod runtime;
 pub mod tables;
 
 pub use animation::{Animation, AnimationData, RigSampler};
+pub use backend::Backend;
 pub use error::{Error, Result};
 pub use mesh::{Mesh, MorphTarget, Part};
 pub use retarget::{Direction, RetargetOptions, Retargeter};
-pub use runtime::Backend;

@@ -214,34 +214,14 @@ impl Retargeter {
         frame_count: usize,
         out: &[[f32; 3]],
     ) -> Result<()> {
-        let src = self.source();
-        let expected_in = frame_count.checked_mul(self.v_in);
-        if expected_in != Some(frames.len()) {
-            return Err(Error::invalid(
-                what,
-                format!(
-                    "{} source positions are not {frame_count} frame{} of {} vertices (character \
-                     '{}', {})",
-                    frames.len(),
-                    if frame_count == 1 { "" } else { "s" },
-                    self.v_in,
-                    src.name,
-                    src.rest_path.display()
-                ),
-            ));
-        }
-        if frame_count.checked_mul(self.v_out) != Some(out.len()) {
-            return Err(Error::invalid(
-                what,
-                format!(
-                    "the output buffer holds {} positions, not {frame_count} frame{} of {} target \
-                     vertices",
-                    out.len(),
-                    if frame_count == 1 { "" } else { "s" },
-                    self.v_out
-                ),
-            ));
-        }
+        // Called per frame: the characters are named only when there is an error.
+        let named = |c: &Character| format!("character '{}' ({})", c.name, c.rest_path.display());
+        check_frames(what, "source", frames.len(), frame_count, self.v_in, || {
+            named(self.source())
+        })?;
+        check_frames(what, "output", out.len(), frame_count, self.v_out, || {
+            named(self.target())
+        })?;
         if let Some(i) = frames.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
             return Err(Error::invalid(
                 what,
@@ -255,6 +235,45 @@ impl Retargeter {
         }
         Ok(())
     }
+}
+
+/// `positions` are `frame_count` frames of `vertices` each: else a [`Error::VertexCount`]
+/// when they are whole frames of another count, an [`Error::Invalid`] when they are not
+/// whole frames at all.
+fn check_frames(
+    call: &str,
+    buffer: &str,
+    positions: usize,
+    frame_count: usize,
+    vertices: usize,
+    character: impl Fn() -> String,
+) -> Result<()> {
+    if frame_count.checked_mul(vertices) == Some(positions) {
+        return Ok(());
+    }
+    let plural = if frame_count == 1 { "" } else { "s" };
+    if frame_count > 0 && positions % frame_count == 0 {
+        let what = if frame_count == 1 {
+            format!("the {buffer} frame")
+        } else {
+            format!("each of the {frame_count} {buffer} frames")
+        };
+        return Err(Error::vertex_count(
+            call,
+            what,
+            positions / frame_count,
+            character(),
+            vertices,
+        ));
+    }
+    Err(Error::invalid(
+        call,
+        format!(
+            "{positions} {buffer} positions are not {frame_count} frame{plural} of {vertices} \
+             vertices ({})",
+            character()
+        ),
+    ))
 }
 
 #[cfg(test)]

@@ -27,11 +27,15 @@ fn edit_manifest(dir: &Path, f: impl FnOnce(&mut serde_json::Value)) {
     std::fs::write(&path, serde_json::to_string(&v).unwrap()).unwrap();
 }
 
-fn load_err(dir: &Path) -> String {
+fn load_error(dir: &Path) -> Error {
     match Retargeter::load(dir, RetargetOptions::default()) {
         Ok(_) => panic!("{} loaded", dir.display()),
-        Err(e) => e.to_string(),
+        Err(e) => e,
     }
+}
+
+fn load_err(dir: &Path) -> String {
+    load_error(dir).to_string()
 }
 
 #[test]
@@ -81,7 +85,16 @@ fn missing_files_are_named() {
 fn vertex_counts_must_match_the_manifest() {
     let d = copy();
     edit_manifest(d.path(), |v| v["characters"]["a"]["vertices"] = 3311.into());
-    let e = load_err(d.path());
+    let error = load_error(d.path());
+    assert!(
+        matches!(
+            &error,
+            Error::VertexCount { context, got: 324, expected: 3311, character, .. }
+                if context.ends_with("a_rest.glb") && character.contains("characters.a.vertices")
+        ),
+        "{error:?}"
+    );
+    let e = error.to_string();
     assert!(
         e.contains("a_rest.glb") && e.contains("324 vertices") && e.contains("3311"),
         "{e}"
@@ -139,11 +152,45 @@ fn wrong_sizes_are_errors_not_panics() {
     let mut out = vec![[0.0f32; 3]; vo];
 
     let e = r.retarget_frame_into(&src[..vi - 1], &mut out).unwrap_err();
-    assert!(matches!(e, Error::Invalid { .. }));
-    assert!(e.to_string().contains("323 source positions"), "{e}");
+    assert!(
+        matches!(
+            e,
+            Error::VertexCount {
+                got: 323,
+                expected: 324,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(
+        e.to_string().contains("the source frame has 323 vertices")
+            && e.to_string().contains("a_rest.glb"),
+        "{e}"
+    );
     let e = r.retarget_frame_into(&src, &mut out[..vo - 1]).unwrap_err();
-    assert!(e.to_string().contains("output buffer"), "{e}");
+    assert!(
+        matches!(e, Error::VertexCount { got, expected, .. } if got == vo - 1 && expected == vo),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("the output frame"), "{e}");
+    // Two frames' worth of positions of half a frame each.
     let e = r.retarget_batch(&src, 2).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::VertexCount {
+                got: 162,
+                expected: 324,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("each of the 2 source frames"), "{e}");
+    // Not whole frames at all.
+    let e = r.retarget_batch(&src[..5], 2).unwrap_err();
+    assert!(matches!(e, Error::Invalid { .. }), "{e:?}");
     assert!(e.to_string().contains("2 frames of 324"), "{e}");
     let e = r.retarget_batch(&src, usize::MAX).unwrap_err();
     assert!(matches!(e, Error::Invalid { .. }));
@@ -179,8 +226,22 @@ fn bad_options_are_errors() {
             },
         )
         .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::BackendUnavailable {
+                    backend: Backend::Tract,
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        assert!(e.is_backend_unavailable());
         assert!(e.to_string().contains("--features tract"), "{e}");
     }
-    assert!("onnx".parse::<Backend>().is_err());
+    assert!(matches!(
+        "onnx".parse::<Backend>(),
+        Err(Error::UnknownBackend { name }) if name == "onnx"
+    ));
     assert_eq!("TRACT".parse::<Backend>().unwrap(), Backend::Tract);
 }

@@ -204,10 +204,25 @@ fn bundle_model(mut nodes: Vec<Vec<u8>>, initializers: Vec<Vec<u8>>) -> Vec<u8> 
 
 /// check_model_bytes' error message (the test fails if the model is accepted).
 fn refused(model: &[u8]) -> String {
+    refusal(model).to_string()
+}
+
+/// check_model_bytes' error (the test fails if the model is accepted): the kinds a bundle
+/// with this model gives, said of the checked model.
+fn refusal(model: &[u8]) -> Error {
     match check_model_bytes(model) {
         Ok(c) => panic!("accepted: {c:?}"),
-        Err(e @ Error::Invalid { .. }) => e.to_string(),
-        Err(e) => panic!("not an Invalid error: {e:?}"),
+        Err(
+            e @ (Error::Format { .. } | Error::UnsupportedModel { .. } | Error::Runtime { .. }),
+        ) => {
+            assert!(
+                e.to_string()
+                    .starts_with(faceret::runtime::native::CHECKED_MODEL),
+                "{e}"
+            );
+            e
+        }
+        Err(e) => panic!("not a model error: {e:?}"),
     }
 }
 
@@ -378,7 +393,7 @@ fn a_convolution_with_a_bad_neighbour_index_is_an_error() {
 
 #[test]
 fn operators_it_does_not_run_are_named_with_their_node() {
-    let e = refused(&bundle_model(
+    let tanh = bundle_model(
         vec![node(
             "Tanh",
             "squash",
@@ -387,11 +402,42 @@ fn operators_it_does_not_run_are_named_with_their_node() {
             vec![],
         )],
         vec![],
-    ));
+    );
+    let error = refusal(&tanh);
+    match &error {
+        Error::UnsupportedModel {
+            backend: Backend::Native,
+            operator: Some(op),
+            node: Some(node),
+            ..
+        } => assert_eq!((op.as_str(), node.as_str()), ("Tanh", "Tanh node 'squash'")),
+        other => panic!("not an unsupported operator: {other:?}"),
+    }
+    let e = error.to_string();
     assert!(
         e.contains("Tanh node 'squash'") && e.contains("operator Tanh is not supported"),
         "{e}"
     );
+    // The same from a bundle: the model file is named, the kind kept.
+    let dir = tempfile::tempdir().unwrap();
+    for f in std::fs::read_dir(fixture()).unwrap() {
+        let p = f.unwrap().path();
+        std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
+    }
+    std::fs::write(dir.path().join("model.onnx"), &tanh).unwrap();
+    let native = RetargetOptions {
+        backend: Backend::Native,
+        ..RetargetOptions::default()
+    };
+    match Retargeter::load(dir.path(), native) {
+        Err(Error::UnsupportedModel {
+            model, operator, ..
+        }) => {
+            assert_eq!(model, dir.path().join("model.onnx"));
+            assert_eq!(operator.as_deref(), Some("Tanh"));
+        }
+        other => panic!("not an unsupported operator: {other:?}"),
+    }
     let e = refused(&bundle_model(
         vec![node_in_domain(
             "FusedMatMul",

@@ -93,9 +93,7 @@ impl FrameSource for EngineFrames<'_> {
             let t = Instant::now();
             self.engine
                 .retarget_batch_into(&input, m, &mut output[..m * vo])
-                .map_err(|e| {
-                    Error::invalid(format!("retargeting frames {f}..{}", f + m), e.to_string())
-                })?;
+                .map_err(|e| e.context(format!("retargeting frames {f}..{}", f + m)))?;
             self.infer_secs += t.elapsed().as_secs_f64();
             for j in 0..m {
                 let out = &output[j * vo..(j + 1) * vo];

@@ -175,10 +175,8 @@ fn encode(
         let (frames, kind) = match &anim.data {
             AnimationData::Weights { names, values } => {
                 let frames = weight_frames(&actx, names, values)?;
-                let binding = crate::names::bind_curves(names, mesh).map_err(|e| match e {
-                    Error::Invalid { message, .. } => Error::invalid(actx.clone(), message),
-                    other => other,
-                })?;
+                let binding = crate::names::bind_curves(names, mesh)
+                    .map_err(|e| e.in_context(actx.as_str()))?;
                 let k = names.len();
                 let mut rig_weights = Vec::with_capacity(frames * mesh.morph_targets.len());
                 for f in 0..frames {
@@ -413,9 +411,12 @@ fn shape_frames(
     mesh_vertices: usize,
 ) -> Result<usize> {
     if vertex_count != mesh_vertices {
-        return Err(Error::invalid(
+        return Err(Error::vertex_count(
             context,
-            format!("frames have {vertex_count} vertices but the mesh has {mesh_vertices}"),
+            "each frame",
+            vertex_count,
+            "the mesh",
+            mesh_vertices,
         ));
     }
     if positions.is_empty() || positions.len() % vertex_count != 0 {
@@ -778,7 +779,10 @@ mod tests {
             ),
         ] {
             let e = glb_bytes(&m, std::slice::from_ref(&bad));
-            assert!(matches!(e, Err(Error::Invalid { .. })), "{bad:?}: {e:?}");
+            assert!(
+                matches!(e, Err(Error::Invalid { .. } | Error::VertexCount { .. })),
+                "{bad:?}: {e:?}"
+            );
         }
         // Key times past f32 range; a frame whose offset from the rest shape overflows.
         let e = glb_bytes(&m, &[anim(1e-45, w(vec![0.0, 0.0]))]);

@@ -32,13 +32,12 @@ impl Region {
         region_positions: &[[f32; 3]],
     ) -> Result<()> {
         if region_positions.len() != self.to_full.len() {
-            return Err(Error::invalid(
+            return Err(Error::vertex_count(
                 "region write-back",
-                format!(
-                    "{} positions for a region of {} vertices",
-                    region_positions.len(),
-                    self.to_full.len()
-                ),
+                "the frame",
+                region_positions.len(),
+                "the region",
+                self.to_full.len(),
             ));
         }
         if let Some(&bad) = self

@@ -94,12 +94,12 @@ pub fn compact(source: &mut dyn FrameSource, rest: &Mesh, components: usize) -> 
         return Err(Error::invalid("compact", "no frames to compact"));
     }
     if source.vertex_count() != v {
-        return Err(Error::invalid(
+        return Err(Error::vertex_count(
             "compact",
-            format!(
-                "frames have {} vertices, the mesh {v}",
-                source.vertex_count()
-            ),
+            "each frame",
+            source.vertex_count(),
+            "the mesh",
+            v,
         ));
     }
     if components == 0 {

@@ -145,13 +145,12 @@ impl RigSolver {
     /// Solves the next frame (`frame` is its index, for the statistics).
     pub fn push(&mut self, frame: usize, positions: &[[f32; 3]]) -> Result<()> {
         if positions.len() != self.rest.len() {
-            return Err(Error::invalid(
+            return Err(Error::vertex_count(
                 "rig fit",
-                format!(
-                    "frame {frame} has {} vertices, the rig {}",
-                    positions.len(),
-                    self.rest.len()
-                ),
+                format!("frame {frame}"),
+                positions.len(),
+                "the rig",
+                self.rest.len(),
             ));
         }
         let m = self.targets.len();

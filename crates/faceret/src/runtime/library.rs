@@ -1,21 +1,29 @@
 //! Finding the ONNX Runtime shared library (`libonnxruntime.so`, `.dylib`, `onnxruntime.dll`).
 //!
 //! faceret loads ONNX Runtime at run time (the `ort` crate's `load-dynamic`), the library of the
-//! PyPI wheel `onnxruntime==1.31.1`. It is looked for, first hit wins:
+//! PyPI wheel `onnxruntime==1.31.1`. Where it is looked for is decided when the program runs,
+//! never where it was built (no build path is baked into a binary), by the search of
+//! [`crate::locate`]; first hit wins:
 //!
-//! 1. `ORT_DYLIB_PATH` (a file, or a folder holding the library), when set;
-//! 2. next to the running program, and in `lib/` beside it;
-//! 3. `.faceret/lib/` of the faceret checkout this crate was built in (where
-//!    `scripts/setup.sh` puts it), and of the current folder and its parents;
+//! 1. `ORT_DYLIB_PATH` (a file, or a folder holding the library): when set, nothing else is
+//!    tried, so a wrong value is an error ([`Error::OrtDylibPath`]), not a silent fallback;
+//! 2. next to the running program, and in `lib/` beside it (an installation);
+//! 3. `.faceret/lib/` (where `scripts/setup.sh` puts it) of the current folder and its parents,
+//!    then of the program's folder and its parents: a checkout you work in, `cargo test` (run
+//!    in the crate's folder of the checkout, wherever `CARGO_TARGET_DIR` puts the binaries),
+//!    and `target/release/faceret` of a checkout run from anywhere;
 //! 4. the `onnxruntime` Python package of a virtual environment: `$VIRTUAL_ENV`,
-//!    `$FACERET_VENV`, the checkout's `.venv`, `.venv` in the current folder and its parents;
+//!    `$FACERET_VENV`, then `.venv` of the current folder and its parents and of the program's
+//!    folder and its parents;
 //! 5. the `onnxruntime` package of `python3` on the `PATH`.
 //!
-//! When none is found the error lists every place looked at and says what to run.
+//! When none is found the error ([`Error::OrtNotFound`]) lists every place looked at and says
+//! what to run.
 
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::locate::Places;
 
 /// The ONNX Runtime release faceret is built and tested against.
 pub const ORT_VERSION: &str = "1.31.1";
@@ -36,86 +44,77 @@ pub struct Found {
     pub how: &'static str,
 }
 
+/// What the search reads from the environment, so that tests can give their own.
+#[derive(Debug, Clone, Default)]
+pub struct SearchEnv {
+    /// `ORT_DYLIB_PATH`.
+    pub dylib_path: Option<PathBuf>,
+    /// `$VIRTUAL_ENV`, `$FACERET_VENV` (those set).
+    pub venvs: Vec<PathBuf>,
+    /// Whether to ask `python3` on the `PATH` last.
+    pub ask_python: bool,
+}
+
+impl SearchEnv {
+    /// This process's environment.
+    pub fn here() -> SearchEnv {
+        SearchEnv {
+            dylib_path: crate::locate::env_path("ORT_DYLIB_PATH"),
+            venvs: ["VIRTUAL_ENV", "FACERET_VENV"]
+                .iter()
+                .filter_map(|v| crate::locate::env_path(v))
+                .collect(),
+            ask_python: true,
+        }
+    }
+}
+
 /// Looks for the library as described in the module docs.
 pub fn locate() -> Result<Found> {
-    locate_uncanonical().map(|f| Found {
+    locate_in(&Places::here(), &SearchEnv::here()).map(|f| Found {
         path: std::fs::canonicalize(&f.path).unwrap_or(f.path),
         how: f.how,
     })
 }
 
-fn locate_uncanonical() -> Result<Found> {
-    let mut looked: Vec<String> = Vec::new();
-    if let Some(value) = std::env::var_os("ORT_DYLIB_PATH").filter(|v| !v.is_empty()) {
-        let p = PathBuf::from(&value);
+/// [`locate`] from `places` with `env`.
+pub fn locate_in(places: &Places, env: &SearchEnv) -> Result<Found> {
+    let found = |path: PathBuf, how: &'static str| Ok(Found { path, how });
+    if let Some(p) = &env.dylib_path {
         if p.is_file() {
-            return Ok(Found {
-                path: p,
-                how: "ORT_DYLIB_PATH",
-            });
+            return found(p.clone(), "ORT_DYLIB_PATH");
         }
-        if let Some(f) = p.is_dir().then(|| in_dir(&p)).flatten() {
-            return Ok(Found {
-                path: f,
-                how: "ORT_DYLIB_PATH",
-            });
+        if let Some(f) = p.is_dir().then(|| in_dir(p)).flatten() {
+            return found(f, "ORT_DYLIB_PATH");
         }
-        return Err(Error::invalid(
-            "ONNX Runtime",
-            format!(
-                "ORT_DYLIB_PATH is set to {}, which is not the ONNX Runtime library nor a \
-                 folder holding it ({}); fix or unset it",
-                p.display(),
-                library_file_name()
-            ),
-        ));
+        return Err(Error::OrtDylibPath {
+            path: p.clone(),
+            library: library_file_name(),
+        });
     }
-    looked.push("ORT_DYLIB_PATH (not set)".into());
+    let mut looked: Vec<String> = vec!["ORT_DYLIB_PATH (not set)".into()];
 
-    if let Some(dir) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
+    if let Some(dir) = &places.program_dir {
         for d in [dir.clone(), dir.join("lib")] {
             if let Some(f) = in_dir(&d) {
-                return Ok(Found {
-                    path: f,
-                    how: "next to the program",
-                });
+                return found(f, "next to the program");
             }
             looked.push(d.display().to_string());
         }
     }
 
-    let checkout = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let mut roots: Vec<PathBuf> = vec![checkout.clone()];
-    if let Ok(cwd) = std::env::current_dir() {
-        roots.extend(cwd.ancestors().map(Path::to_path_buf));
-    }
-    for root in &roots {
-        let d = root.join(".faceret/lib");
+    for d in places.absolute_candidates(".faceret/lib") {
         if let Some(f) = in_dir(&d) {
-            return Ok(Found {
-                path: f,
-                how: "placed by scripts/setup.sh",
-            });
+            return found(f, "placed by scripts/setup.sh");
         }
         looked.push(d.display().to_string());
     }
 
-    let mut venvs: Vec<PathBuf> = ["VIRTUAL_ENV", "FACERET_VENV"]
-        .iter()
-        .filter_map(std::env::var_os)
-        .filter(|v| !v.is_empty())
-        .map(PathBuf::from)
-        .collect();
-    venvs.extend(roots.iter().map(|r| r.join(".venv")));
+    let mut venvs = env.venvs.clone();
+    venvs.extend(places.absolute_candidates(".venv"));
     for venv in &venvs {
         if let Some(f) = in_venv(venv) {
-            return Ok(Found {
-                path: f,
-                how: "the onnxruntime Python package",
-            });
+            return found(f, "the onnxruntime Python package");
         }
         looked.push(format!(
             "{}/lib/python3*/site-packages/onnxruntime/capi",
@@ -123,26 +122,18 @@ fn locate_uncanonical() -> Result<Found> {
         ));
     }
 
-    if let Some(f) = from_python() {
-        return Ok(Found {
-            path: f,
-            how: "the onnxruntime Python package of python3",
-        });
+    if env.ask_python {
+        if let Some(f) = from_python() {
+            return found(f, "the onnxruntime Python package of python3");
+        }
+        looked.push("python3 -c 'import onnxruntime' (no such package)".into());
     }
-    looked.push("python3 -c 'import onnxruntime' (no such package)".into());
 
-    Err(Error::invalid(
-        "ONNX Runtime",
-        format!(
-            "the ONNX Runtime library ({name}, version {ORT_VERSION}) was not found. Run \
-             `bash scripts/setup.sh` in the faceret checkout (it puts the library in \
-             .faceret/lib/), or `pip install onnxruntime=={ORT_VERSION}` into the active Python \
-             environment, or set ORT_DYLIB_PATH to the library file (in a wheel: \
-             onnxruntime/capi/{name}.{ORT_VERSION}). Looked in: {}",
-            looked.join("; "),
-            name = library_file_name()
-        ),
-    ))
+    Err(Error::OrtNotFound {
+        library: library_file_name(),
+        version: ORT_VERSION,
+        looked,
+    })
 }
 
 /// The version string (`1.31.1`) of the ONNX Runtime library at `path`, from its
@@ -279,5 +270,87 @@ mod tests {
         assert_eq!(in_venv(venv.path()), None);
         std::fs::write(capi.join(library_file_name()), b"").unwrap();
         assert_eq!(in_venv(venv.path()), Some(capi.join(library_file_name())));
+    }
+
+    /// A fake library file at `dir` (the search only looks at names).
+    fn fake_library(dir: &Path) -> PathBuf {
+        std::fs::create_dir_all(dir).unwrap();
+        let p = dir.join(library_file_name());
+        std::fs::write(&p, b"").unwrap();
+        p
+    }
+
+    fn quiet() -> SearchEnv {
+        SearchEnv {
+            ask_python: false,
+            ..SearchEnv::default()
+        }
+    }
+
+    #[test]
+    fn a_checkouts_library_is_found_from_its_crates_or_from_its_program() {
+        let t = tempfile::tempdir().unwrap();
+        let root = t.path();
+        let lib = fake_library(&root.join("checkout/.faceret/lib"));
+        // `cargo test` with CARGO_TARGET_DIR outside the checkout: the cwd is the crate's folder.
+        let tests = Places {
+            cwd: Some(root.join("checkout/crates/faceret")),
+            program_dir: Some(root.join("cache/target/debug/deps")),
+        };
+        let f = locate_in(&tests, &quiet()).unwrap();
+        assert_eq!((f.path, f.how), (lib.clone(), "placed by scripts/setup.sh"));
+        // `checkout/target/release/faceret` run from another folder.
+        let program = Places {
+            cwd: Some(root.join("elsewhere")),
+            program_dir: Some(root.join("checkout/target/release")),
+        };
+        assert_eq!(locate_in(&program, &quiet()).unwrap().path, lib);
+        // Beside the program comes first.
+        let beside = fake_library(&root.join("checkout/target/release/lib"));
+        assert_eq!(locate_in(&program, &quiet()).unwrap().path, beside);
+    }
+
+    #[test]
+    fn ort_dylib_path_is_the_only_place_when_set() {
+        let t = tempfile::tempdir().unwrap();
+        let root = t.path();
+        let lib = fake_library(&root.join("checkout/.faceret/lib"));
+        let places = Places {
+            cwd: Some(root.join("checkout")),
+            program_dir: None,
+        };
+        let mut env = quiet();
+        env.dylib_path = Some(root.join("checkout/.faceret/lib"));
+        assert_eq!(locate_in(&places, &env).unwrap().path, lib);
+        env.dylib_path = Some(root.join("nowhere"));
+        match locate_in(&places, &env) {
+            Err(Error::OrtDylibPath { path, .. }) => assert_eq!(path, root.join("nowhere")),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn not_found_lists_every_place_in_order() {
+        let t = tempfile::tempdir().unwrap();
+        let root = t.path();
+        let places = Places {
+            cwd: Some(root.join("work")),
+            program_dir: Some(root.join("bin")),
+        };
+        let mut env = quiet();
+        env.venvs = vec![root.join("venv")];
+        let Err(Error::OrtNotFound { looked, .. }) = locate_in(&places, &env) else {
+            panic!("found a library in an empty folder");
+        };
+        let at = |s: &str| looked.iter().position(|l| l.starts_with(s)).unwrap();
+        let (bin, work_lib, bin_lib, venv, work_venv) = (
+            at(&root.join("bin").display().to_string()),
+            at(&root.join("work/.faceret/lib").display().to_string()),
+            at(&root.join("bin/.faceret/lib").display().to_string()),
+            at(&root.join("venv/lib/python3*").display().to_string()),
+            at(&root.join("work/.venv/lib").display().to_string()),
+        );
+        assert!(bin < work_lib && work_lib < bin_lib && bin_lib < venv && venv < work_venv);
+        assert_eq!(looked[0], "ORT_DYLIB_PATH (not set)");
     }
 }

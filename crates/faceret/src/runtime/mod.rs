@@ -19,61 +19,10 @@ mod tract_backend;
 
 use std::fmt;
 use std::path::Path;
-use std::str::FromStr;
 
+pub use crate::backend::Backend;
 use crate::bundle::{Side, TableFeeds};
 use crate::error::{Error, Result};
-
-/// Which inference engine runs the graph.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Backend {
-    /// ONNX Runtime (the shared library of the `onnxruntime` 1.31 Python wheel).
-    #[default]
-    Ort,
-    /// faceret's own executor: the graph compiled with its tables into fused sparse products.
-    Native,
-    /// tract-onnx, pure Rust (cargo feature `tract`).
-    Tract,
-}
-
-impl Backend {
-    pub fn name(self) -> &'static str {
-        match self {
-            Backend::Ort => "ort",
-            Backend::Native => "native",
-            Backend::Tract => "tract",
-        }
-    }
-
-    /// Whether this build of faceret has the backend.
-    pub fn is_available(self) -> bool {
-        match self {
-            Backend::Ort | Backend::Native => true,
-            Backend::Tract => cfg!(feature = "tract"),
-        }
-    }
-}
-
-impl fmt::Display for Backend {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Backend {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Backend> {
-        match s.to_ascii_lowercase().as_str() {
-            "ort" | "onnxruntime" => Ok(Backend::Ort),
-            "native" => Ok(Backend::Native),
-            "tract" => Ok(Backend::Tract),
-            _ => Err(Error::invalid(
-                "backend",
-                format!("unknown backend '{s}' (expected 'ort', 'native' or 'tract')"),
-            )),
-        }
-    }
-}
 
 /// What a backend needs to open a graph for one direction.
 pub(crate) struct GraphSpec<'a> {
@@ -121,15 +70,25 @@ pub(crate) fn open(backend: Backend, spec: &GraphSpec<'_>) -> Result<Box<dyn Eng
         #[cfg(feature = "tract")]
         Backend::Tract => Ok(Box::new(tract_backend::TractEngine::open(spec)?)),
         #[cfg(not(feature = "tract"))]
-        Backend::Tract => Err(Error::invalid(
-            "backend tract",
-            "this faceret was built without the pure-Rust backend: rebuild with \
-             `cargo build --release -p faceret-cli --features tract`",
-        )),
+        Backend::Tract => Err(Error::BackendUnavailable {
+            backend: Backend::Tract,
+            reason: "this faceret was built without the pure-Rust backend: rebuild with \
+                     `cargo build --release -p faceret-cli --features tract`"
+                .into(),
+        }),
     }
 }
 
-/// An error from a backend, tagged with the model file.
-pub(crate) fn model_error(model: &Path, what: &str, e: impl fmt::Display) -> Error {
-    Error::format(model, format!("{what}: {e}"))
+/// A backend's failure on `model`: what it was doing and its own message.
+pub(crate) fn backend_error(
+    backend: Backend,
+    model: &Path,
+    what: &str,
+    e: impl fmt::Display,
+) -> Error {
+    Error::Runtime {
+        backend,
+        model: model.to_path_buf(),
+        message: format!("{what}: {e}"),
+    }
 }

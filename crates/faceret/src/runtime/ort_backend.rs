@@ -16,7 +16,7 @@ use ort::session::{IoBinding, Session, SessionInputValue};
 use ort::value::{DynValue, Tensor, TensorRef};
 use ort::AsPointer;
 
-use super::{library, model_error, Engine, GraphSpec};
+use super::{backend_error, library, Backend, Engine, GraphSpec};
 use crate::bundle::input_names;
 use crate::error::{Error, Result};
 
@@ -27,62 +27,65 @@ struct Runtime {
     version: String,
 }
 
-static RUNTIME: OnceLock<std::result::Result<Runtime, String>> = OnceLock::new();
+static RUNTIME: OnceLock<Result<Runtime>> = OnceLock::new();
 
-/// Loads ONNX Runtime once per process; later calls return the same library (or the same error).
+/// Loads ONNX Runtime once per process; later calls return the same library (or a copy of
+/// the same error).
 fn runtime() -> Result<&'static Runtime> {
     RUNTIME
-        .get_or_init(|| {
-            let found = library::locate().map_err(|e| match e {
-                Error::Invalid { message, .. } => message,
-                other => other.to_string(),
-            })?;
-            let version = library::library_version(&found.path).ok_or_else(|| {
-                format!(
-                    "{} ({}) is not an ONNX Runtime library (no OrtGetApiBase); \
-                     faceret needs ONNX Runtime {} (run `bash scripts/setup.sh`, or set \
-                     ORT_DYLIB_PATH)",
-                    found.path.display(),
-                    found.how,
-                    library::ORT_VERSION
-                )
-            })?;
-            let minor = version
-                .split('.')
-                .nth(1)
-                .and_then(|m| m.parse::<u32>().ok());
-            if version.split('.').next() != Some("1") || minor < Some(ort::MINOR_VERSION) {
-                return Err(format!(
-                    "{} ({}) is version {version}; faceret needs 1.{} or newer \
-                     ({} is the tested one: run `bash scripts/setup.sh`, or set ORT_DYLIB_PATH)",
-                    found.path.display(),
-                    found.how,
-                    ort::MINOR_VERSION,
-                    library::ORT_VERSION
-                ));
-            }
-            let builder = ort::init_from(&found.path).map_err(|e| {
-                format!(
-                    "cannot load {} ({}): {e}. faceret needs ONNX Runtime {} \
-                     (run `bash scripts/setup.sh`, or set ORT_DYLIB_PATH)",
-                    found.path.display(),
-                    found.how,
-                    library::ORT_VERSION
-                )
-            })?;
-            let env = builder
-                .with_name("faceret")
-                .build()
-                .map_err(|e| format!("cannot start it ({}): {e}", found.path.display()))?;
-            Ok(Runtime {
-                env,
-                version,
-                library: found.path,
-                how: found.how,
-            })
-        })
+        .get_or_init(load_runtime)
         .as_ref()
-        .map_err(|m| Error::invalid("ONNX Runtime", m.clone()))
+        .map_err(Error::clone)
+}
+
+fn load_runtime() -> Result<Runtime> {
+    let found = library::locate()?;
+    let unusable = |reason: String| Error::BackendUnavailable {
+        backend: Backend::Ort,
+        reason,
+    };
+    let version = library::library_version(&found.path).ok_or_else(|| {
+        unusable(format!(
+            "{} ({}) is not an ONNX Runtime library (no OrtGetApiBase); faceret needs ONNX \
+             Runtime {} (run `bash scripts/setup.sh`, or set ORT_DYLIB_PATH)",
+            found.path.display(),
+            found.how,
+            library::ORT_VERSION
+        ))
+    })?;
+    let minor = version
+        .split('.')
+        .nth(1)
+        .and_then(|m| m.parse::<u32>().ok());
+    if version.split('.').next() != Some("1") || minor < Some(ort::MINOR_VERSION) {
+        return Err(unusable(format!(
+            "{} ({}) is version {version}; faceret needs 1.{} or newer ({} is the tested \
+             one: run `bash scripts/setup.sh`, or set ORT_DYLIB_PATH)",
+            found.path.display(),
+            found.how,
+            ort::MINOR_VERSION,
+            library::ORT_VERSION
+        )));
+    }
+    let builder = ort::init_from(&found.path).map_err(|e| {
+        unusable(format!(
+            "cannot load {} ({}): {e}. faceret needs ONNX Runtime {} (run `bash \
+             scripts/setup.sh`, or set ORT_DYLIB_PATH)",
+            found.path.display(),
+            found.how,
+            library::ORT_VERSION
+        ))
+    })?;
+    let env = builder
+        .with_name("faceret")
+        .build()
+        .map_err(|e| unusable(format!("cannot start it ({}): {e}", found.path.display())))?;
+    Ok(Runtime {
+        env,
+        version,
+        library: found.path,
+        how: found.how,
+    })
 }
 
 /// The library the process loaded, how it was found and its version, once loaded.
@@ -111,7 +114,7 @@ pub(crate) struct OrtEngine {
 
 fn ort_err<'a>(model: &'a Path, what: &str) -> impl Fn(ort::Error) -> Error + 'a {
     let what = what.to_string();
-    move |e| model_error(model, &what, e)
+    move |e| backend_error(Backend::Ort, model, &what, e)
 }
 
 impl OrtEngine {
@@ -121,7 +124,9 @@ impl OrtEngine {
         let threads = spec.threads.max(1);
         let builder = Session::builder(&rt.env)
             .map_err(ort_err(model, "cannot create an ONNX Runtime session"))?;
-        let configure = |e: ort::Error<_>| model_error(model, "cannot configure the session", e);
+        let configure = |e: ort::Error<_>| {
+            backend_error(Backend::Ort, model, "cannot configure the session", e)
+        };
         let builder = builder.with_intra_threads(threads).map_err(configure)?;
         let builder = builder.with_inter_threads(1).map_err(configure)?;
         let mut builder = builder.with_intra_op_spinning(false).map_err(configure)?;
@@ -242,18 +247,22 @@ impl Engine for OrtEngine {
             .run(feed)
             .map_err(ort_err(&model, "ONNX Runtime failed to run the model"))?;
         let value = outputs.get(self.output_name.as_str()).ok_or_else(|| {
-            Error::format(&model, format!("the run gave no '{}'", self.output_name))
+            backend_error(
+                Backend::Ort,
+                &model,
+                "the run gave no output",
+                &self.output_name,
+            )
         })?;
         let (shape, data) = value
             .try_extract_tensor::<f32>()
             .map_err(ort_err(&model, "the output is not an f32 tensor"))?;
         if data.len() != output.len() {
-            return Err(Error::format(
+            return Err(backend_error(
+                Backend::Ort,
                 &model,
-                format!(
-                    "'{}' has shape {shape:?}, expected [{frames}, {}, 3]",
-                    self.output_name, self.v_out
-                ),
+                &format!("'{}' has the wrong shape", self.output_name),
+                format!("{shape:?}, expected [{frames}, {}, 3]", self.v_out),
             ));
         }
         output.copy_from_slice(data);
@@ -274,8 +283,14 @@ impl Engine for OrtEngine {
             )
         };
         // SAFETY: `status` was just returned by the ONNX Runtime API.
-        unsafe { ort::Error::result_from_status(status) }
-            .map_err(|e| model_error(&self.model, "ONNX Runtime failed to run the model", e))?;
+        unsafe { ort::Error::result_from_status(status) }.map_err(|e| {
+            backend_error(
+                Backend::Ort,
+                &self.model,
+                "ONNX Runtime failed to run the model",
+                e,
+            )
+        })?;
         output.copy_from_slice(self.frame_out.extract_tensor().1);
         Ok(())
     }

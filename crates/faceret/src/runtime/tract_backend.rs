@@ -13,7 +13,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_core::dims;
 use tract_onnx::tract_hir::infer::{DimFact, GenericFactoid, InferenceModelExt};
 
-use super::{model_error, Engine, GraphSpec};
+use super::{backend_error, Backend, Engine, GraphSpec};
 use crate::bundle::input_names;
 use crate::error::{Error, Result};
 
@@ -36,7 +36,7 @@ impl TractEngine {
     pub fn open(spec: &GraphSpec<'_>) -> Result<TractEngine> {
         let path = spec.model;
         let err =
-            |what: &'static str| move |e: TractError| model_error(path, what, format!("{e:#}"));
+            |what: &'static str| move |e: TractError| tract_error(path, what, format!("{e:#}"));
         let mut model = tract_onnx::onnx()
             .model_for_path(path)
             .map_err(err("tract cannot read the model"))?;
@@ -176,11 +176,10 @@ impl TractEngine {
         let path = self.model.clone();
         let path = path.as_path();
         let err =
-            |what: &'static str| move |e: TractError| model_error(path, what, format!("{e:#}"));
-        let model = self
-            .base
-            .take()
-            .ok_or_else(|| Error::invalid("tract", "the batch plan could not be built earlier"))?;
+            |what: &'static str| move |e: TractError| tract_error(path, what, format!("{e:#}"));
+        let model = self.base.take().ok_or_else(|| {
+            tract_error(path, "tract", "the batch plan could not be built earlier")
+        })?;
         let plan = model
             .into_optimized()
             .map_err(err("tract cannot optimise the model for batches"))?
@@ -192,7 +191,7 @@ impl TractEngine {
 
     fn run_with(&mut self, frames: usize, input: &[f32], output: &mut [f32]) -> Result<()> {
         let x = Tensor::from_shape(&[frames, self.v_in, 3], input)
-            .map_err(|e| model_error(&self.model, "tract: the input", format!("{e:#}")))?;
+            .map_err(|e| tract_error(&self.model, "tract: the input", format!("{e:#}")))?;
         self.inputs[self.frames_at] = x.into_tvalue();
         let inputs: TVec<TValue> = self.inputs.iter().cloned().collect();
         let result = if frames == 1 {
@@ -202,33 +201,33 @@ impl TractEngine {
             plan.run(inputs)
         }
         .map_err(|e| {
-            model_error(
+            tract_error(
                 &self.model,
                 "tract failed to run the model",
                 format!("{e:#}"),
             )
         })?;
-        let out = result.first().ok_or_else(|| {
-            Error::format(&self.model, format!("tract gave no '{}'", self.output_name))
-        })?;
+        let out = result
+            .first()
+            .ok_or_else(|| tract_error(&self.model, "tract gave no output", &self.output_name))?;
         let view = out
             .try_as_plain_ram()
             .and_then(|v| v.as_slice::<f32>().map(|s| s.to_vec()))
-            .map_err(|e| model_error(&self.model, "tract: the output", format!("{e:#}")))?;
+            .map_err(|e| tract_error(&self.model, "tract: the output", format!("{e:#}")))?;
         if view.len() != output.len() {
-            return Err(Error::format(
+            return Err(tract_error(
                 &self.model,
-                format!(
-                    "'{}' has shape {:?}, expected [{frames}, {}, 3]",
-                    self.output_name,
-                    out.shape(),
-                    self.v_out
-                ),
+                &format!("'{}' has the wrong shape", self.output_name),
+                format!("{:?}, expected [{frames}, {}, 3]", out.shape(), self.v_out),
             ));
         }
         output.copy_from_slice(&view);
         Ok(())
     }
+}
+
+fn tract_error(path: &std::path::Path, what: &str, e: impl std::fmt::Display) -> Error {
+    backend_error(Backend::Tract, path, what, e)
 }
 
 fn missing(path: &std::path::Path, name: &str) -> Error {

@@ -8,6 +8,8 @@
 //! multiply-adds (batches of frames), go to `matrixmultiply` (which allocates its packing
 //! buffers).
 
+use super::error::{NativeError, NativeResult};
+
 /// Largest `k · n` for the narrow kernel's on-stack transpose of B.
 const NARROW_MAX: usize = 2048;
 /// Products of more multiply-adds than this go to `matrixmultiply`.
@@ -263,18 +265,18 @@ pub fn sgemm(
     beta: f32,
     c: &mut [f32],
     (rsc, csc): (isize, isize),
-) -> Result<(), String> {
+) -> NativeResult<()> {
     let fits = |len: usize, rows, cols, st| extent(rows, cols, st).is_some_and(|e| e <= len);
     if !(fits(a.len(), m, k, (rsa, csa))
         && fits(b.len(), k, n, (rsb, csb))
         && fits(c.len(), m, n, (rsc, csc)))
     {
-        return Err(format!(
+        return Err(NativeError::shape(format!(
             "matrix product {m}×{k}×{n}: operands of {}, {}, {} values do not match",
             a.len(),
             b.len(),
             c.len()
-        ));
+        )));
     }
     if m == 0 || n == 0 {
         return Ok(());

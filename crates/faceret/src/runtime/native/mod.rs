@@ -17,6 +17,7 @@
 //! ([`check_model_bytes`], [`evaluate`], [`Tensor`]) exist for tests and fuzzing
 //! (`fuzz/fuzz_targets/native_onnx.rs`); bundles run through [`crate::Retargeter`].
 
+pub mod error;
 pub(crate) mod gemm;
 pub(crate) mod model;
 pub(crate) mod onnx;
@@ -26,11 +27,12 @@ pub(crate) mod sparse;
 pub mod tensor;
 
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use super::{model_error, Engine, GraphSpec};
+use super::{Backend, Engine, GraphSpec};
 use crate::bundle::{input_names, Side, TableFeeds};
 use crate::error::{Error, Result};
+pub use error::{NativeError, NativeResult};
 use model::Model;
 use plan::Plan;
 pub use tensor::{DType, Data, Tensor};
@@ -62,14 +64,10 @@ struct Direction {
 impl Direction {
     /// Checks the bundle interface and gathers the constants of `input`'s direction: the
     /// initializers, both characters' tables, the other character's vertices as 0 frames.
-    fn new(
-        model: &Model,
-        feeds: [&TableFeeds; 2],
-        input: Side,
-    ) -> std::result::Result<Self, String> {
+    fn new(model: &Model, feeds: [&TableFeeds; 2], input: Side) -> NativeResult<Self> {
         for name in input_names() {
             if !model.has_input(&name) {
-                return Err(format!(
+                return Err(NativeError::graph(format!(
                     "the graph has no input '{name}' (docs/bundle.md); its inputs are {}",
                     model
                         .inputs
@@ -77,16 +75,18 @@ impl Direction {
                         .map(|i| i.name.as_str())
                         .collect::<Vec<_>>()
                         .join(", ")
-                ));
+                )));
             }
         }
         for name in ["b_from_a", "a_from_b"] {
             if !model.outputs.iter().any(|o| o == name) {
-                return Err(format!("the graph has no output '{name}' (docs/bundle.md)"));
+                return Err(NativeError::graph(format!(
+                    "the graph has no output '{name}' (docs/bundle.md)"
+                )));
             }
         }
         let mut consts: HashMap<String, Tensor> = model.initializers.iter().cloned().collect();
-        let table = |e: String| format!("a table tensor: {e}");
+        let table = |e: NativeError| e.within("a table tensor");
         for f in feeds {
             for (name, shape, data) in f.int_inputs() {
                 consts.insert(name, Tensor::i64(shape, data.to_vec()).map_err(table)?);
@@ -113,12 +113,7 @@ impl Direction {
         })
     }
 
-    fn compile(
-        &self,
-        model: &Model,
-        frames: usize,
-        budget: usize,
-    ) -> std::result::Result<Plan, String> {
+    fn compile(&self, model: &Model, frames: usize, budget: usize) -> NativeResult<Plan> {
         let shape = vec![frames, self.v_in, 3];
         let n = tensor::element_count(&shape)?;
         let input = Tensor::f32(shape, vec![0.0; n])?;
@@ -145,9 +140,8 @@ impl NativeEngine {
     pub fn open(spec: &GraphSpec<'_>) -> Result<NativeEngine> {
         let path = spec.model;
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let model = Model::from_bytes(&bytes)
-            .map_err(|e| model_error(path, "the native backend cannot read this model", e))?;
-        let cannot = |e| model_error(path, "the native backend cannot run this model", e);
+        let model = Model::from_bytes(&bytes).map_err(|e| to_error(path, Stage::Read, e))?;
+        let cannot = |e| to_error(path, Stage::Compile, e);
         let direction = Direction::new(&model, spec.feeds, spec.input).map_err(cannot)?;
         let frame_plan = direction
             .compile(&model, 1, ENGINE_BUDGET)
@@ -169,9 +163,7 @@ impl NativeEngine {
             let p = self
                 .direction
                 .compile(&self.model, frames, ENGINE_BUDGET)
-                .map_err(|e| {
-                    model_error(&self.path, "the native backend cannot run this model", e)
-                })?;
+                .map_err(|e| to_error(&self.path, Stage::Compile, e))?;
             self.plans.insert(0, (frames, p));
             self.plans.truncate(CACHED_PLANS);
         }
@@ -187,13 +179,13 @@ impl Engine for NativeEngine {
         let path = self.path.clone();
         self.plan_for(frames)?
             .run_f32(input, output)
-            .map_err(|e| model_error(&path, "the native backend failed", e))
+            .map_err(|e| to_error(&path, Stage::Run, e))
     }
 
     fn run_frame(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
         self.frame_plan
             .run_f32(input, output)
-            .map_err(|e| model_error(&self.path, "the native backend failed", e))
+            .map_err(|e| to_error(&self.path, Stage::Run, e))
     }
 
     fn describe(&self) -> String {
@@ -204,6 +196,51 @@ impl Engine for NativeEngine {
             self.direction.input_name,
             self.direction.output_name
         )
+    }
+}
+
+/// What the native backend was doing when it failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stage {
+    /// Reading and decoding the model file.
+    Read,
+    /// Compiling a plan for the bundle's tables.
+    Compile,
+    /// Running a compiled plan.
+    Run,
+}
+
+/// The crate's error for a native-backend problem with the model at `model`: an operator or a
+/// form the backend does not run is [`Error::UnsupportedModel`] (with the operator and the
+/// node), a failure of a compiled plan [`Error::Runtime`], anything else about the model is
+/// [`Error::Format`] of the model file.
+fn to_error(model: &Path, stage: Stage, e: NativeError) -> Error {
+    let what = match stage {
+        Stage::Read => "the native backend cannot read this model",
+        Stage::Compile => "the native backend cannot run this model",
+        Stage::Run => "the native backend failed",
+    };
+    let message = format!("{what}: {e}");
+    if e.is_unsupported() {
+        let operator = match e.root() {
+            NativeError::UnsupportedOperator { operator } => Some(operator.clone()),
+            _ => None,
+        };
+        return Error::UnsupportedModel {
+            backend: Backend::Native,
+            model: model.to_path_buf(),
+            operator,
+            node: e.node().map(str::to_string),
+            message,
+        };
+    }
+    match stage {
+        Stage::Run => Error::Runtime {
+            backend: Backend::Native,
+            model: model.to_path_buf(),
+            message,
+        },
+        Stage::Read | Stage::Compile => Error::format(model, message),
     }
 }
 
@@ -256,11 +293,10 @@ pub fn synthetic_feeds(side: Side, v: usize) -> TableFeeds {
 /// Reads, decodes and compiles model bytes as the native backend does a bundle's
 /// `model.onnx`, both directions, with [`synthetic_feeds`] for the vertex counts the model
 /// declares (or its standardisation's, or 16), and runs each direction once on a frame. Any
-/// problem is an [`Error::Invalid`] saying what it is; no input makes it panic (the fuzz
-/// target `native_onnx` checks that).
+/// problem is the error a bundle with this model would give, said of [`CHECKED_MODEL`]; no
+/// input makes it panic (the fuzz target `native_onnx` checks that).
 pub fn check_model_bytes(bytes: &[u8]) -> Result<ModelCheck> {
-    let err = |e: String| Error::invalid("ONNX model (native backend)", e);
-    let model = Model::from_bytes(bytes).map_err(err)?;
+    let model = Model::from_bytes(bytes).map_err(|e| checked(Stage::Read, e))?;
     let mut vertices = [16usize; 2];
     for (v, name) in vertices.iter_mut().zip(["a_vertices", "b_vertices"]) {
         let declared = match model.input_dims(name).and_then(|d| d.get(1)) {
@@ -272,35 +308,46 @@ pub fn check_model_bytes(bytes: &[u8]) -> Result<ModelCheck> {
                 .ok()
                 .filter(|&d| (1..=CHECK_MAX_VERTICES).contains(&d))
                 .ok_or_else(|| {
-                    err(format!(
-                        "input '{name}' has {d} vertices (the checker takes 1 to \
-                         {CHECK_MAX_VERTICES})"
-                    ))
+                    checked(
+                        Stage::Compile,
+                        NativeError::limit(format!(
+                            "input '{name}' has {d} vertices (the checker takes 1 to \
+                             {CHECK_MAX_VERTICES})"
+                        )),
+                    )
                 })?;
         }
     }
     let a = synthetic_feeds(Side::A, vertices[0]);
     let b = synthetic_feeds(Side::B, vertices[1]);
-    check_model(&model, [&a, &b]).map_err(err)
+    check_model(&model, [&a, &b])
+}
+
+/// What [`check_model_bytes`] and [`evaluate`] name in errors, having no file.
+pub const CHECKED_MODEL: &str = "ONNX model (native backend)";
+
+fn checked(stage: Stage, e: NativeError) -> Error {
+    to_error(Path::new(CHECKED_MODEL), stage, e)
 }
 
 /// [`check_model_bytes`] with given tables (a bundle's: `TableFeeds::new` of its
 /// characters' pooling tables).
 pub fn check_model_bytes_with(bytes: &[u8], a: &TableFeeds, b: &TableFeeds) -> Result<ModelCheck> {
-    let err = |e: String| Error::invalid("ONNX model (native backend)", e);
-    let model = Model::from_bytes(bytes).map_err(err)?;
-    check_model(&model, [a, b]).map_err(err)
+    let model = Model::from_bytes(bytes).map_err(|e| checked(Stage::Read, e))?;
+    check_model(&model, [a, b])
 }
 
 /// Compiles both directions of `model` with `feeds` and runs each once on a frame.
-fn check_model(model: &Model, feeds: [&TableFeeds; 2]) -> std::result::Result<ModelCheck, String> {
+fn check_model(model: &Model, feeds: [&TableFeeds; 2]) -> Result<ModelCheck> {
     let mut steps = [0usize; 2];
     for (s, side) in steps.iter_mut().zip([Side::A, Side::B]) {
-        let d = Direction::new(model, feeds, side)?;
-        let mut plan = d.compile(model, 1, CHECK_BUDGET)?;
+        let compile = |e| checked(Stage::Compile, e);
+        let d = Direction::new(model, feeds, side).map_err(compile)?;
+        let mut plan = d.compile(model, 1, CHECK_BUDGET).map_err(compile)?;
         let frame: Vec<f32> = (0..d.v_in * 3).map(|i| (i % 7) as f32 * 0.01).collect();
         let mut out = vec![0.0f32; d.v_out * 3];
-        plan.run_f32(&frame, &mut out)?;
+        plan.run_f32(&frame, &mut out)
+            .map_err(|e| checked(Stage::Run, e))?;
         *s = plan.steps();
     }
     Ok(ModelCheck {
@@ -342,21 +389,23 @@ pub fn evaluate(
     consts: Vec<(String, Tensor)>,
     dynamic: Vec<(String, Tensor)>,
 ) -> Result<Vec<(String, Tensor)>> {
-    let err = |e: String| Error::invalid("ONNX model (native backend)", e);
-    let model = Model::from_bytes(bytes).map_err(err)?;
+    let model = Model::from_bytes(bytes).map_err(|e| checked(Stage::Read, e))?;
+    let compile = |e| checked(Stage::Compile, e);
     let mut all: HashMap<String, Tensor> = model.initializers.iter().cloned().collect();
     all.extend(consts);
     let examples = dynamic
         .iter()
         .map(|(n, t)| Ok((n.clone(), Tensor::zeros(t.dtype(), t.shape())?)))
-        .collect::<std::result::Result<Vec<_>, String>>()
-        .map_err(err)?;
+        .collect::<NativeResult<Vec<_>>>()
+        .map_err(compile)?;
     let outputs: Vec<&str> = model.outputs.iter().map(String::as_str).collect();
-    let mut plan = Plan::compile(&model, &all, examples, &outputs, ENGINE_BUDGET).map_err(err)?;
+    let mut plan =
+        Plan::compile(&model, &all, examples, &outputs, ENGINE_BUDGET).map_err(compile)?;
+    let run = |e| checked(Stage::Run, e);
     for (i, (_, t)) in dynamic.iter().enumerate() {
-        plan.set_input(i, t).map_err(err)?;
+        plan.set_input(i, t).map_err(run)?;
     }
-    plan.run().map_err(err)?;
+    plan.run().map_err(run)?;
     Ok(outputs
         .iter()
         .enumerate()

@@ -4,6 +4,7 @@
 //! says, checked (every operator known, its attributes read, its input count right); a
 //! [`Plan`](super::plan::Plan) is that model compiled for given inputs, and runs.
 
+use super::error::NativeResult;
 use super::onnx::{self, node_label, ValueInfo};
 use super::ops::{Op, OPERATORS};
 use super::tensor::Tensor;
@@ -37,18 +38,17 @@ pub struct Model {
 
 impl Model {
     /// Reads and decodes an ONNX model file's bytes.
-    pub fn from_bytes(bytes: &[u8]) -> Result<Model, String> {
+    pub fn from_bytes(bytes: &[u8]) -> NativeResult<Model> {
         Model::decode(onnx::parse_model(bytes)?)
     }
 
     /// Decodes every node of `model`: an operator the native backend does not run, or a
     /// node it cannot read, is an error naming the operator and the node.
-    pub fn decode(model: onnx::Model) -> Result<Model, String> {
+    pub fn decode(model: onnx::Model) -> NativeResult<Model> {
         let g = model.graph;
         let mut nodes = Vec::with_capacity(g.nodes.len());
         for node in g.nodes {
-            let op =
-                Op::decode(&node, model.opset).map_err(|e| format!("{}: {e}", node.label()))?;
+            let op = Op::decode(&node, model.opset).map_err(|e| e.at_node(node.label()))?;
             let op_type = OPERATORS
                 .iter()
                 .find(|(n, ..)| *n == node.op)

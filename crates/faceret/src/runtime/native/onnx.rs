@@ -15,10 +15,11 @@
 //! element count checked before anything is allocated from it: a malformed file is an
 //! error, never a panic.
 
+use super::error::{NativeError, NativeResult};
 use super::tensor::{element_count_of, Tensor};
 
 /// Problems while decoding; the caller adds the file name.
-pub type Decode<T> = std::result::Result<T, String>;
+pub type Decode<T> = NativeResult<T>;
 
 #[derive(Debug, Clone, Default)]
 pub struct Model {
@@ -124,14 +125,17 @@ impl<'a> Reader<'a> {
     fn varint(&mut self) -> Decode<u64> {
         let mut v = 0u64;
         for shift in (0..64).step_by(7) {
-            let b = *self.buf.get(self.at).ok_or("truncated protobuf (varint)")?;
+            let b = *self
+                .buf
+                .get(self.at)
+                .ok_or_else(|| NativeError::malformed("truncated protobuf (varint)"))?;
             self.at += 1;
             v |= u64::from(b & 0x7f) << shift;
             if b & 0x80 == 0 {
                 return Ok(v);
             }
         }
-        Err("malformed protobuf varint".into())
+        Err(NativeError::malformed("malformed protobuf varint"))
     }
 
     fn take(&mut self, n: u64) -> Decode<&'a [u8]> {
@@ -139,7 +143,7 @@ impl<'a> Reader<'a> {
             .ok()
             .and_then(|n| self.at.checked_add(n))
             .filter(|&e| e <= self.buf.len())
-            .ok_or("truncated protobuf field")?;
+            .ok_or_else(|| NativeError::malformed("truncated protobuf field"))?;
         let s = &self.buf[self.at..end];
         self.at = end;
         Ok(s)
@@ -157,7 +161,8 @@ impl<'a> Reader<'a> {
             return Ok(None);
         }
         let key = self.varint()?;
-        let number = u32::try_from(key >> 3).map_err(|_| "malformed protobuf field number")?;
+        let number = u32::try_from(key >> 3)
+            .map_err(|_| NativeError::malformed("malformed protobuf field number"))?;
         let field = match key & 7 {
             0 => Field::Varint(self.varint()?),
             1 => Field::Fixed64(u64::from_le_bytes(self.fixed::<8>()?)),
@@ -166,7 +171,11 @@ impl<'a> Reader<'a> {
                 Field::Bytes(self.take(n)?)
             }
             5 => Field::Fixed32(u32::from_le_bytes(self.fixed::<4>()?)),
-            w => return Err(format!("unsupported protobuf wire type {w}")),
+            w => {
+                return Err(NativeError::malformed(format!(
+                    "unsupported protobuf wire type {w}"
+                )))
+            }
         };
         Ok(Some((number, field)))
     }
@@ -186,7 +195,7 @@ fn push_varints(field: Field<'_>, out: &mut Vec<i64>) -> Decode<()> {
                 out.push(r.varint()? as i64);
             }
         }
-        _ => return Err("expected varints".into()),
+        _ => return Err(NativeError::malformed("expected varints")),
     }
     Ok(())
 }
@@ -199,10 +208,10 @@ fn fixed_values<const N: usize, T>(
     f: impl Fn([u8; N]) -> T,
 ) -> Decode<Vec<T>> {
     if b.len() % N != 0 {
-        return Err(format!(
+        return Err(NativeError::malformed(format!(
             "{what}: {} bytes is not a whole number of {N}-byte values",
             b.len()
-        ));
+        )));
     }
     Ok(b.chunks_exact(N)
         .map(|c| {
@@ -218,7 +227,7 @@ fn push_floats(field: Field<'_>, out: &mut Vec<f32>) -> Decode<()> {
     match field {
         Field::Fixed32(v) => out.push(f32::from_bits(v)),
         Field::Bytes(b) => out.extend(fixed_values(b, "packed floats", f32::from_le_bytes)?),
-        _ => return Err("expected floats".into()),
+        _ => return Err(NativeError::malformed("expected floats")),
     }
     Ok(())
 }
@@ -227,7 +236,7 @@ fn push_doubles(field: Field<'_>, out: &mut Vec<f64>) -> Decode<()> {
     match field {
         Field::Fixed64(v) => out.push(f64::from_bits(v)),
         Field::Bytes(b) => out.extend(fixed_values(b, "packed doubles", f64::from_le_bytes)?),
-        _ => return Err("expected doubles".into()),
+        _ => return Err(NativeError::malformed("expected doubles")),
     }
     Ok(())
 }
@@ -256,7 +265,7 @@ pub fn parse_model(bytes: &[u8]) -> Decode<Model> {
             _ => {}
         }
     }
-    model.graph = graph.ok_or("the model has no graph")?;
+    model.graph = graph.ok_or_else(|| NativeError::graph("the model has no graph"))?;
     Ok(model)
 }
 
@@ -269,7 +278,11 @@ fn parse_graph(bytes: &[u8]) -> Decode<Graph> {
             (5, Field::Bytes(b)) => g.initializers.push(parse_tensor(b)?),
             (11, Field::Bytes(b)) => g.inputs.push(parse_value_info(b)?),
             (12, Field::Bytes(b)) => g.outputs.push(parse_value_info(b)?),
-            (15, Field::Bytes(_)) => return Err("sparse initializers are not supported".into()),
+            (15, Field::Bytes(_)) => {
+                return Err(NativeError::unsupported(
+                    "sparse initializers are not supported",
+                ))
+            }
             _ => {}
         }
     }
@@ -370,7 +383,9 @@ fn parse_attr(bytes: &[u8]) -> Decode<(String, Attr)> {
         1 => Attr::Float(f.unwrap_or(0.0)),
         2 => Attr::Int(i.unwrap_or(0)),
         3 => Attr::Bytes(s.unwrap_or_default()),
-        4 => Attr::Tensor(t.ok_or("tensor attribute without a tensor")?),
+        4 => Attr::Tensor(
+            t.ok_or_else(|| NativeError::malformed("tensor attribute without a tensor"))?,
+        ),
         6 => Attr::Floats(floats),
         7 => Attr::Ints(ints),
         _ => match (other, f, i, s, t) {
@@ -420,13 +435,18 @@ pub fn parse_tensor(bytes: &[u8]) -> Decode<(String, Tensor)> {
             _ => {}
         }
     }
-    let bad = |what: String| format!("tensor '{name}': {what}");
+    let place = format!("tensor '{name}'");
+    let bad = |e: NativeError| e.within(place.as_str());
     if external {
-        return Err(bad("stored as external data (bundles hold one file)".into()));
+        return Err(bad(NativeError::unsupported(
+            "stored as external data (bundles hold one file)",
+        )));
     }
     let shape: Vec<usize> = dims
         .iter()
-        .map(|&d| usize::try_from(d).map_err(|_| bad(format!("dimension {d}"))))
+        .map(|&d| {
+            usize::try_from(d).map_err(|_| bad(NativeError::malformed(format!("dimension {d}"))))
+        })
         .collect::<Decode<_>>()?;
     // TensorProto.DataType: FLOAT 1, UINT8 2, INT8 3, UINT16 4, INT16 5, INT32 6, INT64 7,
     // BOOL 9, DOUBLE 11, UINT32 12. (width on file, decoded element size)
@@ -438,7 +458,11 @@ pub fn parse_tensor(bytes: &[u8]) -> Decode<(String, Tensor)> {
         4 | 5 => (2, 8),
         2 | 3 => (1, 8),
         9 => (1, 1),
-        other => return Err(bad(format!("element type {other} is not supported"))),
+        other => {
+            return Err(bad(NativeError::unsupported(format!(
+                "element type {other} is not supported"
+            ))))
+        }
     };
     let count = element_count_of(&shape, size).map_err(bad)?;
     let typed = match dtype {
@@ -452,9 +476,9 @@ pub fn parse_tensor(bytes: &[u8]) -> Decode<(String, Tensor)> {
     };
     if raw.is_some_and(|b| b.len() != count.saturating_mul(width)) || stored != count {
         let got = raw.map_or(typed, |b| b.len() / width);
-        return Err(bad(format!(
+        return Err(bad(NativeError::malformed(format!(
             "{got} values stored for dimensions {shape:?} ({count} values)"
-        )));
+        ))));
     }
     let t = match (dtype, raw) {
         (1, Some(b)) => Tensor::f32(shape, fixed_values(b, "raw data", f32::from_le_bytes)?),

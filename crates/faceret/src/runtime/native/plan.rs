@@ -15,6 +15,7 @@
 
 use std::collections::HashMap;
 
+use super::error::{NativeError, NativeResult};
 use super::model::Model;
 use super::ops::{self, Binary, Op, OpResult, Reduce, MAX_INPUTS};
 use super::sparse::Sparse;
@@ -120,7 +121,7 @@ impl Plan {
         inputs: Vec<(String, Tensor)>,
         outputs: &[&str],
         budget: usize,
-    ) -> Result<Plan, String> {
+    ) -> NativeResult<Plan> {
         // 1. prune
         let mut producer: HashMap<&str, usize> = HashMap::new();
         for (i, n) in model.nodes.iter().enumerate() {
@@ -141,14 +142,14 @@ impl Plan {
         let mut slots: Vec<Tensor> = Vec::new();
         let mut vals: HashMap<String, Val> = HashMap::new();
         let mut held = 0usize;
-        let mut hold = |t: &Tensor| -> Result<(), String> {
+        let mut hold = |t: &Tensor| -> NativeResult<()> {
             held = held.saturating_add(t.bytes());
             if held > budget {
-                Err(format!(
+                Err(NativeError::limit(format!(
                     "compiling needs more than {} MiB of buffers (a tensor of shape {:?})",
                     budget >> 20,
                     t.shape()
-                ))
+                )))
             } else {
                 Ok(())
             }
@@ -182,7 +183,10 @@ impl Plan {
                         dynamic = true;
                         ins.push(Some(*s));
                     }
-                    None => return Err(format!("{}: input '{name}' is not known", node.label())),
+                    None => {
+                        return Err(NativeError::graph(format!("input '{name}' is not known"))
+                            .at_node(node.label()))
+                    }
                 }
             }
             // The shapes of the dynamic inputs are fixed in this plan: Shape folds.
@@ -195,7 +199,7 @@ impl Plan {
                 let refs: Vec<Option<&Tensor>> = ins.iter().map(|s| s.map(|s| &slots[s])).collect();
                 node.op
                     .run(&refs, &mut out, &mut scratch)
-                    .map_err(|e| format!("{}: {e}", node.label()))?;
+                    .map_err(|e| e.at_node(node.label()))?;
             }
             hold(&out)?;
             for t in &scratch {
@@ -227,7 +231,11 @@ impl Plan {
             }
             match vals.get(name) {
                 Some(Val::Const(s)) | Some(Val::Dyn(s)) => output_slots.push(*s),
-                None => return Err(format!("no node computes the output '{name}'")),
+                None => {
+                    return Err(NativeError::graph(format!(
+                        "no node computes the output '{name}'"
+                    )))
+                }
             }
         }
         let mut plan = Plan {
@@ -535,16 +543,19 @@ impl Plan {
 
     /// Sets dynamic input `i`, which must have the compiled shape and type.
     pub fn set_input(&mut self, i: usize, t: &Tensor) -> OpResult {
-        let s = *self.inputs.get(i).ok_or("no such input")?;
+        let s = *self
+            .inputs
+            .get(i)
+            .ok_or_else(|| NativeError::operand(format!("no input {i}")))?;
         let slot = &mut self.slots[s];
         if slot.shape() != t.shape() || slot.dtype() != t.dtype() {
-            return Err(format!(
+            return Err(NativeError::shape(format!(
                 "input {i} is {:?} {:?}, the plan was compiled for {:?} {:?}",
                 t.dtype(),
                 t.shape(),
                 slot.dtype(),
                 slot.shape()
-            ));
+            )));
         }
         slot.assign(t)
     }
@@ -552,25 +563,31 @@ impl Plan {
     /// One f32 input in, one f32 output out (the engine's per-frame path): copies `input`
     /// into the first input's buffer, runs, copies the first output into `output`.
     pub fn run_f32(&mut self, input: &[f32], output: &mut [f32]) -> OpResult {
-        let s = *self.inputs.first().ok_or("the plan has no input")?;
+        let s = *self
+            .inputs
+            .first()
+            .ok_or_else(|| NativeError::graph("the plan has no input"))?;
         match &mut self.slots[s].data {
             Data::F32(v) if v.len() == input.len() => v.copy_from_slice(input),
             _ => {
-                return Err(format!(
+                return Err(NativeError::shape(format!(
                     "{} input values for a plan compiled for {:?}",
                     input.len(),
                     self.slots[s].shape()
-                ))
+                )))
             }
         }
         self.run()?;
-        let y = self.output(0).ok_or("the plan has no output")?.as_f32()?;
+        let y = self
+            .output(0)
+            .ok_or_else(|| NativeError::graph("the plan has no output"))?
+            .as_f32()?;
         if y.len() != output.len() {
-            return Err(format!(
+            return Err(NativeError::shape(format!(
                 "the output has {} values, expected {}",
                 y.len(),
                 output.len()
-            ));
+            )));
         }
         output.copy_from_slice(y);
         Ok(())
@@ -586,7 +603,8 @@ impl Plan {
                 Kind::Op(op) => {
                     let mut refs: [Option<&Tensor>; MAX_INPUTS] = [None; MAX_INPUTS];
                     if step.ins.len() > refs.len() {
-                        return Err(format!("{}: more than {MAX_INPUTS} inputs", step.label));
+                        return Err(NativeError::limit(format!("more than {MAX_INPUTS} inputs"))
+                            .at_node(step.label.as_str()));
                     }
                     for (r, s) in refs.iter_mut().zip(&step.ins) {
                         *r = s.map(|s| &self.slots[s]);
@@ -600,7 +618,7 @@ impl Plan {
                         (Some(x), Data::F32(y)) => {
                             self.slots[x].as_f32().and_then(|xv| sp.run(xv, y))
                         }
-                        _ => Err("a sparse step lost its buffers".into()),
+                        _ => Err(NativeError::internal("a sparse step lost its buffers")),
                     }
                 }
                 Kind::Move => {
@@ -611,15 +629,17 @@ impl Plan {
                             if out.is_consistent() {
                                 Ok(())
                             } else {
-                                Err("the data of a reshape changed size since the dry run".into())
+                                Err(NativeError::internal(
+                                    "the data of a reshape changed size since the dry run",
+                                ))
                             }
                         }
-                        None => Err("a move without input".into()),
+                        None => Err(NativeError::internal("a move without input")),
                     }
                 }
             };
             self.slots[step.out] = out;
-            result.map_err(|e| format!("{}: {e}", step.label))?;
+            result.map_err(|e| e.at_node(step.label.as_str()))?;
             if let (Some(t), Some((times, _))) = (started, self.profile.as_mut()) {
                 times[si] += t.elapsed();
             }

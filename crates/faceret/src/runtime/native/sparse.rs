@@ -2,6 +2,8 @@
 //! table, or a product with a mostly-zero constant matrix (landmark pooling), as one
 //! compressed-row product.
 
+use super::error::{NativeError, NativeResult};
+
 /// y[o, i, :] = Σ_e vals[e] · x[o, cols[e], :] over the row's entries, for each outer `o`.
 /// Every column is below `dim_in` (checked when it is built), and [`Sparse::run`] checks
 /// the lengths of `x` and `y`, so it never indexes out of bounds.
@@ -66,16 +68,16 @@ impl Sparse {
         self.vals.len()
     }
 
-    pub fn run(&self, x: &[f32], y: &mut [f32]) -> Result<(), String> {
+    pub fn run(&self, x: &[f32], y: &mut [f32]) -> NativeResult<()> {
         if Some(x.len()) != self.in_len() || Some(y.len()) != self.out_len() {
-            return Err(format!(
+            return Err(NativeError::internal(format!(
                 "sparse product of {} rows × {} columns × {}: {} values in, {} out",
                 self.rows,
                 self.dim_in,
                 self.inner,
                 x.len(),
                 y.len()
-            ));
+            )));
         }
         if y.is_empty() {
             return Ok(());

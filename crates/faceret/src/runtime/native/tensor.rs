@@ -6,6 +6,8 @@
 //! bytes. Operators can then index with plain shape arithmetic: nothing overflows, and a
 //! model that asks for more memory gets an error, not an abort.
 
+use super::error::{NativeError, NativeResult};
+
 /// Largest tensor rank the native backend handles.
 pub const MAX_RANK: usize = 8;
 
@@ -56,12 +58,12 @@ impl Default for Tensor {
 
 /// The number of values of `shape` with elements of `size` bytes, checked against the
 /// invariant of the module docs.
-pub fn element_count_of(shape: &[usize], size: usize) -> Result<usize, String> {
+pub fn element_count_of(shape: &[usize], size: usize) -> NativeResult<usize> {
     if shape.len() > MAX_RANK {
-        return Err(format!(
+        return Err(NativeError::limit(format!(
             "shape {shape:?}: rank {} is above {MAX_RANK}",
             shape.len()
-        ));
+        )));
     }
     let cap = MAX_BYTES / size.max(1);
     let mut nonzero = 1usize;
@@ -75,7 +77,9 @@ pub fn element_count_of(shape: &[usize], size: usize) -> Result<usize, String> {
             .checked_mul(d)
             .filter(|&n| n <= cap)
             .ok_or_else(|| {
-                format!("shape {shape:?} holds more than {cap} values (the native backend's limit)")
+                NativeError::limit(format!(
+                    "shape {shape:?} holds more than {cap} values (the native backend's limit)"
+                ))
             })?;
     }
     Ok(if empty { 0 } else { nonzero })
@@ -83,7 +87,7 @@ pub fn element_count_of(shape: &[usize], size: usize) -> Result<usize, String> {
 
 /// The number of values of `shape` (checked as f32 values, the common case for shapes of
 /// intermediate results).
-pub fn element_count(shape: &[usize]) -> Result<usize, String> {
+pub fn element_count(shape: &[usize]) -> NativeResult<usize> {
     element_count_of(shape, 4)
 }
 
@@ -144,10 +148,13 @@ pub(crate) use with_elem;
 
 impl Tensor {
     /// A tensor of `shape` holding `data` (their sizes must agree).
-    pub fn new<T: Elem>(shape: Vec<usize>, data: Vec<T>) -> Result<Tensor, String> {
+    pub fn new<T: Elem>(shape: Vec<usize>, data: Vec<T>) -> NativeResult<Tensor> {
         let n = element_count_of(&shape, std::mem::size_of::<T>())?;
         if n != data.len() {
-            return Err(format!("{} values for shape {shape:?}", data.len()));
+            return Err(NativeError::shape(format!(
+                "{} values for shape {shape:?}",
+                data.len()
+            )));
         }
         Ok(Tensor {
             shape,
@@ -155,20 +162,20 @@ impl Tensor {
         })
     }
 
-    pub fn f32(shape: Vec<usize>, data: Vec<f32>) -> Result<Tensor, String> {
+    pub fn f32(shape: Vec<usize>, data: Vec<f32>) -> NativeResult<Tensor> {
         Tensor::new(shape, data)
     }
 
-    pub fn i64(shape: Vec<usize>, data: Vec<i64>) -> Result<Tensor, String> {
+    pub fn i64(shape: Vec<usize>, data: Vec<i64>) -> NativeResult<Tensor> {
         Tensor::new(shape, data)
     }
 
-    pub fn bool(shape: Vec<usize>, data: Vec<bool>) -> Result<Tensor, String> {
+    pub fn bool(shape: Vec<usize>, data: Vec<bool>) -> NativeResult<Tensor> {
         Tensor::new(shape, data)
     }
 
     /// A zero-filled tensor.
-    pub fn zeros(dtype: DType, shape: &[usize]) -> Result<Tensor, String> {
+    pub fn zeros(dtype: DType, shape: &[usize]) -> NativeResult<Tensor> {
         let mut t = Tensor::default();
         with_elem!(dtype, T => { t.make::<T>(shape)?; });
         Ok(t)
@@ -212,27 +219,32 @@ impl Tensor {
     }
 
     /// The values as `T`, or an error naming both types.
-    pub fn view<T: Elem>(&self) -> Result<&[T], String> {
-        T::slice(&self.data)
-            .ok_or_else(|| format!("expected {:?} data, got {:?}", T::DTYPE, self.dtype()))
+    pub fn view<T: Elem>(&self) -> NativeResult<&[T]> {
+        T::slice(&self.data).ok_or_else(|| {
+            NativeError::operand(format!(
+                "expected {:?} data, got {:?}",
+                T::DTYPE,
+                self.dtype()
+            ))
+        })
     }
 
-    pub fn as_f32(&self) -> Result<&[f32], String> {
+    pub fn as_f32(&self) -> NativeResult<&[f32]> {
         self.view()
     }
 
-    pub fn as_i64(&self) -> Result<&[i64], String> {
+    pub fn as_i64(&self) -> NativeResult<&[i64]> {
         self.view()
     }
 
-    pub fn as_bool(&self) -> Result<&[bool], String> {
+    pub fn as_bool(&self) -> NativeResult<&[bool]> {
         self.view()
     }
 
     /// Makes this a `T` tensor of `shape` (contents unspecified) and returns its data;
     /// allocates only when the capacity is too small or the type changes. A shape over the
     /// limits is an error and leaves the tensor as it was.
-    pub fn make<T: Elem>(&mut self, shape: &[usize]) -> Result<&mut [T], String> {
+    pub fn make<T: Elem>(&mut self, shape: &[usize]) -> NativeResult<&mut [T]> {
         let n = element_count_of(shape, std::mem::size_of::<T>())?;
         self.shape.clear();
         self.shape.extend_from_slice(shape);
@@ -244,24 +256,24 @@ impl Tensor {
                 v.resize(n, T::default());
                 Ok(v)
             }
-            None => Err("internal: tensor type".into()),
+            None => Err(NativeError::internal("tensor type")),
         }
     }
 
-    pub fn f32_mut(&mut self, shape: &[usize]) -> Result<&mut [f32], String> {
+    pub fn f32_mut(&mut self, shape: &[usize]) -> NativeResult<&mut [f32]> {
         self.make(shape)
     }
 
-    pub fn i64_mut(&mut self, shape: &[usize]) -> Result<&mut [i64], String> {
+    pub fn i64_mut(&mut self, shape: &[usize]) -> NativeResult<&mut [i64]> {
         self.make(shape)
     }
 
-    pub fn bool_mut(&mut self, shape: &[usize]) -> Result<&mut [bool], String> {
+    pub fn bool_mut(&mut self, shape: &[usize]) -> NativeResult<&mut [bool]> {
         self.make(shape)
     }
 
     /// Copies `src` into this tensor (reusing allocations).
-    pub fn assign(&mut self, src: &Tensor) -> Result<(), String> {
+    pub fn assign(&mut self, src: &Tensor) -> NativeResult<()> {
         with_elem!(src.dtype(), T => {
             let v = src.view::<T>()?;
             self.make::<T>(&src.shape)?.copy_from_slice(v);
@@ -301,7 +313,7 @@ impl Dims {
         }
     }
 
-    pub fn from_slice(s: &[usize]) -> Result<Dims, String> {
+    pub fn from_slice(s: &[usize]) -> NativeResult<Dims> {
         let mut d = Dims::new();
         for &v in s {
             d.push(v)?;
@@ -309,18 +321,18 @@ impl Dims {
         Ok(d)
     }
 
-    pub fn push(&mut self, v: usize) -> Result<(), String> {
+    pub fn push(&mut self, v: usize) -> NativeResult<()> {
         if self.n == MAX_RANK {
-            return Err(format!("rank above {MAX_RANK}"));
+            return Err(NativeError::limit(format!("rank above {MAX_RANK}")));
         }
         self.d[self.n] = v;
         self.n += 1;
         Ok(())
     }
 
-    pub fn filled(n: usize, v: usize) -> Result<Dims, String> {
+    pub fn filled(n: usize, v: usize) -> NativeResult<Dims> {
         if n > MAX_RANK {
-            return Err(format!("rank {n} above {MAX_RANK}"));
+            return Err(NativeError::limit(format!("rank {n} above {MAX_RANK}")));
         }
         let mut d = Dims::new();
         d.d[..n].fill(v);

@@ -3,10 +3,11 @@
 //! shape first, so the indices handed out are in bounds.
 
 use super::OpResult;
+use crate::runtime::native::error::{NativeError, NativeResult};
 use crate::runtime::native::tensor::{element_count, Dims, MAX_RANK};
 
 /// The numpy broadcast of two shapes.
-pub fn broadcast_shape(a: &[usize], b: &[usize]) -> Result<Dims, String> {
+pub fn broadcast_shape(a: &[usize], b: &[usize]) -> NativeResult<Dims> {
     let r = a.len().max(b.len());
     let mut out = Dims::filled(r, 0)?;
     for i in 0..r {
@@ -25,7 +26,9 @@ pub fn broadcast_shape(a: &[usize], b: &[usize]) -> Result<Dims, String> {
         } else if da == 1 {
             db
         } else {
-            return Err(format!("shapes {a:?} and {b:?} do not broadcast"));
+            return Err(NativeError::shape(format!(
+                "shapes {a:?} and {b:?} do not broadcast"
+            )));
         };
     }
     Ok(out)
@@ -33,10 +36,12 @@ pub fn broadcast_shape(a: &[usize], b: &[usize]) -> Result<Dims, String> {
 
 /// Strides of `shape` seen through the broadcast `to` (0 on broadcast dimensions), in a
 /// rank-`to.len()` stack array; an error unless `shape` broadcasts to `to`.
-pub fn broadcast_strides(shape: &[usize], to: &[usize]) -> Result<[usize; MAX_RANK], String> {
+pub fn broadcast_strides(shape: &[usize], to: &[usize]) -> NativeResult<[usize; MAX_RANK]> {
     let r = to.len();
     if r > MAX_RANK || shape.len() > r {
-        return Err(format!("shape {shape:?} does not broadcast to {to:?}"));
+        return Err(NativeError::shape(format!(
+            "shape {shape:?} does not broadcast to {to:?}"
+        )));
     }
     let mut s = [0usize; MAX_RANK];
     let off = r - shape.len();
@@ -44,7 +49,9 @@ pub fn broadcast_strides(shape: &[usize], to: &[usize]) -> Result<[usize; MAX_RA
     for i in (0..shape.len()).rev() {
         let d = shape[i];
         if d != 1 && d != to[i + off] {
-            return Err(format!("shape {shape:?} does not broadcast to {to:?}"));
+            return Err(NativeError::shape(format!(
+                "shape {shape:?} does not broadcast to {to:?}"
+            )));
         }
         s[i + off] = if d == 1 { 0 } else { acc };
         acc = acc.saturating_mul(d);

@@ -4,6 +4,7 @@
 
 use super::broadcast::{self, broadcast_shape};
 use super::OpResult;
+use crate::runtime::native::error::NativeError;
 use crate::runtime::native::tensor::{with_elem, DType, Data, Dims, Elem, Tensor};
 
 /// Two-operand arithmetic (`Max` and `Min` with two inputs).
@@ -58,14 +59,16 @@ impl Binary {
                     }
                     Binary::Max => broadcast::binary(x, y, z, i64::max),
                     Binary::Min => broadcast::binary(x, y, z, i64::min),
-                    Binary::Pow => Err("Pow of integers is not supported".into()),
+                    Binary::Pow => {
+                        Err(NativeError::unsupported("Pow of integers is not supported"))
+                    }
                 }
             }
-            _ => Err(format!(
+            _ => Err(NativeError::unsupported(format!(
                 "operand types {:?} and {:?} are not supported together",
                 a.dtype(),
                 b.dtype()
-            )),
+            ))),
         }
     }
 }
@@ -91,11 +94,11 @@ impl Compare {
             broadcast::binary((av, a.shape()), (bv, b.shape()), (o, osh), f)
         }
         if a.dtype() != b.dtype() {
-            return Err(format!(
+            return Err(NativeError::operand(format!(
                 "comparison of {:?} with {:?}",
                 a.dtype(),
                 b.dtype()
-            ));
+            )));
         }
         match (self, a.dtype()) {
             (Compare::Equal, _) => {
@@ -103,7 +106,7 @@ impl Compare {
             }
             (Compare::Greater, DType::F32) => go::<f32>(a, b, &osh, out, |x, y| x > y),
             (Compare::Greater, DType::I64) => go::<i64>(a, b, &osh, out, |x, y| x > y),
-            (Compare::Greater, DType::Bool) => Err("Greater of booleans".into()),
+            (Compare::Greater, DType::Bool) => Err(NativeError::operand("Greater of booleans")),
         }
     }
 }
@@ -113,7 +116,11 @@ pub fn where_op(c: &Tensor, a: &Tensor, b: &Tensor, out: &mut Tensor) -> OpResul
     let osh = broadcast_shape(&broadcast_shape(c.shape(), a.shape())?, b.shape())?;
     let cv = c.as_bool()?;
     if a.dtype() != b.dtype() {
-        return Err(format!("Where of {:?} and {:?}", a.dtype(), b.dtype()));
+        return Err(NativeError::operand(format!(
+            "Where of {:?} and {:?}",
+            a.dtype(),
+            b.dtype()
+        )));
     }
     with_elem!(a.dtype(), T => {
         let (av, bv) = (a.view::<T>()?, b.view::<T>()?);
@@ -143,7 +150,11 @@ impl Unary {
             let f: fn(i64) -> i64 = match self {
                 Unary::Neg => i64::wrapping_neg,
                 Unary::Abs => i64::wrapping_abs,
-                _ => return Err(format!("{self:?} of integers is not supported")),
+                _ => {
+                    return Err(NativeError::unsupported(format!(
+                        "{self:?} of integers is not supported"
+                    )))
+                }
             };
             let shape = Dims::from_slice(a.shape())?;
             for (o, &x) in out.i64_mut(&shape)?.iter_mut().zip(v) {

@@ -5,6 +5,7 @@
 use super::broadcast::{broadcast_shape, broadcast_strides};
 use super::shape::transpose;
 use super::OpResult;
+use crate::runtime::native::error::{NativeError, NativeResult};
 use crate::runtime::native::gemm::sgemm;
 use crate::runtime::native::tensor::{product, strides, Dims, Tensor, MAX_RANK};
 
@@ -23,12 +24,16 @@ pub fn matmul(a: &Tensor, b: &Tensor, out: &mut Tensor) -> OpResult {
         bsh.push(1)?;
     }
     if ash.len() < 2 || bsh.len() < 2 {
-        return Err("MatMul of scalars".into());
+        return Err(NativeError::shape("MatMul of scalars"));
     }
     let (m, k) = (ash[ash.len() - 2], ash[ash.len() - 1]);
     let (k2, n) = (bsh[bsh.len() - 2], bsh[bsh.len() - 1]);
     if k != k2 {
-        return Err(format!("MatMul: {:?} × {:?}", a.shape(), b.shape()));
+        return Err(NativeError::shape(format!(
+            "MatMul: {:?} × {:?}",
+            a.shape(),
+            b.shape()
+        )));
     }
     let (abatch, bbatch) = (&ash[..ash.len() - 2], &bsh[..bsh.len() - 2]);
     let batch = broadcast_shape(abatch, bbatch)?;
@@ -86,23 +91,30 @@ pub fn gemm(
 ) -> OpResult {
     let (av, bv) = (a.as_f32()?, b.as_f32()?);
     let (&[a0, a1], &[b0, b1]) = (a.shape(), b.shape()) else {
-        return Err(format!(
+        return Err(NativeError::shape(format!(
             "Gemm needs 2-D operands, got {:?} and {:?}",
             a.shape(),
             b.shape()
-        ));
+        )));
     };
     let (m, k) = if ta { (a1, a0) } else { (a0, a1) };
     let (k2, n) = if tb { (b1, b0) } else { (b0, b1) };
     if k != k2 {
-        return Err(format!("Gemm: {:?} × {:?}", a.shape(), b.shape()));
+        return Err(NativeError::shape(format!(
+            "Gemm: {:?} × {:?}",
+            a.shape(),
+            b.shape()
+        )));
     }
     let o = out.f32_mut(&[m, n])?;
     let mut beta_eff = 0.0;
     if let Some(c) = c {
         let cv = c.as_f32()?;
         if broadcast_shape(c.shape(), &[m, n]).ok().as_deref() != Some(&[m, n][..]) {
-            return Err(format!("Gemm: C {:?} for a {m}×{n} product", c.shape()));
+            return Err(NativeError::shape(format!(
+                "Gemm: C {:?} for a {m}×{n} product",
+                c.shape()
+            )));
         }
         if c.shape() == [m, n] {
             o.copy_from_slice(cv);
@@ -138,20 +150,23 @@ pub struct Einsum {
     contract: Letters,
 }
 
-fn letters(term: &[u8]) -> Result<Letters, String> {
+fn letters(term: &[u8]) -> NativeResult<Letters> {
     let mut d = Dims::new();
     for &c in term {
         if !c.is_ascii_alphabetic() {
-            return Err(format!("Einsum: '{}' in a term", c as char));
+            return Err(NativeError::attribute(format!(
+                "Einsum: '{}' in a term",
+                c as char
+            )));
         }
         if d.contains(&usize::from(c)) {
-            return Err(format!(
+            return Err(NativeError::unsupported(format!(
                 "Einsum: letter '{}' twice in one term is not supported",
                 c as char
-            ));
+            )));
         }
         d.push(usize::from(c))
-            .map_err(|_| "Einsum: a term of rank above 8".to_string())?;
+            .map_err(|_| NativeError::limit("Einsum: a term of rank above 8"))?;
     }
     Ok(d)
 }
@@ -168,14 +183,14 @@ fn pick(from: &Letters, f: impl Fn(usize) -> bool) -> Letters {
 }
 
 /// Positions in `term` of the letters of `groups`, in order.
-fn perm_of(term: &Letters, groups: [&Letters; 3]) -> Result<Dims, String> {
+fn perm_of(term: &Letters, groups: [&Letters; 3]) -> NativeResult<Dims> {
     let mut p = Dims::new();
     for g in groups {
         for c in g.iter() {
             p.push(
                 term.iter()
                     .position(|x| x == c)
-                    .ok_or("Einsum: internal letter")?,
+                    .ok_or_else(|| NativeError::internal("Einsum: internal letter"))?,
             )?;
         }
     }
@@ -183,7 +198,7 @@ fn perm_of(term: &Letters, groups: [&Letters; 3]) -> Result<Dims, String> {
 }
 
 impl Einsum {
-    pub fn parse(equation: &[u8]) -> Result<Einsum, String> {
+    pub fn parse(equation: &[u8]) -> NativeResult<Einsum> {
         let eq: Vec<u8> = equation
             .iter()
             .copied()
@@ -191,32 +206,36 @@ impl Einsum {
             .collect();
         let text = String::from_utf8_lossy(&eq).into_owned();
         let arrow = eq.windows(2).position(|w| w == b"->").ok_or_else(|| {
-            format!("Einsum '{text}': no '->' (implicit output is not supported)")
+            NativeError::unsupported(format!(
+                "Einsum '{text}': no '->' (implicit output is not supported)"
+            ))
         })?;
         let (lhs, to) = (&eq[..arrow], &eq[arrow + 2..]);
         let terms: Vec<&[u8]> = lhs.split(|&c| c == b',').collect();
         let [ta, tb] = terms[..] else {
-            return Err(format!(
+            return Err(NativeError::unsupported(format!(
                 "Einsum '{text}': {} operands, only two are supported",
                 terms.len()
-            ));
+            )));
         };
         if eq.contains(&b'.') {
-            return Err(format!("Einsum '{text}': ellipsis is not supported"));
+            return Err(NativeError::unsupported(format!(
+                "Einsum '{text}': ellipsis is not supported"
+            )));
         }
         let (a, b, out) = (letters(ta)?, letters(tb)?, letters(to)?);
         if let Some(&c) = out.iter().find(|c| !a.contains(c) && !b.contains(c)) {
-            return Err(format!(
+            return Err(NativeError::attribute(format!(
                 "Einsum '{text}': output letter '{}' is in no operand",
                 c as u8 as char
-            ));
+            )));
         }
         if a.iter().any(|c| !b.contains(c) && !out.contains(c))
             || b.iter().any(|c| !a.contains(c) && !out.contains(c))
         {
-            return Err(format!(
+            return Err(NativeError::unsupported(format!(
                 "Einsum '{text}': a letter summed within one operand is not supported"
-            ));
+            )));
         }
         Ok(Einsum {
             batch: pick(&out, |c| a.contains(&c) && b.contains(&c)),
@@ -237,13 +256,13 @@ impl Einsum {
         scratch: &mut Vec<Tensor>,
     ) -> OpResult {
         if self.a.len() != a.rank() || self.b.len() != b.rank() {
-            return Err(format!(
+            return Err(NativeError::shape(format!(
                 "Einsum: operands of rank {} and {} for terms of {} and {} letters",
                 a.rank(),
                 b.rank(),
                 self.a.len(),
                 self.b.len()
-            ));
+            )));
         }
         // every letter's size, the same in both operands
         let mut sizes = [(0usize, 0usize); 2 * MAX_RANK];
@@ -252,10 +271,10 @@ impl Einsum {
             for (&c, &d) in term.iter().zip(t.shape()) {
                 match sizes[..n_sizes].iter().find(|(l, _)| *l == c) {
                     Some(&(_, e)) if e != d => {
-                        return Err(format!(
+                        return Err(NativeError::shape(format!(
                             "Einsum: letter '{}' has sizes {e} and {d}",
                             c as u8 as char
-                        ))
+                        )))
                     }
                     Some(_) => {}
                     None => {
@@ -315,7 +334,7 @@ impl Einsum {
                 order
                     .iter()
                     .position(|x| x == c)
-                    .ok_or("Einsum: internal letter")?,
+                    .ok_or_else(|| NativeError::internal("Einsum: internal letter"))?,
             )?;
         }
         transpose(&sc[0], &perm, out)
@@ -327,17 +346,17 @@ pub fn batch_norm(x: &Tensor, params: [&Tensor; 4], eps: f32, out: &mut Tensor) 
     let c = *x
         .shape()
         .get(1)
-        .ok_or("BatchNormalization needs rank ≥ 2")?;
+        .ok_or_else(|| NativeError::shape("BatchNormalization needs rank ≥ 2"))?;
     let [scale, bias, mean, var] = params.map(Tensor::as_f32);
     let (scale, bias, mean, var) = (scale?, bias?, mean?, var?);
     if [scale.len(), bias.len(), mean.len(), var.len()] != [c; 4] {
-        return Err(format!(
+        return Err(NativeError::shape(format!(
             "BatchNormalization: parameters of {}, {}, {}, {} values for {c} channels",
             scale.len(),
             bias.len(),
             mean.len(),
             var.len()
-        ));
+        )));
     }
     let inner = product(&x.shape()[2..]);
     let xv = x.as_f32()?;

@@ -15,6 +15,7 @@ mod linalg;
 mod reduce;
 mod shape;
 
+use super::error::{NativeError, NativeResult};
 use super::onnx::{self, Attr};
 use super::tensor::{DType, Tensor, MAX_RANK};
 
@@ -23,7 +24,7 @@ pub use linalg::Einsum;
 pub use reduce::Reduce;
 pub use shape::keeps_layout;
 
-pub type OpResult = Result<(), String>;
+pub type OpResult = NativeResult<()>;
 
 /// Every operator the native backend runs, with its least and most inputs.
 pub const OPERATORS: &[(&str, usize, usize)] = &[
@@ -81,12 +82,12 @@ pub struct Ints {
 }
 
 impl Ints {
-    pub fn from_slice(s: &[i64]) -> Result<Ints, String> {
+    pub fn from_slice(s: &[i64]) -> NativeResult<Ints> {
         if s.len() > MAX_RANK {
-            return Err(format!(
+            return Err(NativeError::limit(format!(
                 "{} values where at most {MAX_RANK} are expected",
                 s.len()
-            ));
+            )));
         }
         let mut v = [0i64; MAX_RANK];
         v[..s.len()].copy_from_slice(s);
@@ -94,16 +95,16 @@ impl Ints {
     }
 
     /// The values of a small integer tensor (an i64 or bool input).
-    pub fn of_tensor(t: &Tensor) -> Result<Ints, String> {
+    pub fn of_tensor(t: &Tensor) -> NativeResult<Ints> {
         match t.data() {
             super::tensor::Data::I64(v) => Ints::from_slice(v),
             super::tensor::Data::Bool(v) => {
                 let mut out = Ints::from_slice(&[])?;
                 if v.len() > MAX_RANK {
-                    return Err(format!(
+                    return Err(NativeError::limit(format!(
                         "{} values where at most {MAX_RANK} are expected",
                         v.len()
-                    ));
+                    )));
                 }
                 for (o, &b) in out.v.iter_mut().zip(v) {
                     *o = i64::from(b);
@@ -111,7 +112,7 @@ impl Ints {
                 out.n = v.len();
                 Ok(out)
             }
-            super::tensor::Data::F32(_) => Err("expected an integer tensor".into()),
+            super::tensor::Data::F32(_) => Err(NativeError::operand("expected an integer tensor")),
         }
     }
 }
@@ -206,11 +207,14 @@ impl Attrs<'_> {
         self.0.attr(name)
     }
 
-    fn wrong(&self, name: &str, want: &str, got: &Attr) -> String {
-        format!("attribute '{name}' should be {want}, it is {}", got.kind())
+    fn wrong(&self, name: &str, want: &str, got: &Attr) -> NativeError {
+        NativeError::attribute(format!(
+            "attribute '{name}' should be {want}, it is {}",
+            got.kind()
+        ))
     }
 
-    fn int(&self, name: &str, default: i64) -> Result<i64, String> {
+    fn int(&self, name: &str, default: i64) -> NativeResult<i64> {
         match self.get(name) {
             None => Ok(default),
             Some(Attr::Int(i)) => Ok(*i),
@@ -218,15 +222,17 @@ impl Attrs<'_> {
         }
     }
 
-    fn flag(&self, name: &str, default: bool) -> Result<bool, String> {
+    fn flag(&self, name: &str, default: bool) -> NativeResult<bool> {
         match self.int(name, i64::from(default))? {
             0 => Ok(false),
             1 => Ok(true),
-            v => Err(format!("attribute '{name}' is {v}, expected 0 or 1")),
+            v => Err(NativeError::attribute(format!(
+                "attribute '{name}' is {v}, expected 0 or 1"
+            ))),
         }
     }
 
-    fn float(&self, name: &str, default: f32) -> Result<f32, String> {
+    fn float(&self, name: &str, default: f32) -> NativeResult<f32> {
         match self.get(name) {
             None => Ok(default),
             Some(Attr::Float(f)) => Ok(*f),
@@ -234,17 +240,17 @@ impl Attrs<'_> {
         }
     }
 
-    fn ints(&self, name: &str) -> Result<Option<Ints>, String> {
+    fn ints(&self, name: &str) -> NativeResult<Option<Ints>> {
         match self.get(name) {
             None => Ok(None),
             Some(Attr::Ints(v)) => Ints::from_slice(v)
                 .map(Some)
-                .map_err(|e| format!("attribute '{name}': {e}")),
+                .map_err(|e| e.within(format!("attribute '{name}'"))),
             Some(a) => Err(self.wrong(name, "ints", a)),
         }
     }
 
-    fn tensor(&self, name: &str) -> Result<Option<&Tensor>, String> {
+    fn tensor(&self, name: &str) -> NativeResult<Option<&Tensor>> {
         match self.get(name) {
             None => Ok(None),
             Some(Attr::Tensor(t)) => Ok(Some(t)),
@@ -252,7 +258,7 @@ impl Attrs<'_> {
         }
     }
 
-    fn string(&self, name: &str) -> Result<Option<&[u8]>, String> {
+    fn string(&self, name: &str) -> NativeResult<Option<&[u8]>> {
         match self.get(name) {
             None => Ok(None),
             Some(Attr::Bytes(b)) => Ok(Some(b)),
@@ -262,37 +268,30 @@ impl Attrs<'_> {
 }
 
 /// The element type of a Cast's `to` (TensorProto.DataType).
-fn cast_target(to: i64) -> Result<DType, String> {
+fn cast_target(to: i64) -> NativeResult<DType> {
     match to {
         1 => Ok(DType::F32),
         6 | 7 => Ok(DType::I64),
         9 => Ok(DType::Bool),
-        t => Err(format!(
+        t => Err(NativeError::unsupported(format!(
             "Cast to element type {t} is not supported (float 1, int32 6, int64 7, bool 9 are)"
-        )),
+        ))),
     }
 }
 
 impl Op {
     /// Decodes `node` (of a model with default-domain opset `opset`); the error says what is
     /// wrong, the caller adds which node.
-    pub fn decode(node: &onnx::Node, opset: i64) -> Result<Op, String> {
+    pub fn decode(node: &onnx::Node, opset: i64) -> NativeResult<Op> {
         if !(node.domain.is_empty() || node.domain == "ai.onnx") {
-            return Err(format!(
-                "operator {}:{} is not supported by the native backend",
-                node.domain, node.op
-            ));
+            return Err(NativeError::UnsupportedOperator {
+                operator: format!("{}:{}", node.domain, node.op),
+            });
         }
         let Some(&(_, lo, hi)) = OPERATORS.iter().find(|(name, ..)| *name == node.op) else {
-            return Err(format!(
-                "operator {} is not supported by the native backend (it runs {})",
-                node.op,
-                OPERATORS
-                    .iter()
-                    .map(|(n, ..)| *n)
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+            return Err(NativeError::UnsupportedOperator {
+                operator: node.op.clone(),
+            });
         };
         let given = node.inputs.len();
         if given < lo || given > hi {
@@ -301,16 +300,19 @@ impl Op {
             } else {
                 format!("{lo} to {hi}")
             };
-            return Err(format!("{given} inputs, {} takes {want}", node.op));
+            return Err(NativeError::attribute(format!(
+                "{given} inputs, {} takes {want}",
+                node.op
+            )));
         }
         if node.inputs.iter().take(lo).any(String::is_empty) {
-            return Err("a required input is empty".into());
+            return Err(NativeError::attribute("a required input is empty"));
         }
         if node.outputs.len() != 1 || node.outputs[0].is_empty() {
-            return Err(format!(
+            return Err(NativeError::unsupported(format!(
                 "{} outputs; the native backend runs nodes with one",
                 node.outputs.len()
-            ));
+            )));
         }
         let a = Attrs(node);
         let op = match node.op.as_str() {
@@ -364,7 +366,9 @@ impl Op {
                         axes: a.ints("axes")?,
                     }),
                     _ if given < 3 => {
-                        return Err("Slice needs starts and ends (inputs 1 and 2)".into())
+                        return Err(NativeError::attribute(
+                            "Slice needs starts and ends (inputs 1 and 2)",
+                        ))
                     }
                     _ => None,
                 };
@@ -373,7 +377,7 @@ impl Op {
             "Unsqueeze" => {
                 let axes = a.ints("axes")?;
                 if axes.is_none() && given < 2 {
-                    return Err("Unsqueeze without axes".into());
+                    return Err(NativeError::attribute("Unsqueeze without axes"));
                 }
                 Op::Unsqueeze { axes }
             }
@@ -392,10 +396,10 @@ impl Op {
             "ConstantOfShape" => Op::ConstantOfShape(match a.tensor("value")? {
                 Some(t) if t.len() == 1 => t.clone(),
                 Some(t) => {
-                    return Err(format!(
+                    return Err(NativeError::attribute(format!(
                         "attribute 'value' holds {} values, expected one",
                         t.len()
-                    ))
+                    )))
                 }
                 None => Tensor::f32(vec![1], vec![0.0])?,
             }),
@@ -419,18 +423,26 @@ impl Op {
                 trans_b: a.flag("transB", false)?,
             },
             "Einsum" => {
-                let eq = a.string("equation")?.ok_or("Einsum without an equation")?;
+                let eq = a
+                    .string("equation")?
+                    .ok_or_else(|| NativeError::attribute("Einsum without an equation"))?;
                 Op::Einsum(Box::new(Einsum::parse(eq)?))
             }
             "BatchNormalization" => {
                 if a.flag("training_mode", false)? {
-                    return Err("BatchNormalization in training mode".into());
+                    return Err(NativeError::unsupported(
+                        "BatchNormalization in training mode",
+                    ));
                 }
                 Op::BatchNormalization {
                     epsilon: a.float("epsilon", 1e-5)?,
                 }
             }
-            other => return Err(format!("internal: operator {other} has no decoder")),
+            other => {
+                return Err(NativeError::internal(format!(
+                    "operator {other} has no decoder"
+                )))
+            }
         };
         Ok(op)
     }
@@ -458,12 +470,15 @@ impl Op {
             Op::Where => elementwise::where_op(x(0)?, x(1)?, x(2)?, out),
             Op::Unary(u) => u.run(x(0)?, out),
             Op::Clip { min, max } => {
-                let bound = |i: usize, default: f32| -> Result<f32, String> {
+                let bound = |i: usize, default: f32| -> NativeResult<f32> {
                     match optional(ins, i) {
                         None => Ok(default),
                         Some(t) => match t.as_f32()? {
                             [v] => Ok(*v),
-                            v => Err(format!("Clip bound of {} values", v.len())),
+                            v => Err(NativeError::shape(format!(
+                                "Clip bound of {} values",
+                                v.len()
+                            ))),
                         },
                     }
                 };
@@ -477,7 +492,8 @@ impl Op {
             Op::Concat { axis } => shape::concat(ins, *axis, out),
             Op::Slice { attrs } => shape::slice(ins, attrs.as_ref(), out),
             Op::Unsqueeze { axes } => {
-                let axes = axes_of(optional(ins, 1), axes)?.ok_or("Unsqueeze without axes")?;
+                let axes = axes_of(optional(ins, 1), axes)?
+                    .ok_or_else(|| NativeError::operand("Unsqueeze without axes"))?;
                 shape::unsqueeze(x(0)?, &axes, out)
             }
             Op::Squeeze { axes } => {
@@ -527,8 +543,8 @@ impl Op {
 }
 
 /// Input `i`, which must be present.
-fn input<'t>(ins: &[Option<&'t Tensor>], i: usize) -> Result<&'t Tensor, String> {
-    optional(ins, i).ok_or_else(|| format!("input {i} is missing"))
+fn input<'t>(ins: &[Option<&'t Tensor>], i: usize) -> NativeResult<&'t Tensor> {
+    optional(ins, i).ok_or_else(|| NativeError::operand(format!("input {i} is missing")))
 }
 
 /// Input `i` when given.
@@ -537,7 +553,7 @@ fn optional<'t>(ins: &[Option<&'t Tensor>], i: usize) -> Option<&'t Tensor> {
 }
 
 /// Axes from an input when given, else from the attribute.
-fn axes_of(t: Option<&Tensor>, attr: &Option<Ints>) -> Result<Option<Ints>, String> {
+fn axes_of(t: Option<&Tensor>, attr: &Option<Ints>) -> NativeResult<Option<Ints>> {
     match t {
         Some(t) => Ints::of_tensor(t).map(Some),
         None => Ok(*attr),
@@ -545,7 +561,7 @@ fn axes_of(t: Option<&Tensor>, attr: &Option<Ints>) -> Result<Option<Ints>, Stri
 }
 
 /// A Constant node's value (exactly one of its value attributes).
-fn constant_value(a: &Attrs<'_>) -> Result<Tensor, String> {
+fn constant_value(a: &Attrs<'_>) -> NativeResult<Tensor> {
     let mut found = Vec::new();
     if let Some(t) = a.tensor("value")? {
         found.push(t.clone());
@@ -570,18 +586,22 @@ fn constant_value(a: &Attrs<'_>) -> Result<Tensor, String> {
     }
     match found.len() {
         1 => Ok(found.remove(0)),
-        0 => Err("Constant without a supported value (value, value_float(s), value_int(s))".into()),
-        n => Err(format!("Constant with {n} values")),
+        0 => Err(NativeError::attribute(
+            "Constant without a supported value (value, value_float(s), value_int(s))",
+        )),
+        n => Err(NativeError::attribute(format!("Constant with {n} values"))),
     }
 }
 
 /// An axis in `0..rank` from a possibly negative one.
-pub fn norm_axis(axis: i64, rank: usize) -> Result<usize, String> {
+pub fn norm_axis(axis: i64, rank: usize) -> NativeResult<usize> {
     let r = rank as i64;
     let a = if axis < 0 { axis + r } else { axis };
     if (0..r).contains(&a) {
         Ok(a as usize)
     } else {
-        Err(format!("axis {axis} is out of range for rank {rank}"))
+        Err(NativeError::shape(format!(
+            "axis {axis} is out of range for rank {rank}"
+        )))
     }
 }

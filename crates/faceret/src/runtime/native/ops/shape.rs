@@ -4,13 +4,14 @@
 
 use super::broadcast::{self, broadcast_shape};
 use super::{norm_axis, optional, Ints, OpResult, SliceAttrs};
+use crate::runtime::native::error::{NativeError, NativeResult};
 use crate::runtime::native::tensor::{
     element_count, product, strides, with_elem, Data, Dims, Elem, Tensor, MAX_RANK,
 };
 
 /// The shape a Reshape's `spec` gives `input` (0 copies a dimension unless `allowzero`,
 /// −1 is inferred).
-pub fn reshape_target(input: &[usize], spec: &[i64], allowzero: bool) -> Result<Dims, String> {
+pub fn reshape_target(input: &[usize], spec: &[i64], allowzero: bool) -> NativeResult<Dims> {
     let total = element_count(input)?;
     let mut shape = Dims::new();
     let mut infer = None;
@@ -18,33 +19,42 @@ pub fn reshape_target(input: &[usize], spec: &[i64], allowzero: bool) -> Result<
         match d {
             -1 => {
                 if infer.replace(i).is_some() {
-                    return Err("Reshape: more than one -1".into());
+                    return Err(NativeError::shape("Reshape: more than one -1"));
                 }
                 shape.push(1)?;
             }
-            0 if !allowzero => {
-                shape.push(*input.get(i).ok_or("Reshape: 0 past the input rank")?)?
-            }
-            d if d < 0 => return Err(format!("Reshape: dimension {d}")),
-            d => shape.push(usize::try_from(d).map_err(|_| format!("Reshape: dimension {d}"))?)?,
+            0 if !allowzero => shape.push(
+                *input
+                    .get(i)
+                    .ok_or_else(|| NativeError::shape("Reshape: 0 past the input rank"))?,
+            )?,
+            d if d < 0 => return Err(NativeError::shape(format!("Reshape: dimension {d}"))),
+            d => shape.push(
+                usize::try_from(d)
+                    .map_err(|_| NativeError::shape(format!("Reshape: dimension {d}")))?,
+            )?,
         }
     }
     if let Some(i) = infer {
         let mut known = 1usize;
         for (j, &d) in shape.iter().enumerate() {
             if j != i {
-                known = known
-                    .checked_mul(d)
-                    .ok_or_else(|| format!("Reshape: shape {spec:?} is too large"))?;
+                known = known.checked_mul(d).ok_or_else(|| {
+                    NativeError::limit(format!("Reshape: shape {spec:?} is too large"))
+                })?;
             }
         }
         if known == 0 || total % known != 0 {
-            return Err(format!("Reshape: {input:?} cannot become {spec:?}"));
+            return Err(NativeError::shape(format!(
+                "Reshape: {input:?} cannot become {spec:?}"
+            )));
         }
         shape[i] = total / known;
     }
     if element_count(&shape).ok() != Some(total) {
-        return Err(format!("Reshape: {input:?} cannot become {spec:?}"));
+        return Err(NativeError::shape(format!(
+            "Reshape: {input:?} cannot become {spec:?}"
+        )));
     }
     Ok(shape)
 }
@@ -58,7 +68,10 @@ pub fn reshape(data: &Tensor, spec: &Tensor, allowzero: bool, out: &mut Tensor) 
 /// `data`'s values under another shape of the same size.
 pub fn copy_reshaped(data: &Tensor, shape: &[usize], out: &mut Tensor) -> OpResult {
     if element_count(shape).ok() != Some(data.len()) {
-        return Err(format!("cannot view {:?} as {shape:?}", data.shape()));
+        return Err(NativeError::shape(format!(
+            "cannot view {:?} as {shape:?}",
+            data.shape()
+        )));
     }
     with_elem!(data.dtype(), T => {
         let v = data.view::<T>()?;
@@ -70,13 +83,15 @@ pub fn copy_reshaped(data: &Tensor, shape: &[usize], out: &mut Tensor) -> OpResu
 pub fn unsqueeze(data: &Tensor, axes: &[i64], out: &mut Tensor) -> OpResult {
     let r = data.rank() + axes.len();
     if r > MAX_RANK {
-        return Err(format!("Unsqueeze to rank {r}"));
+        return Err(NativeError::shape(format!("Unsqueeze to rank {r}")));
     }
     let mut is_new = [false; MAX_RANK];
     for &a in axes {
         let a = norm_axis(a, r)?;
         if std::mem::replace(&mut is_new[a], true) {
-            return Err(format!("Unsqueeze: axis {a} given twice"));
+            return Err(NativeError::shape(format!(
+                "Unsqueeze: axis {a} given twice"
+            )));
         }
     }
     let mut shape = Dims::new();
@@ -85,7 +100,8 @@ pub fn unsqueeze(data: &Tensor, axes: &[i64], out: &mut Tensor) -> OpResult {
         shape.push(if new {
             1
         } else {
-            *src.next().ok_or("Unsqueeze: bad axes")?
+            *src.next()
+                .ok_or_else(|| NativeError::shape("Unsqueeze: bad axes"))?
         })?;
     }
     copy_reshaped(data, &shape, out)
@@ -100,7 +116,10 @@ pub fn squeeze(data: &Tensor, axes: Option<&[i64]>, out: &mut Tensor) -> OpResul
             for &a in axes {
                 let a = norm_axis(a, r)?;
                 if data.shape()[a] != 1 {
-                    return Err(format!("Squeeze: axis {a} of {:?} is not 1", data.shape()));
+                    return Err(NativeError::shape(format!(
+                        "Squeeze: axis {a} of {:?} is not 1",
+                        data.shape()
+                    )));
                 }
                 drop[a] = true;
             }
@@ -127,9 +146,11 @@ pub fn check_perm(perm: &[i64]) -> OpResult {
         let i = usize::try_from(p)
             .ok()
             .filter(|&i| i < perm.len())
-            .ok_or_else(|| format!("perm {perm:?} is not a permutation"))?;
+            .ok_or_else(|| NativeError::shape(format!("perm {perm:?} is not a permutation")))?;
         if std::mem::replace(&mut seen[i], true) {
-            return Err(format!("perm {perm:?} is not a permutation"));
+            return Err(NativeError::shape(format!(
+                "perm {perm:?} is not a permutation"
+            )));
         }
     }
     Ok(())
@@ -164,7 +185,10 @@ pub fn transpose_op(data: &Tensor, perm: Option<&Ints>, out: &mut Tensor) -> OpR
     match perm {
         Some(perm) => {
             if perm.len() != r {
-                return Err(format!("Transpose: perm {:?} for rank {r}", &perm[..]));
+                return Err(NativeError::shape(format!(
+                    "Transpose: perm {:?} for rank {r}",
+                    &perm[..]
+                )));
             }
             for &v in perm.iter() {
                 p.push(v as usize)?; // checked to be a permutation at load
@@ -187,7 +211,9 @@ pub fn transpose(data: &Tensor, perm: &[usize], out: &mut Tensor) -> OpResult {
         *d = p as i64;
     }
     if perm.len() != r || check_perm(&p64[..perm.len()]).is_err() {
-        return Err(format!("Transpose: perm {perm:?} for rank {r}"));
+        return Err(NativeError::shape(format!(
+            "Transpose: perm {perm:?} for rank {r}"
+        )));
     }
     let mut shape = Dims::new();
     for &p in perm {
@@ -262,7 +288,9 @@ pub fn gather(data: &Tensor, indices: &Tensor, axis: i64, out: &mut Tensor) -> O
         shape.push(d)?;
     }
     if let Some(&i) = idx.iter().find(|&&i| i >= dim as i64 || i < -(dim as i64)) {
-        return Err(format!("Gather: index {i} is out of range for {dim}"));
+        return Err(NativeError::shape(format!(
+            "Gather: index {i} is out of range for {dim}"
+        )));
     }
     with_elem!(data.dtype(), T => {
         let v = data.view::<T>()?;
@@ -317,7 +345,9 @@ fn gather_any<T: Copy>(v: &[T], o: &mut [T], idx: &[i64], outer: usize, dim: usi
 
 pub fn concat(ins: &[Option<&Tensor>], axis: i64, out: &mut Tensor) -> OpResult {
     let mut parts = ins.iter().copied().flatten();
-    let first = parts.next().ok_or("Concat of nothing")?;
+    let first = parts
+        .next()
+        .ok_or_else(|| NativeError::operand("Concat of nothing"))?;
     let axis = norm_axis(axis, first.rank())?;
     let mut shape = Dims::from_slice(first.shape())?;
     shape[axis] = 0;
@@ -326,13 +356,13 @@ pub fn concat(ins: &[Option<&Tensor>], axis: i64, out: &mut Tensor) -> OpResult 
             && p.dtype() == first.dtype()
             && (0..p.rank()).all(|d| d == axis || p.shape()[d] == first.shape()[d]);
         if !same {
-            return Err(format!(
+            return Err(NativeError::shape(format!(
                 "Concat of {:?} {:?} and {:?} {:?} on axis {axis}",
                 first.dtype(),
                 first.shape(),
                 p.dtype(),
                 p.shape()
-            ));
+            )));
         }
         shape[axis] = shape[axis].saturating_add(p.shape()[axis]);
     }
@@ -356,13 +386,13 @@ pub fn concat(ins: &[Option<&Tensor>], axis: i64, out: &mut Tensor) -> OpResult 
 /// Starts and ends are clamped into the dimension as ONNX specifies, in i128 so that no
 /// value of the model overflows.
 pub fn slice(ins: &[Option<&Tensor>], attrs: Option<&SliceAttrs>, out: &mut Tensor) -> OpResult {
-    let data = optional(ins, 0).ok_or("Slice without data")?;
+    let data = optional(ins, 0).ok_or_else(|| NativeError::operand("Slice without data"))?;
     let list = |i: usize| optional(ins, i).map(Ints::of_tensor).transpose();
     let (starts, ends, axes, steps) = match attrs {
         Some(a) => (a.starts, a.ends, a.axes, None),
         None => (
-            list(1)?.ok_or("Slice without starts")?,
-            list(2)?.ok_or("Slice without ends")?,
+            list(1)?.ok_or_else(|| NativeError::operand("Slice without starts"))?,
+            list(2)?.ok_or_else(|| NativeError::operand("Slice without ends"))?,
             list(3)?,
             list(4)?,
         ),
@@ -370,7 +400,9 @@ pub fn slice(ins: &[Option<&Tensor>], attrs: Option<&SliceAttrs>, out: &mut Tens
     let n = starts.len();
     if ends.len() != n || axes.is_some_and(|a| a.len() != n) || steps.is_some_and(|s| s.len() != n)
     {
-        return Err("Slice: starts, ends, axes and steps differ in length".into());
+        return Err(NativeError::shape(
+            "Slice: starts, ends, axes and steps differ in length",
+        ));
     }
     let r = data.rank();
     let mut begin = [0i128; MAX_RANK];
@@ -380,12 +412,12 @@ pub fn slice(ins: &[Option<&Tensor>], attrs: Option<&SliceAttrs>, out: &mut Tens
     for k in 0..n {
         let a = norm_axis(axes.map_or(k as i64, |a| a[k]), r)?;
         if std::mem::replace(&mut seen[a], true) {
-            return Err(format!("Slice: axis {a} given twice"));
+            return Err(NativeError::shape(format!("Slice: axis {a} given twice")));
         }
         let d = data.shape()[a] as i128;
         let s = i128::from(steps.map_or(1, |s| s[k]));
         if s == 0 {
-            return Err("Slice: step 0".into());
+            return Err(NativeError::shape("Slice: step 0"));
         }
         let wrap = |v: i64| {
             let v = i128::from(v);
@@ -442,10 +474,12 @@ pub fn slice(ins: &[Option<&Tensor>], attrs: Option<&SliceAttrs>, out: &mut Tens
 }
 
 /// The i64 values of a shape input as dimensions (negative ones are errors).
-fn dims_of(t: &Tensor, what: &str) -> Result<Dims, String> {
+fn dims_of(t: &Tensor, what: &str) -> NativeResult<Dims> {
     let mut d = Dims::new();
     for &v in Ints::of_tensor(t)?.iter() {
-        d.push(usize::try_from(v).map_err(|_| format!("{what}: dimension {v}"))?)?;
+        d.push(
+            usize::try_from(v).map_err(|_| NativeError::shape(format!("{what}: dimension {v}")))?,
+        )?;
     }
     Ok(d)
 }
@@ -487,10 +521,13 @@ pub fn constant_of_shape(shape: &Tensor, value: &Tensor, out: &mut Tensor) -> Op
 }
 
 /// A one-value tensor's value.
-fn scalar<T: Elem>(t: &Tensor) -> Result<T, String> {
+fn scalar<T: Elem>(t: &Tensor) -> NativeResult<T> {
     match t.view::<T>()? {
         [v] => Ok(*v),
-        v => Err(format!("Range: an operand of {} values", v.len())),
+        v => Err(NativeError::shape(format!(
+            "Range: an operand of {} values",
+            v.len()
+        ))),
     }
 }
 
@@ -503,7 +540,7 @@ pub fn range(start: &Tensor, limit: &Tensor, delta: &Tensor, out: &mut Tensor) -
                 scalar::<i64>(delta)?,
             );
             if d == 0 {
-                return Err("Range: delta 0".into());
+                return Err(NativeError::shape("Range: delta 0"));
             }
             let n = ((l as f64 - s as f64) / d as f64).ceil().max(0.0);
             let n = element_count(&[n.min(usize::MAX as f64) as usize])?;
@@ -518,7 +555,9 @@ pub fn range(start: &Tensor, limit: &Tensor, delta: &Tensor, out: &mut Tensor) -
                 scalar::<f32>(delta)?,
             );
             if d == 0.0 || !(s.is_finite() && l.is_finite() && d.is_finite()) {
-                return Err(format!("Range: start {s}, limit {l}, delta {d}"));
+                return Err(NativeError::shape(format!(
+                    "Range: start {s}, limit {l}, delta {d}"
+                )));
             }
             let n = ((l - s) / d).ceil().max(0.0);
             let n = element_count(&[n.min(usize::MAX as f32) as usize])?;
@@ -526,7 +565,11 @@ pub fn range(start: &Tensor, limit: &Tensor, delta: &Tensor, out: &mut Tensor) -
                 *o = s + i as f32 * d;
             }
         }
-        _ => return Err("Range: operands of different or unsupported types".into()),
+        _ => {
+            return Err(NativeError::operand(
+                "Range: operands of different or unsupported types",
+            ))
+        }
     }
     Ok(())
 }

@@ -1,0 +1,58 @@
+//! Which inference backend runs a bundle's graph: the names both the errors ([`crate::error`])
+//! and the backends themselves ([`crate::runtime`]) speak of. Only the vocabulary lives here;
+//! the backends are in `runtime/`.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::error::{Error, Result};
+
+/// Which inference engine runs the graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Backend {
+    /// ONNX Runtime (the shared library of the `onnxruntime` 1.31 Python wheel).
+    #[default]
+    Ort,
+    /// faceret's own executor: the graph compiled with its tables into fused sparse products.
+    Native,
+    /// tract-onnx, pure Rust (cargo feature `tract`).
+    Tract,
+}
+
+impl Backend {
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Ort => "ort",
+            Backend::Native => "native",
+            Backend::Tract => "tract",
+        }
+    }
+
+    /// Whether this build of faceret has the backend.
+    pub fn is_available(self) -> bool {
+        match self {
+            Backend::Ort | Backend::Native => true,
+            Backend::Tract => cfg!(feature = "tract"),
+        }
+    }
+}
+
+impl fmt::Display for Backend {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Backend {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Backend> {
+        match s.to_ascii_lowercase().as_str() {
+            "ort" | "onnxruntime" => Ok(Backend::Ort),
+            "native" => Ok(Backend::Native),
+            "tract" => Ok(Backend::Tract),
+            _ => Err(Error::UnknownBackend {
+                name: s.to_string(),
+            }),
+        }
+    }
+}
