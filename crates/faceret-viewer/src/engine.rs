@@ -1,14 +1,14 @@
 //! The engine behind the right view: a model bundle's [`Retargeter`] mapping each source
 //! frame onto the bundle's target character, one frame at a time, with a bounded cache so a
-//! looping animation is retargeted once.
+//! looping animation is retargeted once. It runs on ONNX Runtime, or — when that cannot run
+//! on this machine (not installed, too old) — on the native backend, saying so.
 
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{bail, Context as _};
 use faceret::bundle::Bundle;
-use faceret::{RetargetOptions, Retargeter};
+use faceret::{Backend, RetargetOptions, Retargeter};
 
 use crate::scene::Topology;
 
@@ -22,6 +22,8 @@ pub struct EngineTarget {
     cache: HashMap<usize, Vec<[f32; 3]>>,
     /// Milliseconds the last engine call took (cache misses only).
     pub last_run_ms: Option<f64>,
+    /// Why the default backend could not run, when the engine fell back to the native one.
+    pub fallback: Option<faceret::Error>,
 }
 
 impl std::fmt::Debug for EngineTarget {
@@ -33,8 +35,10 @@ impl std::fmt::Debug for EngineTarget {
 }
 
 impl EngineTarget {
-    /// Opens the bundle's model (A → B).
-    pub fn open(bundle: Bundle) -> anyhow::Result<EngineTarget> {
+    /// Opens the bundle's model (A → B) with the default backend, or with the native one
+    /// when the default cannot run here ([`faceret::Error::is_backend_unavailable`]); any
+    /// other error (a broken model, one the backend does not run) is returned as it is.
+    pub fn open(bundle: Bundle) -> faceret::Result<EngineTarget> {
         let dir = bundle.dir.clone();
         let topology = Topology::of(&bundle.b.rest);
         let name = if bundle.b.name.is_empty() {
@@ -42,9 +46,18 @@ impl EngineTarget {
         } else {
             bundle.b.name.clone()
         };
-        let retargeter = Retargeter::from_bundle(bundle, RetargetOptions::default())
-            .map_err(crate::scene::flat)
-            .with_context(|| format!("cannot run the model of {}", dir.display()))?;
+        let (retargeter, fallback) =
+            match Retargeter::from_bundle(bundle.clone(), RetargetOptions::default()) {
+                Ok(r) => (r, None),
+                Err(e) if e.is_backend_unavailable() => {
+                    let native = RetargetOptions {
+                        backend: Backend::Native,
+                        ..RetargetOptions::default()
+                    };
+                    (Retargeter::from_bundle(bundle, native)?, Some(e))
+                }
+                Err(e) => return Err(e),
+            };
         let label = format!("{name} (engine: {})", dir.display());
         Ok(EngineTarget {
             retargeter,
@@ -52,11 +65,31 @@ impl EngineTarget {
             topology,
             cache: HashMap::new(),
             last_run_ms: None,
+            fallback,
         })
     }
 
+    /// The backend and how it runs, and why it is not the default one when it is not.
     pub fn describe(&self) -> String {
-        self.retargeter.describe()
+        match &self.fallback {
+            None => self.retargeter.describe(),
+            Some(why) => format!("{} (instead of: {why})", self.retargeter.describe()),
+        }
+    }
+
+    /// The error for a source of `got` vertices, which is not the bundle's source character
+    /// (said of `context`: the source's label).
+    pub fn source_mismatch(&self, context: &str, got: usize) -> faceret::Error {
+        faceret::Error::vertex_count(
+            context,
+            "the source animation",
+            got,
+            format!(
+                "the bundle's source character ({})",
+                self.retargeter.source().rest_path.display()
+            ),
+            self.source_vertex_count(),
+        )
     }
 
     pub fn bundle(&self) -> &Bundle {
@@ -84,13 +117,7 @@ impl EngineTarget {
         out: &mut Vec<[f32; 3]>,
     ) -> anyhow::Result<()> {
         if source.len() != self.source_vertex_count() {
-            bail!(
-                "the source animation has {} vertices but the bundle's source character ({}) \
-                 has {}",
-                source.len(),
-                self.retargeter.source().rest_path.display(),
-                self.source_vertex_count()
-            );
+            return Err(self.source_mismatch("the engine", source.len()).into());
         }
         if let Some(cached) = self.cache.get(&frame) {
             out.clear();

@@ -56,6 +56,35 @@ pub struct ErrorStats {
     pub max: f32,
 }
 
+/// Why the engine is not running while a bundle is loaded: a kind the session acts on (a
+/// source that fits again clears [`EngineProblem::Source`]), shown as one line.
+#[derive(Debug, Clone)]
+pub enum EngineProblem {
+    /// `--no-engine`.
+    Off,
+    /// The bundle's model did not open: the library's error, by kind (an operator the
+    /// backend does not run, a broken model, ...).
+    Open {
+        bundle: PathBuf,
+        error: faceret::Error,
+    },
+    /// The source loaded is not the bundle's source character
+    /// ([`faceret::Error::VertexCount`]).
+    Source(faceret::Error),
+}
+
+impl std::fmt::Display for EngineProblem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EngineProblem::Off => f.write_str("the engine is off (--no-engine)"),
+            EngineProblem::Open { bundle, error } => {
+                write!(f, "cannot run the model of {}: {error}", bundle.display())
+            }
+            EngineProblem::Source(error) => write!(f, "{error}"),
+        }
+    }
+}
+
 /// Everything loaded.
 pub struct Session {
     pub source: Option<Track>,
@@ -66,7 +95,7 @@ pub struct Session {
     bundle_target: Option<Track>,
     pub engine: Option<EngineTarget>,
     /// Why the engine is not running, when a bundle is loaded but the engine is not.
-    pub engine_error: Option<String>,
+    pub engine_error: Option<EngineProblem>,
     pub no_engine: bool,
     pub target_landmarks: Option<Landmarks>,
     /// The user's choice for the right view (falls back when unavailable).
@@ -213,11 +242,16 @@ impl Session {
         self.engine = None;
         self.engine_error = None;
         if self.no_engine {
-            self.engine_error = Some("the engine is off (--no-engine)".into());
+            self.engine_error = Some(EngineProblem::Off);
         } else {
             match EngineTarget::open(bundle.clone()) {
                 Ok(engine) => self.engine = Some(engine),
-                Err(e) => self.engine_error = Some(format!("{e:#}")),
+                Err(error) => {
+                    self.engine_error = Some(EngineProblem::Open {
+                        bundle: dir.to_path_buf(),
+                        error,
+                    })
+                }
             }
         }
         self.bundle = Some(bundle);
@@ -225,12 +259,14 @@ impl Session {
         self.target_landmarks = None;
         self.refresh_landmarks();
         self.check_engine_source();
-        Ok(match &self.engine {
-            Some(e) => format!("bundle {}: engine {}", dir.display(), e.describe()),
-            None => format!(
+        Ok(match (&self.engine, &self.engine_error) {
+            (Some(e), None) => format!("bundle {}: engine {}", dir.display(), e.describe()),
+            (_, problem) => format!(
                 "bundle {} (engine not running: {})",
                 dir.display(),
-                self.engine_error.as_deref().unwrap_or("?")
+                problem
+                    .as_ref()
+                    .map_or_else(|| "?".to_string(), ToString::to_string)
             ),
         })
     }
@@ -239,17 +275,10 @@ impl Session {
     fn check_engine_source(&mut self) {
         if let (Some(engine), Some(source)) = (&self.engine, &self.source) {
             if engine.source_vertex_count() != source.vertex_count() {
-                self.engine_error = Some(format!(
-                    "{} has {} vertices but the bundle's source character has {}",
-                    source.label,
-                    source.vertex_count(),
-                    engine.source_vertex_count()
+                self.engine_error = Some(EngineProblem::Source(
+                    engine.source_mismatch(&source.label, source.vertex_count()),
                 ));
-            } else if self
-                .engine_error
-                .as_deref()
-                .is_some_and(|e| e.contains("vertices but the bundle"))
-            {
+            } else if matches!(self.engine_error, Some(EngineProblem::Source(_))) {
                 self.engine_error = None;
             }
         }
@@ -794,7 +823,7 @@ mod tests {
             eprintln!("SKIPPED: the engine did not start: {:?}", s.engine_error);
             return;
         }
-        assert_eq!(s.engine_error, None);
+        assert!(s.engine_error.is_none(), "{:?}", s.engine_error);
         assert_eq!(s.right(), Some(RightKind::Engine));
         assert!(s.right_label().contains("engine"), "{}", s.right_label());
         assert!(s.landmarks_for(false).is_some() && s.landmarks_for(true).is_some());
@@ -833,7 +862,13 @@ mod tests {
             .open(&demo("source_test_anim.glb"), FileRole::Source)
             .unwrap();
         other.open_bundle(&dir).unwrap();
-        let err = other.engine_error.clone().unwrap_or_default();
+        match &other.engine_error {
+            Some(EngineProblem::Source(faceret::Error::VertexCount { got, expected, .. })) => {
+                assert_eq!((*got, *expected), (3311, 324));
+            }
+            e => panic!("not a vertex count problem: {e:?}"),
+        }
+        let err = other.engine_error.as_ref().unwrap().to_string();
         assert!(err.contains("3311") && err.contains("324"), "{err}");
         assert_ne!(other.right(), Some(RightKind::Engine));
     }
@@ -855,7 +890,7 @@ mod tests {
             eprintln!("SKIPPED: the engine did not start: {:?}", s.engine_error);
             return;
         }
-        assert_eq!(s.engine_error, None);
+        assert!(s.engine_error.is_none(), "{:?}", s.engine_error);
         assert_eq!(s.right(), Some(RightKind::Engine));
         let n = s.bundle.as_ref().unwrap().b.vertex_count();
         assert!(
