@@ -170,7 +170,8 @@ def _write_take(path: Path, mesh: Mesh, weights: np.ndarray, name: str) -> Path:
 def test_fit_warns_when_the_decoder_amplifies(
     tmp_path: Path, demo_pair: tuple[Character, Character]
 ) -> None:
-    """B trained on barely-moving frames: A's motion would take it far past its own range."""
+    """B trained on barely-moving frames (and not on its rig's own poses): A's motion would
+    take it far past its own range."""
     a, b = demo_pair
     src = _write_take(tmp_path / "a.glb", a.mesh, random_take(1, 300), "a")
     tgt = _write_take(tmp_path / "b.glb", b.mesh, 0.05 * random_take(2, 300), "b")
@@ -181,9 +182,32 @@ def test_fit_warns_when_the_decoder_amplifies(
         target=b,
         target_anims=[tgt],
         out_dir=tmp_path / "bundle",
-        config=replace(AnchoredConfig(), align="similarity"),
+        config=replace(AnchoredConfig(), align="similarity", rig_poses=0),
         progress=False,
         warn=warnings.append,
     )
     assert summary["amplification"]["a_to_b"]["ratio"] > 2.0
     assert any("A → B: the decoder amplifies" in w for w in warnings)
+
+
+def test_rig_poses_teach_the_decoder_each_shape_alone(
+    demo_pair: tuple[Character, Character],
+) -> None:
+    """Trained on a performance alone, B's decoder mixes up shapes that move together; with
+    its rig's own poses it decodes each shape alone far better (A's shapes mapped to B)."""
+    a, b = demo_pair
+    take = random_take(2, 600)
+    names = list(BLENDSHAPES)
+    for left, right in (("eyeBlink_L", "eyeBlink_R"), ("mouthSmile_L", "mouthSmile_R")):
+        take[:, names.index(right)] = take[:, names.index(left)]  # always together
+    take[:, names.index("mouthFunnel")] = 0.8 * take[:, names.index("jawOpen")]
+    data_b = data_of(b, take)
+    s, r = frame_between(a, b)
+    t = similarity_matrix(s, r, 88)
+    shapes = np.eye(len(a.mesh.morph_names), dtype=np.float32)
+    errors = {}
+    for poses in (0, 4):
+        dec = fit_decoder(data_b, replace(AnchoredConfig(), rig_poses=poses))
+        errors[poses] = _retarget_error(a, b, dec, t, shapes)
+    print(errors)
+    assert errors[4] < 0.8 * errors[0]

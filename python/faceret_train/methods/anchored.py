@@ -48,6 +48,7 @@ from ..checkpoint import (
     save_checkpoint,
 )
 from ..core.errors import FaceretError, config_from_json
+from ..core.mesh import Mesh
 from ..core.region import vertex_components
 from ..data import Character, CharacterData, prepare_character
 from .align import AlignConfig, fit_alignment, similarity_matrix
@@ -69,6 +70,7 @@ class AnchoredConfig:
     latent_floor: float = 1e-9  # code directions below this share of the largest are dropped
     coefficient_margin: float = 0.25  # codes may leave the training range by this share of it
     displacement_bound: float = 2.0  # × the largest training displacement, never exceeded
+    rig_poses: int = 4  # random mixes per morph target added to the decoder's frames (0: none)
     validation_fraction: float = 0.2
     validation_block: int = 30  # frames per held-out block
     frames: int | None = None
@@ -300,6 +302,25 @@ def attach_floating(ch: Character, rbf: F64, vt: F64) -> tuple[F64, F64, int]:
     return rbf, vt3.reshape(vt.shape), int(floating.size)
 
 
+def rig_poses(mesh: Mesh, per_shape: int, seed: int) -> NDArray[np.float32]:
+    """Poses of the character's own rig for its decoder: each morph target alone at 1, then
+    `per_shape` × (targets) random mixes of two to four targets (weights 0.2–1, seeded); none
+    without morph targets or with `per_shape` 0. Performances move shapes together (both eyes
+    look the same way, the jaw opens with the lips), so a decoder fitted on them alone cannot
+    tell those shapes apart; the rig's own shapes can, and they are the character's own data
+    (no pairs with the other character)."""
+    m = len(mesh.morph_names)
+    if m == 0 or per_shape <= 0:
+        return np.zeros((0, mesh.vertex_count, 3), np.float32)
+    rng = np.random.default_rng(seed + 101)
+    mixes = np.zeros((per_shape * m, m), np.float32)
+    for row in mixes:
+        picked = rng.choice(m, size=min(m, int(rng.integers(2, 5))), replace=False)
+        row[picked] = rng.uniform(0.2, 1.0, picked.size)
+    weights = np.concatenate([np.eye(m, dtype=np.float32), mixes])
+    return mesh.blend(weights).astype(np.float32)
+
+
 def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     """D_c from the character's own training frames; λ on held-out blocks, reported on the
     8:2 test split."""
@@ -308,8 +329,10 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
     held = _blocks(train.shape[0], cfg)
     fit_part, held_part = train[~held], train[held]
     moments = _Moments(ch, rbf)
-    for s in range(0, fit_part.shape[0], chunk):
-        moments.add(fit_part[s : s + chunk])
+    poses = rig_poses(ch.mesh, cfg.rig_poses, cfg.seed)
+    for part in (fit_part, poses):
+        for s in range(0, part.shape[0], chunk):
+            moments.add(part[s : s + chunk])
     scores: dict[float, float] = {}
     if held_part.shape[0]:
         basis = moments.basis(cfg.latent_floor)
@@ -352,6 +375,7 @@ def fit_decoder(data: CharacterData, cfg: AnchoredConfig) -> Decoder:
         "rank": r,
         "energy_kept": kept,
         "floating_vertices": floating,
+        "rig_poses": int(poses.shape[0]),
         "max_training_motion": moments.max_motion,
         "displacement_bound": float(bound),
         "test_rec_error": test_err,
@@ -405,16 +429,20 @@ class AnchoredGraph(nn.Module):
         self.register_buffer("a_to_b", state["a_to_b"].float().T.contiguous())
         self.register_buffer("b_to_a", state["b_to_a"].float().T.contiguous())
 
-    def _map(self, x: Tensor, src: str, dst: str, turn: Tensor) -> Tensor:
+    def code(self, x: Tensor, src: str, turn: Tensor) -> Tensor:
+        """(F, 264): frames `x` of `src` as codes in the other character's latent."""
         # only 2-D matrix products: they take any frame count, 0 included, in every runtime
         f = x.shape[0]
         lm: Tensor = getattr(self, f"{src}_landmarks")
         rest_in: Tensor = getattr(self, f"{src}_rest")
-        rest: Tensor = getattr(self, f"{dst}_rest")
-        k, v = lm.shape[0], rest.shape[0]
         z = x.index_select(1, lm) - rest_in.index_select(0, lm)  # (F, 88, 3)
-        z = z.reshape(f, k * 3) @ turn  # into dst's latent
+        return z.reshape(f, lm.shape[0] * 3) @ turn
+
+    def motion(self, z: Tensor, dst: str) -> Tensor:
+        """(F, V, 3): `dst`'s decoder on codes `z`, before the vertex bound."""
+        f = z.shape[0]
         rbf_t: Tensor = getattr(self, f"{dst}_rbf_t")  # (88, V)
+        k, v = rbf_t.shape
         zt = z.reshape(f, k, 3).transpose(1, 2).reshape(f * 3, k)
         prior = (zt @ rbf_t).reshape(f, 3, v).transpose(1, 2)
         c = soft_clamp(
@@ -424,8 +452,11 @@ class AnchoredGraph(nn.Module):
             getattr(self, f"{dst}_soft"),
         )
         residual = (c @ getattr(self, f"{dst}_u")) @ getattr(self, f"{dst}_vt")
-        motion = bound_lengths(prior + residual.reshape(f, v, 3), self.bounds[dst])
-        return rest + motion
+        return prior + residual.reshape(f, v, 3)
+
+    def _map(self, x: Tensor, src: str, dst: str, turn: Tensor) -> Tensor:
+        motion = bound_lengths(self.motion(self.code(x, src, turn), dst), self.bounds[dst])
+        return getattr(self, f"{dst}_rest") + motion
 
     def forward(
         self,

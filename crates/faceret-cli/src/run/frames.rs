@@ -87,15 +87,13 @@ impl FrameSource for EngineFrames<'_> {
             let m = chunk.min(n - f);
             input.clear();
             for i in f..f + m {
-                self.source.frame_into(i, &mut weights, &mut frame);
+                self.source.frames.frame_into(i, &mut weights, &mut frame);
                 input.extend_from_slice(&frame);
             }
             let t = Instant::now();
             self.engine
                 .retarget_batch_into(&input, m, &mut output[..m * vo])
-                .map_err(|e| {
-                    Error::invalid(format!("retargeting frames {f}..{}", f + m), e.to_string())
-                })?;
+                .map_err(|e| e.context(format!("retargeting frames {f}..{}", f + m)))?;
             self.infer_secs += t.elapsed().as_secs_f64();
             for j in 0..m {
                 let out = &output[j * vo..(j + 1) * vo];

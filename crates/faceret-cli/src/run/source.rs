@@ -1,30 +1,15 @@
 //! The source take of `faceret run`: a glTF morph-target animation, a folder of OBJ frames, or
-//! a rig driven by a Live Link Face CSV, turned into frames of the bundle's source character.
+//! a rig driven by a Live Link Face CSV, turned into frames of the bundle's source character —
+//! picked out of a whole avatar when the file holds more than that character (`part`).
 
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use faceret::names::{bind_curves, CurveBinding};
 use faceret::output::curves::BindingReport;
-use faceret::{Animation, AnimationData, Mesh};
+use faceret::{Animation, AnimationData, Mesh, RigSampler};
 
+use super::part::{self, Wanted};
 use super::RunArgs;
-
-/// Where the source frames come from.
-enum Frames {
-    /// A rig driven by weight curves (glTF morph animation, Live Link Face CSV).
-    Weights {
-        rig: Mesh,
-        binding: CurveBinding,
-        curves: usize,
-        values: Vec<f32>,
-    },
-    /// Explicit positions (an OBJ sequence).
-    Shapes {
-        vertex_count: usize,
-        positions: Vec<[f32; 3]>,
-    },
-}
 
 /// The take, ready to be played frame by frame.
 pub struct Source {
@@ -36,41 +21,15 @@ pub struct Source {
     pub notes: Vec<String>,
     /// How the curves bound to the rig (weights animations).
     pub binding: Option<BindingReport>,
-    frames: Frames,
+    /// The frames: the take played on the source character.
+    pub frames: RigSampler,
 }
 
-impl Source {
-    /// Frame `f`'s positions into `out` (`weights` is scratch).
-    pub fn frame_into(&self, f: usize, weights: &mut Vec<f32>, out: &mut Vec<[f32; 3]>) {
-        match &self.frames {
-            Frames::Weights {
-                rig,
-                binding,
-                curves,
-                values,
-            } => {
-                weights.clear();
-                weights.resize(binding.target_count, 0.0);
-                let row = &values[f * curves..(f + 1) * curves];
-                for &(c, t) in &binding.pairs {
-                    weights[t] = row[c];
-                }
-                rig.blend_into(weights, out);
-            }
-            Frames::Shapes {
-                vertex_count,
-                positions,
-            } => {
-                out.clear();
-                out.extend_from_slice(&positions[f * vertex_count..(f + 1) * vertex_count]);
-            }
-        }
-    }
-}
-
-/// Reads the take named by `args` (`check` refuses a character of the wrong size early).
-pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Result<Source> {
+/// Reads the take named by `args`: frames of the character `wanted` (the bundle's input
+/// character), picked out of the file (`--source-part`).
+pub fn load_source(args: &RunArgs, wanted: &Wanted) -> Result<Source> {
     let input = &args.input;
+    let part = args.source_part.as_deref();
     let fps = args.fps.unwrap_or(faceret::io::DEFAULT_FPS);
     if !(fps.is_finite() && fps > 0.0) {
         bail!("--fps must be a positive number, not {fps}");
@@ -78,10 +37,11 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
     if let Some(csv) = &args.curves {
         let rig = faceret::io::load_mesh(input)
             .with_context(|| format!("cannot read the rig {}", input.display()))?;
-        check(rig.vertex_count())?;
+        let (rig, notes) = character_rig(input, rig, part, wanted)?;
         let anim = faceret::io::livelink::load_livelink_csv(csv)
             .with_context(|| format!("cannot read the curves {}", csv.display()))?;
-        return weights_source(input, rig, anim, Vec::new());
+        let what = format!("{} on the rig {}", csv.display(), input.display());
+        return sampled_source(input, &what, rig, anim, notes);
     }
     if input.is_dir() {
         let scene = faceret::io::objseq::load_obj_sequence_fps(input, fps)
@@ -101,20 +61,28 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
         else {
             bail!("{}: not an OBJ sequence", input.display());
         };
-        check(mesh.vertex_count())?;
-        let count = positions.len() / vertex_count.max(1);
-        return Ok(Source {
-            name: anim.name,
-            fps: anim.fps,
-            frames: Frames::Shapes {
-                vertex_count,
-                positions,
-            },
-            count,
+        if mesh.vertex_count() != vertex_count {
+            bail!(
+                "{}: the first frame has {} vertices but the frames {vertex_count}",
+                input.display(),
+                mesh.vertex_count()
+            );
+        }
+        // The first frame's objects and groups tell the parts apart (frames are posed, so
+        // no shape is compared and nothing is carried: the frames are taken as they are).
+        let picked = part::pick(input, mesh, part, wanted)?;
+        let notes = picked.note.clone().into_iter().collect();
+        let (vertex_count, positions) = match &picked.to_full {
+            None => (vertex_count, positions),
+            Some(to_full) => (to_full.len(), gather(&positions, vertex_count, to_full)),
+        };
+        let data = AnimationData::Shapes {
             vertex_count,
-            notes: Vec::new(),
-            binding: None,
-        });
+            positions,
+        };
+        let anim = Animation { data, ..anim };
+        let what = input.display().to_string();
+        return sampled_source(input, &what, picked.mesh, anim, notes);
     }
     let scene = faceret::io::load_scene(input, fps)
         .with_context(|| format!("cannot read {}", input.display()))?;
@@ -124,7 +92,7 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
             input.display()
         )
     })?;
-    check(mesh.vertex_count())?;
+    let (mesh, mut notes) = character_rig(input, mesh, part, wanted)?;
     let total = scene.animations.len();
     let chosen = match &args.animation {
         Some(sel) => pick_animation(input, &scene.animations, sel)?,
@@ -137,13 +105,33 @@ pub fn load_source(args: &RunArgs, check: &dyn Fn(usize) -> Result<()>) -> Resul
             input.display()
         );
     };
-    let mut notes = Vec::new();
     if total > 1 && args.animation.is_none() {
         notes.push(format!(
             "{total} animations in the file: retargeting the first (--animation)"
         ));
     }
-    weights_source(input, mesh, anim, notes)
+    sampled_source(input, &input.display().to_string(), mesh, anim, notes)
+}
+
+/// The character's rig out of a file's mesh, in the bundle's space; notes say what was done.
+fn character_rig(
+    input: &Path,
+    mesh: Mesh,
+    part: Option<&str>,
+    wanted: &Wanted,
+) -> Result<(Mesh, Vec<String>)> {
+    let mut picked = part::pick(input, mesh, part, wanted)?;
+    let mut notes: Vec<String> = picked.note.take().into_iter().collect();
+    notes.extend(picked.carry_into_bundle_space());
+    Ok((picked.mesh, notes))
+}
+
+/// The vertices `to_full` of every frame of `vertex_count` positions.
+fn gather(positions: &[[f32; 3]], vertex_count: usize, to_full: &[u32]) -> Vec<[f32; 3]> {
+    positions
+        .chunks_exact(vertex_count.max(1))
+        .flat_map(|frame| to_full.iter().map(|&v| frame[v as usize]))
+        .collect()
 }
 
 fn pick_animation(input: &Path, animations: &[Animation], sel: &str) -> Result<usize> {
@@ -167,9 +155,16 @@ fn pick_animation(input: &Path, animations: &[Animation], sel: &str) -> Result<u
     })
 }
 
-fn weights_source(input: &Path, rig: Mesh, anim: Animation, notes: Vec<String>) -> Result<Source> {
+/// The take `anim` played on `rig` (the curves bound to its morph targets once); `what` names
+/// the files in errors.
+fn sampled_source(
+    input: &Path,
+    what: &str,
+    rig: Mesh,
+    anim: Animation,
+    notes: Vec<String>,
+) -> Result<Source> {
     let count = anim.frame_count();
-    let vertex_count = rig.vertex_count();
     if count == 0 {
         bail!(
             "{}: the animation '{}' has no frames",
@@ -177,46 +172,21 @@ fn weights_source(input: &Path, rig: Mesh, anim: Animation, notes: Vec<String>) 
             anim.name
         );
     }
-    let mut report = None;
-    let frames = match anim.data {
-        AnimationData::Weights { names, values } => {
-            let binding = bind_curves(&names, &rig).with_context(|| {
-                format!(
-                    "{}: the animation's curves drive none of the rig's morph targets",
-                    input.display()
-                )
-            })?;
-            report = Some(BindingReport::new(&names, &binding, &rig));
-            Frames::Weights {
-                rig,
-                binding,
-                curves: names.len(),
-                values,
-            }
+    let (name, fps) = (anim.name.clone(), anim.fps);
+    let frames = RigSampler::new(what, rig, anim)?;
+    let binding = match (frames.binding(), frames.animation().map(|a| &a.data)) {
+        (Some(b), Some(AnimationData::Weights { names, .. })) => {
+            Some(BindingReport::new(names, b, frames.rig()))
         }
-        AnimationData::Shapes {
-            vertex_count: v,
-            positions,
-        } => {
-            if v != vertex_count {
-                bail!(
-                    "{}: the animation's frames have {v} vertices but the mesh has {vertex_count}",
-                    input.display()
-                );
-            }
-            Frames::Shapes {
-                vertex_count: v,
-                positions,
-            }
-        }
+        _ => None,
     };
     Ok(Source {
-        name: anim.name,
-        fps: anim.fps,
-        frames,
+        name,
+        fps,
         count,
-        vertex_count,
+        vertex_count: frames.rig().vertex_count(),
         notes,
-        binding: report,
+        binding,
+        frames,
     })
 }
