@@ -6,12 +6,13 @@ the FLOP count per frame, and the machine's measured FLOP rate.
         FLOPs per frame of A→B (counted from onnxruntime's actual tensor shapes), and the
         single-precision matrix-multiply rate of this machine (onnxruntime MatMul 1024³).
         PyTorch eager needs BUNDLE/checkpoint.pt (faceret-train writes it beside the bundle;
-        `make` below too) and runs the trainer's module (faceret_train.export.bundle_graph).
+        `make` below too) and runs the trainer's module
+        (faceret_train.bundle.export.bundle_graph).
     python tests/engine_bench.py make --a A.glb --a-landmarks A.json --b B.glb \\
         --b-landmarks B.json --out DIR [--config paper]
         an UNTRAINED bundle of the trainer's architecture (random weights), exported by the
-        trainer's own exporter (faceret_train.export), with checkpoint.pt: for timing bundles of
-        a given size before a trained one exists. Its output is meaningless.
+        trainer's own exporter (faceret_train.bundle.export), with checkpoint.pt: for timing
+        bundles of a given size before a trained one exists. Its output is meaningless.
 
 `faceret bench BUNDLE` runs `time ... --json` itself and prints everything in one table.
 """
@@ -33,7 +34,6 @@ from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.mesh import Mesh
 from faceret_train.core.tables import PoolingTables
 from numpy.typing import NDArray
-
 
 ELEMENTWISE = {
     "Add",
@@ -156,7 +156,7 @@ def torch_timings(
         return f"not measured: {ckpt} is absent (the trainer's checkpoint of this bundle)"
     try:
         import torch
-        from faceret_train.export import bundle_graph
+        from faceret_train.bundle.export import bundle_graph
         from faceret_train.methods.paper.model import GatherOps, frame_major, node_major
         from faceret_train.methods.registry import load_checkpoint
     except ImportError as e:
@@ -385,11 +385,15 @@ def make_command(args: argparse.Namespace) -> int:
     import io
 
     import torch
+    from faceret_train.bundle.export import export_bundle
+    from faceret_train.checkpoint import (
+        CHECKPOINT_FORMAT,
+        CHECKPOINT_VERSION,
+        CharacterState,
+    )
     from faceret_train.core.atomic import write_bytes_atomic
-    from faceret_train.export import export_bundle
-    from faceret_train.methods.paper.model import Retargeter
-    from faceret_train.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CharacterState
     from faceret_train.methods.paper.config import get_config
+    from faceret_train.methods.paper.model import Retargeter
 
     torch.manual_seed(args.seed)
     config = get_config(args.config)
@@ -421,7 +425,7 @@ def make_command(args: argparse.Namespace) -> int:
     }
     note = (
         "UNTRAINED: random initial weights of the trainer's architecture, exported by "
-        "faceret_train.export from tests/engine_bench.py make, for timing only"
+        "faceret_train.bundle.export from tests/engine_bench.py make, for timing only"
     )
     out = export_bundle(state, args.out, training_extra={"note": note})
     buf = io.BytesIO()

@@ -101,8 +101,8 @@ def cmd_fit(args: argparse.Namespace) -> None:
     # slow training several times (read when torch loads, so set before importing it)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     # the methods and the exporter import torch (4-5 s): only the training commands load them
+    from .bundle.export import export_bundle
     from .checkpoint import CHECKPOINT_NAME
-    from .export import export_bundle
     from .methods.base import FitJob, FitOptions
     from .methods.registry import METHODS
 
@@ -181,7 +181,7 @@ def _characters_of(args: argparse.Namespace) -> tuple[Character, Character]:
 
 
 def cmd_eval(args: argparse.Namespace) -> None:
-    from .evaluate import eval_command
+    from .bundle.evaluate import eval_command
 
     eval_command(args)
 
@@ -193,7 +193,7 @@ def cmd_make_avatar(args: argparse.Namespace) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> None:
-    from .export import export_bundle  # torch, as fit
+    from .bundle.export import export_bundle  # torch, as fit
     from .methods.registry import load_checkpoint
 
     state = load_checkpoint(args.checkpoint)
@@ -325,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--quiet", action="store_true", help="no progress bar")
     ft.set_defaults(run=cmd_fit)
 
-    from .evaluate import add_eval_arguments
+    from .bundle.evaluate import add_eval_arguments
 
     add_eval_arguments(sub.add_parser("eval", help="evaluate a bundle against ground truth"))
     sub.choices["eval"].set_defaults(run=cmd_eval)

@@ -11,11 +11,11 @@ import onnxruntime as ort
 import pytest
 import torch
 
+from faceret_train.bundle.export import export_bundle
 from faceret_train.bundle.format import INPUT_NAMES, OUTPUT_NAMES
 from faceret_train.bundle.read import graph_inputs, load_bundle
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import animation_frames, load_character, prepare_character
-from faceret_train.export import export_bundle
 from faceret_train.methods.anchored import AnchoredConfig, AnchoredGraph, fit_anchored, fit_decoder
 from faceret_train.methods.baselines import LandmarkRBF, ZeroMotion
 from faceret_train.methods.registry import load_checkpoint

@@ -8,7 +8,7 @@ agree to 1e-4 (plus 1e-6 of the value, for outputs far above 1 cm) in both direc
 
 Bundles: the untrained test fixture tests/fixtures/engine_tiny (make_engine_fixture.py), the
 demo bundle models/demo once the trainer has written it, and an untrained model of the
-trainer's architecture exported by faceret_train.export into a temporary folder.
+trainer's architecture exported by faceret_train.bundle.export into a temporary folder.
 """
 
 from __future__ import annotations
@@ -186,7 +186,7 @@ def test_demo_bundle_matches_onnxruntime_python(tmp_path: Path) -> None:
         pytest.skip("models/demo holds no trained bundle yet (faceret-train fit --out models/demo)")
     graph = None
     if (DEMO / "checkpoint.pt").is_file():
-        export = pytest.importorskip("faceret_train.export")
+        export = pytest.importorskip("faceret_train.bundle.export")
         from faceret_train.methods.registry import load_checkpoint
 
         graph, _, _ = export.bundle_graph(load_checkpoint(DEMO / "checkpoint.pt"))
@@ -195,9 +195,9 @@ def test_demo_bundle_matches_onnxruntime_python(tmp_path: Path) -> None:
 
 def untrained_trainer_bundle(out: Path) -> object:
     """The trainer's architecture (small widths, random weights, non-trivial batch-norm
-    statistics) on the fixture's two characters, exported by faceret_train.export."""
+    statistics) on the fixture's two characters, exported by faceret_train.bundle.export."""
     torch = pytest.importorskip("torch")
-    export = pytest.importorskip("faceret_train.export")
+    export = pytest.importorskip("faceret_train.bundle.export")
     from faceret_train.checkpoint import CharacterState
     from faceret_train.methods.paper.config import TrainConfig
     from faceret_train.methods.paper.model import Retargeter

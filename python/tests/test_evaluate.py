@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from test_export import DEMO, demo_pair, tiny_bundle
 
+from faceret_train.bundle.evaluate import REGIONS, evaluate
 from faceret_train.cli import main as cli_main
 from faceret_train.data import Character, animation_frames
-from faceret_train.evaluate import REGIONS, evaluate
 from faceret_train.methods.baselines import (
     LandmarkRBF,
     NearestPoint,

@@ -18,6 +18,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
+from faceret_train.bundle.export import bundle_graph, export_bundle
 from faceret_train.bundle.format import INPUT_NAMES, OUTPUT_NAMES
 from faceret_train.bundle.read import graph_inputs, load_bundle
 from faceret_train.checkpoint import CHECKPOINT_NAME
@@ -27,7 +28,6 @@ from faceret_train.core.gltf import load_gltf
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, animation_frames, load_character
-from faceret_train.export import bundle_graph, export_bundle
 from faceret_train.methods.paper.config import CONFIGS
 from faceret_train.methods.paper.model import SparseOps, frame_major, node_major
 from faceret_train.methods.paper.trainer import fit

@@ -12,11 +12,11 @@ import onnxruntime as ort
 import pytest
 import torch
 
+from faceret_train.bundle.export import export_bundle
 from faceret_train.bundle.format import INPUT_NAMES, OUTPUT_NAMES
 from faceret_train.bundle.read import graph_inputs, load_bundle
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import animation_frames, load_character
-from faceret_train.export import export_bundle
 from faceret_train.methods.gcn import GcnConfig, GcnGraph, fit_gcn
 from faceret_train.methods.registry import load_checkpoint
 

@@ -44,15 +44,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .bundle.read import Bundle, OrtRetargeter, load_bundle
-from .bundle.write import update_metrics
-from .core.atomic import write_text_atomic
-from .core.errors import FaceretError
-from .core.mesh import Mesh
-from .core.names import ARKIT_NAMES, rig_weights
-from .core.units import MM_PER_UNIT, check_units, face_height, infer_units
-from .data import Character, frames_of_part, rig_of
-from .methods.baselines import BASELINES
+from ..core.atomic import write_text_atomic
+from ..core.errors import FaceretError
+from ..core.mesh import Mesh
+from ..core.names import ARKIT_NAMES, rig_weights
+from ..core.units import MM_PER_UNIT, check_units, face_height, infer_units
+from ..data import Character, frames_of_part, rig_of
+from ..methods.baselines import BASELINES
+from .read import Bundle, OrtRetargeter, load_bundle
+from .write import update_metrics
 
 UNIT_SCALE = MM_PER_UNIT
 MOVING_FRACTION = 0.1  # a vertex "moves" when its peak motion is ≥ this share of the largest
@@ -277,7 +277,7 @@ def evaluate(
             shape_preds[method.name] = method.predict(shape_src)
         result["per_shape"] = per_shape_table(names, shape_truth, shape_preds, rest_b, scale)
     if figure is not None and src.shape[0]:
-        from .pictures.plots import retarget_figure_png
+        from ..pictures.plots import retarget_figure_png
 
         frames = pick_figure_frames(motion, figure_frames)
         retarget_figure_png(
@@ -389,7 +389,7 @@ def eval_command(args: argparse.Namespace) -> None:
     )
     write_text_atomic(out_json, json.dumps(result, indent=2) + "\n")
     if not args.no_manifest:
-        from .bundle.read import read_manifest
+        from .read import read_manifest
 
         metrics = read_manifest(args.bundle).get("metrics") or {}
         metrics[stem] = result

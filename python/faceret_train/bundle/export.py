@@ -15,13 +15,13 @@ import onnx
 import torch
 from torch.export import Dim
 
-from .bundle.format import INPUT_NAMES, OUTPUT_NAMES, TABLE_INPUTS, TABLE_WIDTHS
-from .bundle.read import graph_inputs
-from .bundle.write import write_bundle
-from .checkpoint import CharacterState
-from .core.errors import FaceretError
-from .core.units import infer_units
-from .methods.registry import method_of
+from ..checkpoint import CharacterState
+from ..core.errors import FaceretError
+from ..core.units import infer_units
+from ..methods.registry import method_of
+from .format import INPUT_NAMES, OUTPUT_NAMES, TABLE_INPUTS, TABLE_WIDTHS
+from .read import graph_inputs
+from .write import write_bundle
 
 OPSET = 18
 
