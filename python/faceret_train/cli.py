@@ -1,4 +1,12 @@
-"""`faceret-train`: the trainer's command line (data preparation now; training comes next)."""
+"""`faceret-train`: the trainer's command line, every subcommand in one place.
+
+Each subcommand is a section: its arguments (`_NAME_parser`) beside its handler (`cmd_NAME`),
+which reads the options, calls the domain modules and prints what the user reads. Handlers
+import the trainer's heavier modules (torch, scipy, matplotlib) when they run, so
+`faceret-train tables` does not load the trainer. `main` turns every failure into one line.
+`python -m faceret_train.demo` and `python -m faceret_train.vectors` run `demo_main` and
+`vectors_main`.
+"""
 
 from __future__ import annotations
 
@@ -6,16 +14,34 @@ import argparse
 import json
 import os
 import sys
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
-from .core.atomic import check_writable_folder
+from .bundle.evaluate import UNIT_SCALE
+from .characters.ict import AREAS, PAIRS, CharacterSpec
+from .characters.landmarks_auto import DEFAULT_TEMPLATE, TEMPLATE_VERTICES
+from .characters.landmarks_eval import Face
+from .core.atomic import check_writable_folder, write_text_atomic
 from .core.errors import FaceretError
 from .core.load import load_mesh
-from .core.paths import DEFAULT_NPZ
+from .core.paths import DEFAULT_NPZ, VECTORS_DIR
 from .data import Character, load_character
 from .methods import DEFAULT_METHOD, METHOD_NAMES
 from .methods.align import ALIGNMENTS
+
+Subparsers = argparse._SubParsersAction  # what `add_subparsers` returns
+
+# --------------------------------------------------------------------------- tables, vectors
+
+
+def _tables_parser(sub: Subparsers) -> None:
+    t = sub.add_parser("tables", help="the 88 landmarks and region sizes of a rest mesh")
+    t.add_argument("mesh", type=Path)
+    t.add_argument("--landmarks", type=Path, required=True)
+    t.add_argument("--json", action="store_true")
+    t.set_defaults(run=cmd_tables)
 
 
 def cmd_tables(args: argparse.Namespace) -> None:
@@ -42,56 +68,418 @@ def cmd_tables(args: argparse.Namespace) -> None:
         print(f"  {k:>3}  {LANDMARK_NAMES[k]:<18} {v:>7}  {size:>7}")
 
 
+def _vectors_parser(sub: Subparsers) -> None:
+    v = sub.add_parser("vectors", help="rewrite the cross-language table test vectors")
+    v.add_argument("--out", type=Path, default=Path("tests/vectors"))
+    v.set_defaults(run=cmd_vectors)
+
+
+def cmd_vectors(args: argparse.Namespace) -> None:
+    from .core.vectors import write_vectors
+
+    for path in write_vectors(Path(args.out)):
+        print(f"wrote {path}")
+
+
+def vectors_main(argv: list[str] | None = None) -> None:
+    """`python -m faceret_train.vectors [--out DIR]`."""
+    parser = argparse.ArgumentParser(description="Write the cross-language table test vectors.")
+    parser.add_argument("--out", type=Path, default=VECTORS_DIR)
+    cmd_vectors(parser.parse_args(argv))
+
+
+# --------------------------------------------------------------------------- the demo pair
+
+
+def _demo_parser(sub: Subparsers) -> None:
+    d = sub.add_parser("demo", help="regenerate the built-in procedural demo pair")
+    d.add_argument("--out", type=Path, default=Path("models/demo"))
+    d.set_defaults(run=cmd_demo)
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
-    from .characters.demo.geometry import generate_demo
+    from .characters.demo import generate_demo
 
     generate_demo(args.out)
 
 
-def cmd_vectors(args: argparse.Namespace) -> None:
-    from .core.vectors import main as vectors_main
+def demo_main(argv: list[str] | None = None) -> int:
+    """`python -m faceret_train.demo [--out DIR] [--preview PNG]`: the pair, its summary."""
+    from .characters.demo import generate_demo, render_preview
 
-    vectors_main(["--out", str(args.out)])
+    ap = argparse.ArgumentParser(
+        prog="python -m faceret_train.demo",
+        description="A procedural demo pair of face-like characters with the same blendshapes "
+        "on different meshes.",
+    )
+    ap.add_argument("--out", type=Path, default=Path("models/demo"), help="output folder")
+    ap.add_argument("--preview", type=Path, default=None, help="also render a preview PNG here")
+    args = ap.parse_args(argv)
+    summary = generate_demo(args.out)
+    if args.preview is not None:
+        render_preview(args.preview)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+# --------------------------------------------------------------------------- ICT-FaceKit
+
+
+def _ict_import_parser(sub: Subparsers) -> None:
+    i = sub.add_parser("ict-import", help="pack an ICT-FaceKit FaceXModel/ folder into an npz")
+    i.add_argument("facexmodel", type=Path)
+    i.add_argument("--out", type=Path, required=True)
+    i.set_defaults(run=cmd_ict_import)
 
 
 def cmd_ict_import(args: argparse.Namespace) -> None:
-    from .characters.ict_import import import_command
+    """Pack an ICT-FaceKit clone (or its FaceXModel/) into OUT (.npz), say what was imported."""
+    from .characters.ict_import import facexmodel_folder, import_facekit, save_packed
 
-    import_command(args.facexmodel, args.out)
+    out = Path(args.out)
+    src_folder = facexmodel_folder(Path(args.facexmodel))
+    if out.suffix.lower() != ".npz":
+        raise FaceretError(f"{out}: the output must be an .npz file")
+    arrays = import_facekit(src_folder)
+    save_packed(out, arrays)
+    print(
+        f"{out}: {arrays['neutral'].shape[0]} face vertices, {arrays['quads'].shape[0]} quads, "
+        f"{arrays['identity_names'].size} identity modes, "
+        f"{arrays['expression_names'].size} expression modes, "
+        f"{arrays['landmarks68'].size} landmarks"
+    )
+
+
+def _landmark_figure_parser(sub: Subparsers) -> None:
+    f = sub.add_parser("landmark-figure", help="picture of the 88 landmarks on the ICT neutral")
+    f.add_argument("npz", type=Path, help="ict_face.npz")
+    f.add_argument("--out", type=Path, default=Path("docs/landmarks88.png"))
+    f.set_defaults(run=cmd_landmark_figure)
 
 
 def cmd_landmark_figure(args: argparse.Namespace) -> None:
-    from .pictures.figures import ict_landmark_figure
+    import numpy as np
 
-    ict_landmark_figure(args.npz, args.out)
+    from .characters.ict_import import load_packed  # one-line errors for a missing or bad file
+    from .core.landmarks import LandmarkFile
+    from .pictures.figures import landmark_figure
+
+    npz = Path(args.npz)
+    ict = load_packed(npz)
+    positions = ict["neutral"].astype(np.float32)
+    lm = LandmarkFile(indices=ict["landmarks68"].tolist()).landmarks88(positions, str(npz))
+    triangles = ict["triangles"].astype(np.int64)
+    landmark_figure(positions, triangles, lm, Path(args.out), "ICT-FaceKit neutral")
     print(f"wrote {args.out}")
 
 
-def cmd_make_ict(args: argparse.Namespace) -> None:
-    from .characters.ict import make_ict_command
+def _make_ict_parser(sub: Subparsers) -> None:
+    mi = sub.add_parser(
+        "make-ict", help="build an ICT-FaceKit character (GLB rig + landmarks) or a named pair"
+    )
+    mi.add_argument("--npz", type=Path, default=DEFAULT_NPZ, help="ict_face.npz")
+    mi.add_argument("--identity-seed", type=int, help="identity coefficients ~ N(0, 1) from it")
+    mi.add_argument("--identity", help="explicit identity coefficients c0,c1,... (rest 0)")
+    mi.add_argument("--area", choices=AREAS, default="narrow")
+    mi.add_argument("--stylise", help="presets: wide-mouth,big-eyes,long-chin[=amount]")
+    mi.add_argument(
+        "--expression-style",
+        help="per-shape changes: wide-jaw,high-smile,strong-blink,big-brows[=amount]",
+    )
+    mi.add_argument("--floating-pieces", action="store_true", help="add brow strips and eye lines")
+    mi.add_argument("--vertices", type=int, help="re-mesh (decimate) to this vertex count")
+    mi.add_argument("--seed", type=int, help="re-mesh seed (another topology)")
+    mi.add_argument("--pair", choices=sorted(PAIRS), help="write a named pair into --out DIR")
+    mi.add_argument("--figure", type=Path, help="also write a PNG of the rig")
+    mi.add_argument("--quiet", action="store_true", help="no progress bar")
+    mi.add_argument("--out", type=Path, required=True, help="DIR/NAME (with --pair: DIR)")
+    mi.set_defaults(run=cmd_make_ict)
 
-    make_ict_command(args)
+
+def cmd_make_ict(args: argparse.Namespace) -> None:
+    """One character, or a named pair with `--pair`."""
+    from .characters.ict import (
+        build_character,
+        describe,
+        output_paths,
+        render_character,
+        write_character,
+    )
+    from .characters.ict_import import load_packed
+
+    npz = Path(args.npz)
+    arrays = load_packed(npz)
+    progress = not getattr(args, "quiet", False)
+    jobs = _ict_jobs(args)
+    for name, spec, out in jobs:
+        glb, lm = output_paths(out)
+        for written in (glb, lm):
+            if written.resolve() == npz.resolve():
+                raise FaceretError(f"{written}: refusing to write over the input {npz}")
+        character = build_character(arrays, spec, source=str(npz), progress=progress)
+        write_character(character, out)
+        print(describe(name, character))
+        print(f"  wrote {glb} and {lm}")
+        if args.figure is not None:
+            figure = Path(args.figure)
+            if len(jobs) > 1:
+                figure = figure.with_name(f"{figure.stem}_{name}{figure.suffix or '.png'}")
+            render_character(character, figure, title=name)
+            print(f"  wrote {figure}")
+
+
+def _ict_jobs(args: argparse.Namespace) -> list[tuple[str, CharacterSpec, Path]]:
+    """(name, spec, output) of each character `make-ict` builds."""
+    from .characters.expression_style import parse_expression_style
+    from .characters.ict import parse_identity
+    from .characters.stylise import parse_stylise
+
+    if args.pair is not None:
+        if args.pair not in PAIRS:
+            raise FaceretError(f"--pair: '{args.pair}' is not one of {', '.join(PAIRS)}")
+        return [(name, spec, Path(args.out) / name) for name, spec in PAIRS[args.pair]]
+    if args.identity is None and args.identity_seed is None:
+        raise FaceretError("make-ict: give --identity-seed N, --identity c0,c1,... or --pair")
+    spec = CharacterSpec(
+        identity_seed=args.identity_seed,
+        identity=parse_identity(args.identity) if args.identity is not None else None,
+        area=args.area,
+        stylise=tuple(parse_stylise(args.stylise)) if args.stylise else (),
+        vertices=args.vertices,
+        seed=args.seed,
+        expression_style=(
+            tuple(parse_expression_style(args.expression_style))
+            if getattr(args, "expression_style", None)
+            else ()
+        ),
+        floating_pieces=bool(getattr(args, "floating_pieces", False)),
+    )
+    return [(Path(args.out).name.removesuffix(".glb"), spec, Path(args.out))]
+
+
+# --------------------------------------------------------------------------- landmarks
+
+
+def _landmarks_parser(sub: Subparsers) -> None:
+    la = sub.add_parser("landmarks", help="place the 68 ibug landmarks on a face, no clicks")
+    la.add_argument("mesh", type=Path, help="the face (.glb/.gltf/.obj)")
+    la.add_argument("--part", help="the face's part, material or glTF mesh name")
+    la.add_argument("-o", "--out", type=Path, required=True, help="the landmark file to write")
+    la.add_argument("--picture", type=Path, help="also a PNG: front and side with the 68")
+    la.add_argument("--up", help="the mesh's up axis: --up=+z, --up=-y... (default +y, glTF's)")
+    la.add_argument("--forward", help="the axis the face looks along (default +z, glTF's)")
+    la.add_argument("--template", type=Path, help="another template .npz (make-template)")
+    la.set_defaults(run=cmd_landmarks)
 
 
 def cmd_landmarks(args: argparse.Namespace) -> None:
-    from .characters.landmarks_auto import landmarks_command
+    """`faceret-train landmarks MESH [--part NAME] -o L.json [--picture L.png]`."""
+    from .characters.landmarks_auto import Template, place_landmarks, write_placement
 
-    landmarks_command(args)
+    mesh_path = Path(args.mesh)
+    out = Path(args.out)
+    picture = Path(args.picture) if args.picture is not None else None
+    inputs = [mesh_path] + ([Path(args.template)] if args.template else [])
+    for written in (out, picture):
+        if written is not None and written.resolve() in {p.resolve() for p in inputs}:
+            raise FaceretError(f"{written}: refusing to write over an input")
+    mesh = load_mesh(mesh_path)
+    template = Template.load(args.template) if args.template else None
+    t0 = time.perf_counter()
+    placement = place_landmarks(
+        mesh, part=args.part, up=args.up, forward=args.forward, template=template
+    )
+    seconds = time.perf_counter() - t0
+    if placement.orientation_note:
+        print(placement.orientation_note)
+    if placement.dropped_components:
+        print(
+            f"left out {placement.dropped_components} small separate piece(s) of the mesh "
+            "(eyes, teeth, brow strips...): landmarks go on the face surface"
+        )
+    write_placement(mesh, placement, out, picture, inputs, f"{mesh_path.name}: 68 landmarks")
+    print(f"{mesh_path}: 68 landmarks placed in {seconds:.1f} s; {placement.summary()}")
+    if placement.poor:
+        print(
+            "warning: the template did not fit this mesh well; check the landmarks (e.g. "
+            f"faceret view ... --edit-landmarks source --source-landmarks {out}) or try "
+            "--part/--up/--forward",
+            file=sys.stderr,
+        )
+    print(f"wrote {out}" + (f" and {picture}" if picture is not None else ""))
+
+
+def _make_template_parser(sub: Subparsers) -> None:
+    mt = sub.add_parser("make-template", help="the landmark template from ICT-FaceKit")
+    mt.add_argument("--npz", type=Path, default=DEFAULT_NPZ, help="ict_face.npz")
+    mt.add_argument("--vertices", type=int, default=TEMPLATE_VERTICES)
+    mt.add_argument("--out", type=Path, default=DEFAULT_TEMPLATE)
+    mt.set_defaults(run=cmd_make_template)
 
 
 def cmd_make_template(args: argparse.Namespace) -> None:
-    from .characters.landmarks_auto import make_template_command
+    from .characters.landmarks_auto import make_template
 
-    make_template_command(args)
+    out = Path(args.out)
+    if out.resolve() == Path(args.npz).resolve():
+        raise FaceretError(f"{out}: refusing to write over the input")
+    template, kept = make_template(args.npz, args.vertices)
+    template.save(out, kept)
+    print(
+        f"{out}: {len(template.positions)} vertices, {len(template.triangles)} triangles, "
+        f"68 landmarks ({out.stat().st_size / 1024:.0f} KiB)"
+    )
+
+
+def _landmarks_eval_parser(sub: Subparsers) -> None:
+    le = sub.add_parser("landmarks-eval", help="automatic vs true landmarks on test faces")
+    le.add_argument("--npz", type=Path, help="ict_face.npz (default: ../shared's, if present)")
+    le.add_argument("--pictures", type=Path, help="a folder for one picture per face")
+    le.add_argument("--json", type=Path, help="write the table as JSON")
+    le.set_defaults(run=cmd_landmarks_eval)
 
 
 def cmd_landmarks_eval(args: argparse.Namespace) -> None:
-    from .characters.landmarks_eval import eval_command
+    """The automatic landmarks against the true ones on each test face, as a table."""
+    import numpy as np
 
-    eval_command(args)
+    from .characters.landmarks_eval import demo_faces, ict_faces
 
+    sources: list[Callable[[], Iterator[Face]]] = [demo_faces]
+    npz = Path(args.npz) if args.npz is not None else DEFAULT_NPZ
+    if npz.is_file():
+        sources.append(lambda: ict_faces(npz))
+    elif args.npz is not None:
+        raise FaceretError(f"{npz}: no such file")
+    else:
+        print(f"({npz} not found: ICT-FaceKit faces skipped)")
+    print(
+        f"{'face':<40} {'verts':>6} {'mean mm':>8} {'max mm':>7} {'inner mean':>10} "
+        f"{'inner max':>9} {'resid %':>7} {'match %':>7} {'bend %':>6} {'s':>5}"
+    )
+    rows = [row for source in sources for row in _landmarks_eval_rows(source(), args.pictures)]
+    if rows:
+        mean = np.mean([r["mean_mm"] for r in rows])
+        inner = np.mean([r["inner_mean_mm"] for r in rows])
+        print(f"{'average over the faces':<40} {'':>6} {mean:>8.2f} {'':>7} {inner:>10.2f}")
+    if args.json is not None:
+        write_text_atomic(Path(args.json), json.dumps(rows, indent=1) + "\n")
+        print(f"wrote {args.json}")
+
+
+def _landmarks_eval_rows(faces: Iterator[Face], pictures: Path | None) -> Iterator[dict[str, Any]]:
+    """Each face's row, printed as it is measured (and its picture into `pictures`)."""
+    import numpy as np
+
+    from .characters.landmarks_auto import landmark_picture
+    from .characters.landmarks_eval import evaluate_face
+
+    for face in faces:
+        row = evaluate_face(face)
+        placement = row.pop("_placement")
+        print(
+            f"{row['face']:<40} {row['vertices']:>6} {row['mean_mm']:>8.2f} "
+            f"{row['max_mm']:>7.2f} {row['inner_mean_mm']:>10.2f} {row['inner_max_mm']:>9.2f} "
+            f"{100 * row['residual']:>7.2f} {100 * row['matched']:>7.0f} "
+            f"{100 * row['bend']:>6.1f} {row['seconds']:>5.1f}"
+            + (f"  {row['orientation']}" if row["orientation"] else "")
+        )
+        if pictures is not None:
+            slug = "".join(c if c.isalnum() else "_" for c in face.name).strip("_")
+            positions = face.mesh.positions.astype(np.float64) @ placement.rotation.T
+            landmark_picture(
+                positions,
+                face.mesh.triangles,
+                placement.indices,
+                Path(pictures) / f"{slug}.png",
+                f"{face.name}: automatic (blue) vs true (green)",
+                truth=face.truth,
+            )
+        yield row
+
+
+# --------------------------------------------------------------------------- avatars
+
+
+def _make_avatar_parser(sub: Subparsers) -> None:
+    av = sub.add_parser(
+        "make-avatar", help="a procedural multi-mesh, skinned, metre-sized avatar around a face"
+    )
+    av.add_argument("--out", type=Path, required=True, help="folder for avatar.glb / avatar.gltf")
+    av.add_argument("--face", type=Path, help="the face (GLB with morph targets; default: demo B)")
+    av.add_argument("--face-scale", type=float, default=0.01, help="metres per face unit")
+    av.set_defaults(run=cmd_make_avatar)
+
+
+def cmd_make_avatar(args: argparse.Namespace) -> None:
+    from .characters.avatar import make_avatar
+    from .core.gltf import load_gltf
+
+    out = Path(args.out)
+    face = load_gltf(args.face)[0] if args.face is not None else None
+    summary = make_avatar(out, face, args.face_scale)
+    for name, size in summary["files"].items():
+        print(f"wrote {out / name} ({size} bytes)")
+    print(
+        f"meshes: {', '.join(summary['meshes'])}; the face ({summary['face_vertices']} vertices, "
+        f"{len(summary['face_targets'])} targets: {', '.join(summary['face_targets'])})"
+    )
+
+
+# --------------------------------------------------------------------------- fit, export, eval
 
 _ANIMS = "Live Link Face .csv, glTF weight animations or OBJ-sequence folders"
+
+
+def _fit_parser(sub: Subparsers) -> None:
+    ft = sub.add_parser("fit", help="train a retargeting model, export its bundle")
+    ft.add_argument("--source", type=Path, required=True, help="character A's rig (.glb/.obj)")
+    ft.add_argument(
+        "--source-landmarks", type=Path, help="A's landmark file (default: placed for you)"
+    )
+    ft.add_argument("--source-anim", type=Path, nargs="+", required=True, help=_ANIMS)
+    ft.add_argument("--target", type=Path, required=True, help="character B's rig")
+    ft.add_argument(
+        "--target-landmarks", type=Path, help="B's landmark file (default: placed for you)"
+    )
+    ft.add_argument("--target-anim", type=Path, nargs="+", required=True, help=_ANIMS)
+    for role in ("source", "target"):
+        ft.add_argument(
+            f"--{role}-part",
+            action="append",
+            metavar="NAME",
+            help=f"the {role} character is this part of its file: a glTF mesh or node, an OBJ "
+            "object or group, or a material (repeatable); default: the mesh with the morph "
+            "targets",
+        )
+    ft.add_argument("--out", type=Path, required=True, help="the bundle folder, models/NAME")
+    ft.add_argument(
+        "--config",
+        default=DEFAULT_METHOD,
+        choices=METHOD_NAMES,
+        help="anchored (default): landmark-anchored decoders, closed form; gcn: the paper's "
+        "graph convolutions on the anchored latent; paper: the paper's GCN as published",
+    )
+    ft.add_argument(
+        "--align",
+        choices=ALIGNMENTS,
+        help="anchored, gcn: how A's latent codes are mapped to B's (default: moments)",
+    )
+    ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")
+    ft.add_argument("--frames", type=int, help="frames per character, largest deformation")
+    ft.add_argument("--seed", type=int, help="random seed (default: the config's)")
+    ft.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    ft.add_argument("--threads", type=int, help="CPU threads per process")
+    ft.add_argument("--resume", action="store_true", help="continue OUT/checkpoint.pt")
+    ft.add_argument(
+        "--checkpoint-every",
+        type=int,
+        metavar="N",
+        help="paper: write OUT/checkpoint.pt every N iterations (default 500; also on resume)",
+    )
+    ft.add_argument("--no-export", action="store_true", help="train only, no bundle")
+    ft.add_argument("--quiet", action="store_true", help="no progress bar")
+    ft.set_defaults(run=cmd_fit)
 
 
 def cmd_fit(args: argparse.Namespace) -> None:
@@ -180,16 +568,11 @@ def _characters_of(args: argparse.Namespace) -> tuple[Character, Character]:
     return source, target
 
 
-def cmd_eval(args: argparse.Namespace) -> None:
-    from .bundle.evaluate import eval_command
-
-    eval_command(args)
-
-
-def cmd_make_avatar(args: argparse.Namespace) -> None:
-    from .characters.avatar import make_avatar_command
-
-    make_avatar_command(args.out, args.face, args.face_scale)
+def _export_parser(sub: Subparsers) -> None:
+    ex = sub.add_parser("export", help="write the model bundle of a training checkpoint")
+    ex.add_argument("checkpoint", type=Path)
+    ex.add_argument("--out", type=Path, required=True, help="bundle folder")
+    ex.set_defaults(run=cmd_export)
 
 
 def cmd_export(args: argparse.Namespace) -> None:
@@ -201,147 +584,87 @@ def cmd_export(args: argparse.Namespace) -> None:
     print(f"wrote the bundle {path} (iteration {state['iteration']})")
 
 
+def _eval_parser(sub: Subparsers) -> None:
+    p = sub.add_parser("eval", help="evaluate a bundle against ground truth")
+    p.add_argument("bundle", type=Path, help="the bundle folder (models/NAME)")
+    p.add_argument("--source-anim", type=Path, required=True, help="the test performance of A")
+    p.add_argument("--source-rig", type=Path, help="A's rig (default: the bundle's a_rest.glb)")
+    p.add_argument("--target-rig", type=Path, help="B's rig (default: the bundle's b_rest.glb)")
+    p.add_argument(
+        "--target-gt", type=Path, help="B's ground-truth animation (default: the same weights)"
+    )
+    p.add_argument(
+        "--units",
+        choices=sorted(UNIT_SCALE),
+        help="the target mesh's unit (default: the bundle's, else read off the face's size)",
+    )
+    p.add_argument("--json", type=Path, help="output JSON (default: BUNDLE/eval_NAME.json)")
+    p.add_argument("--figure", type=Path, help="output PNG (default: BUNDLE/eval_NAME.png)")
+    p.add_argument("--figure-frames", type=int, default=4)
+    p.add_argument(
+        "--no-manifest", action="store_true", help="do not write the metrics into faceret.json"
+    )
+    p.set_defaults(run=cmd_eval)
+
+
+def cmd_eval(args: argparse.Namespace) -> None:
+    """The bundle against ground truth: a JSON and a picture beside it, the metrics into its
+    manifest (unless --no-manifest), the table printed."""
+    from .bundle.evaluate import evaluate, format_table
+    from .bundle.read import read_manifest
+    from .bundle.write import update_metrics
+
+    stem = args.source_anim.stem if not args.source_anim.is_dir() else args.source_anim.name
+    out_json = args.json or args.bundle / f"eval_{stem}.json"
+    out_png = args.figure or args.bundle / f"eval_{stem}.png"
+    inputs = [args.source_anim, args.source_rig, args.target_rig, args.target_gt]
+    for p in inputs:
+        if p is not None and Path(p).resolve() in (out_json.resolve(), out_png.resolve()):
+            raise FaceretError(f"{p}: an input cannot be an output of the evaluation")
+    result = evaluate(
+        args.bundle,
+        args.source_anim,
+        source_rig=args.source_rig,
+        target_rig=args.target_rig,
+        target_gt=args.target_gt,
+        units=args.units,
+        figure=out_png,
+        figure_frames=args.figure_frames,
+    )
+    write_text_atomic(out_json, json.dumps(result, indent=2) + "\n")
+    if not args.no_manifest:
+        metrics = read_manifest(args.bundle).get("metrics") or {}
+        metrics[stem] = result
+        update_metrics(args.bundle, metrics)
+    print(format_table(result))
+    print(f"wrote {out_json} and {out_png}")
+
+
+# --------------------------------------------------------------------------- main
+
+# the subcommands in the order `--help` lists them
+PARSERS = (
+    _tables_parser,
+    _demo_parser,
+    _vectors_parser,
+    _ict_import_parser,
+    _landmark_figure_parser,
+    _make_ict_parser,
+    _landmarks_parser,
+    _make_template_parser,
+    _landmarks_eval_parser,
+    _fit_parser,
+    _eval_parser,
+    _make_avatar_parser,
+    _export_parser,
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="faceret-train", description=__doc__)
+    p = argparse.ArgumentParser(prog="faceret-train", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
-
-    t = sub.add_parser("tables", help="the 88 landmarks and region sizes of a rest mesh")
-    t.add_argument("mesh", type=Path)
-    t.add_argument("--landmarks", type=Path, required=True)
-    t.add_argument("--json", action="store_true")
-    t.set_defaults(run=cmd_tables)
-
-    d = sub.add_parser("demo", help="regenerate the built-in procedural demo pair")
-    d.add_argument("--out", type=Path, default=Path("models/demo"))
-    d.set_defaults(run=cmd_demo)
-
-    v = sub.add_parser("vectors", help="rewrite the cross-language table test vectors")
-    v.add_argument("--out", type=Path, default=Path("tests/vectors"))
-    v.set_defaults(run=cmd_vectors)
-
-    i = sub.add_parser("ict-import", help="pack an ICT-FaceKit FaceXModel/ folder into an npz")
-    i.add_argument("facexmodel", type=Path)
-    i.add_argument("--out", type=Path, required=True)
-    i.set_defaults(run=cmd_ict_import)
-
-    f = sub.add_parser("landmark-figure", help="picture of the 88 landmarks on the ICT neutral")
-    f.add_argument("npz", type=Path, help="ict_face.npz")
-    f.add_argument("--out", type=Path, default=Path("docs/landmarks88.png"))
-    f.set_defaults(run=cmd_landmark_figure)
-
-    from .characters.ict import AREAS, PAIRS
-
-    mi = sub.add_parser(
-        "make-ict", help="build an ICT-FaceKit character (GLB rig + landmarks) or a named pair"
-    )
-    mi.add_argument("--npz", type=Path, default=DEFAULT_NPZ, help="ict_face.npz")
-    mi.add_argument("--identity-seed", type=int, help="identity coefficients ~ N(0, 1) from it")
-    mi.add_argument("--identity", help="explicit identity coefficients c0,c1,... (rest 0)")
-    mi.add_argument("--area", choices=AREAS, default="narrow")
-    mi.add_argument("--stylise", help="presets: wide-mouth,big-eyes,long-chin[=amount]")
-    mi.add_argument(
-        "--expression-style",
-        help="per-shape changes: wide-jaw,high-smile,strong-blink,big-brows[=amount]",
-    )
-    mi.add_argument("--floating-pieces", action="store_true", help="add brow strips and eye lines")
-    mi.add_argument("--vertices", type=int, help="re-mesh (decimate) to this vertex count")
-    mi.add_argument("--seed", type=int, help="re-mesh seed (another topology)")
-    mi.add_argument("--pair", choices=sorted(PAIRS), help="write a named pair into --out DIR")
-    mi.add_argument("--figure", type=Path, help="also write a PNG of the rig")
-    mi.add_argument("--quiet", action="store_true", help="no progress bar")
-    mi.add_argument("--out", type=Path, required=True, help="DIR/NAME (with --pair: DIR)")
-    mi.set_defaults(run=cmd_make_ict)
-
-    la = sub.add_parser("landmarks", help="place the 68 ibug landmarks on a face, no clicks")
-    la.add_argument("mesh", type=Path, help="the face (.glb/.gltf/.obj)")
-    la.add_argument("--part", help="the face's part, material or glTF mesh name")
-    la.add_argument("-o", "--out", type=Path, required=True, help="the landmark file to write")
-    la.add_argument("--picture", type=Path, help="also a PNG: front and side with the 68")
-    la.add_argument("--up", help="the mesh's up axis: --up=+z, --up=-y... (default +y, glTF's)")
-    la.add_argument("--forward", help="the axis the face looks along (default +z, glTF's)")
-    la.add_argument("--template", type=Path, help="another template .npz (make-template)")
-    la.set_defaults(run=cmd_landmarks)
-
-    from .characters.landmarks_auto import DEFAULT_TEMPLATE, TEMPLATE_VERTICES
-
-    mt = sub.add_parser("make-template", help="the landmark template from ICT-FaceKit")
-    mt.add_argument("--npz", type=Path, default=DEFAULT_NPZ, help="ict_face.npz")
-    mt.add_argument("--vertices", type=int, default=TEMPLATE_VERTICES)
-    mt.add_argument("--out", type=Path, default=DEFAULT_TEMPLATE)
-    mt.set_defaults(run=cmd_make_template)
-
-    le = sub.add_parser("landmarks-eval", help="automatic vs true landmarks on test faces")
-    le.add_argument("--npz", type=Path, help="ict_face.npz (default: ../shared's, if present)")
-    le.add_argument("--pictures", type=Path, help="a folder for one picture per face")
-    le.add_argument("--json", type=Path, help="write the table as JSON")
-    le.set_defaults(run=cmd_landmarks_eval)
-
-    ft = sub.add_parser("fit", help="train a retargeting model, export its bundle")
-    ft.add_argument("--source", type=Path, required=True, help="character A's rig (.glb/.obj)")
-    ft.add_argument(
-        "--source-landmarks", type=Path, help="A's landmark file (default: placed for you)"
-    )
-    ft.add_argument("--source-anim", type=Path, nargs="+", required=True, help=_ANIMS)
-    ft.add_argument("--target", type=Path, required=True, help="character B's rig")
-    ft.add_argument(
-        "--target-landmarks", type=Path, help="B's landmark file (default: placed for you)"
-    )
-    ft.add_argument("--target-anim", type=Path, nargs="+", required=True, help=_ANIMS)
-    for role in ("source", "target"):
-        ft.add_argument(
-            f"--{role}-part",
-            action="append",
-            metavar="NAME",
-            help=f"the {role} character is this part of its file: a glTF mesh or node, an OBJ "
-            "object or group, or a material (repeatable); default: the mesh with the morph "
-            "targets",
-        )
-    ft.add_argument("--out", type=Path, required=True, help="the bundle folder, models/NAME")
-    ft.add_argument(
-        "--config",
-        default=DEFAULT_METHOD,
-        choices=METHOD_NAMES,
-        help="anchored (default): landmark-anchored decoders, closed form; gcn: the paper's "
-        "graph convolutions on the anchored latent; paper: the paper's GCN as published",
-    )
-    ft.add_argument(
-        "--align",
-        choices=ALIGNMENTS,
-        help="anchored, gcn: how A's latent codes are mapped to B's (default: moments)",
-    )
-    ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")
-    ft.add_argument("--frames", type=int, help="frames per character, largest deformation")
-    ft.add_argument("--seed", type=int, help="random seed (default: the config's)")
-    ft.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    ft.add_argument("--threads", type=int, help="CPU threads per process")
-    ft.add_argument("--resume", action="store_true", help="continue OUT/checkpoint.pt")
-    ft.add_argument(
-        "--checkpoint-every",
-        type=int,
-        metavar="N",
-        help="paper: write OUT/checkpoint.pt every N iterations (default 500; also on resume)",
-    )
-    ft.add_argument("--no-export", action="store_true", help="train only, no bundle")
-    ft.add_argument("--quiet", action="store_true", help="no progress bar")
-    ft.set_defaults(run=cmd_fit)
-
-    from .bundle.evaluate import add_eval_arguments
-
-    add_eval_arguments(sub.add_parser("eval", help="evaluate a bundle against ground truth"))
-    sub.choices["eval"].set_defaults(run=cmd_eval)
-
-    av = sub.add_parser(
-        "make-avatar", help="a procedural multi-mesh, skinned, metre-sized avatar around a face"
-    )
-    av.add_argument("--out", type=Path, required=True, help="folder for avatar.glb / avatar.gltf")
-    av.add_argument("--face", type=Path, help="the face (GLB with morph targets; default: demo B)")
-    av.add_argument("--face-scale", type=float, default=0.01, help="metres per face unit")
-    av.set_defaults(run=cmd_make_avatar)
-
-    ex = sub.add_parser("export", help="write the model bundle of a training checkpoint")
-    ex.add_argument("checkpoint", type=Path)
-    ex.add_argument("--out", type=Path, required=True, help="bundle folder")
-    ex.set_defaults(run=cmd_export)
+    for add in PARSERS:
+        add(sub)
     return p
 
 

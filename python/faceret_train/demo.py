@@ -1,6 +1,6 @@
-"""`python -m faceret_train.demo`: the demo pair's generator (characters/demo)."""
+"""`python -m faceret_train.demo`: the demo pair's generator (characters/demo; cli.demo_main)."""
 
-from .characters.demo.geometry import main
+from .cli import demo_main
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(demo_main())

@@ -1,7 +1,7 @@
 """`python -m faceret_train.vectors`: rewrite the cross-language table test vectors
-(core/vectors.py)."""
+(core/vectors.py; cli.vectors_main)."""
 
-from .core.vectors import main
+from .cli import vectors_main
 
 if __name__ == "__main__":
-    main()
+    vectors_main()

@@ -49,7 +49,7 @@ def test_the_demo_avatar_is_a_real_avatar_around_the_demo_target(tmp_path: Path)
     head_part = next(p for p in mesh.parts if p.name.startswith("Head#"))
     assert head_part.material == "Skin"
     # The head mesh's own positions are the demo target, scaled and turned (a similarity).
-    from faceret_train.characters.demo.geometry import TARGET, build_character
+    from faceret_train.characters.demo import TARGET, build_character
 
     face = build_character(TARGET).mesh
     s, rot, t = (

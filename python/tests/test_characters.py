@@ -15,8 +15,8 @@ import pytest
 
 from faceret_train.characters.ict import (
     PAIRS,
-    Character,
     CharacterSpec,
+    IctCharacter,
     build_character,
     identity_coefficients,
     livelink_unbound,
@@ -52,12 +52,12 @@ def ict() -> dict[str, np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def dense(ict: dict[str, np.ndarray]) -> Character:
+def dense(ict: dict[str, np.ndarray]) -> IctCharacter:
     return build_character(ict, CharacterSpec(identity_seed=1))
 
 
 @pytest.fixture(scope="module")
-def remeshed(ict: dict[str, np.ndarray]) -> Character:
+def remeshed(ict: dict[str, np.ndarray]) -> IctCharacter:
     """Benchmark character A: identity seed 1, narrow face, decimated to 3264 vertices."""
     return build_character(ict, PAIRS["benchmark"][0][1])
 
@@ -83,7 +83,7 @@ def test_identity_from_a_seed_is_deterministic(ict: dict[str, np.ndarray]) -> No
     assert np.array_equal(one.mesh.morph_deltas, ict["expression_modes"][:, :6706])
 
 
-def test_face_areas(ict: dict[str, np.ndarray], dense: Character) -> None:
+def test_face_areas(ict: dict[str, np.ndarray], dense: IctCharacter) -> None:
     full = build_character(ict, CharacterSpec(identity_seed=1, area="full"))
     assert dense.mesh.vertex_count == 6706 and full.mesh.vertex_count == 9409
     assert dense.mesh.triangles.max() < 6706
@@ -95,13 +95,13 @@ def test_face_areas(ict: dict[str, np.ndarray], dense: Character) -> None:
         build_character(ict, CharacterSpec(identity_seed=1, area="wide"))
 
 
-def _styled(dense: Character, name: str, amount: float) -> tuple[np.ndarray, np.ndarray]:
+def _styled(dense: IctCharacter, name: str, amount: float) -> tuple[np.ndarray, np.ndarray]:
     rest = dense.mesh.positions.astype(np.float64)
     deltas = dense.mesh.morph_deltas.astype(np.float64)
     return stylise(rest, deltas, dense.landmarks, [(name, amount)])
 
 
-def test_wide_mouth_moves_the_mouth_corners_apart(dense: Character) -> None:
+def test_wide_mouth_moves_the_mouth_corners_apart(dense: IctCharacter) -> None:
     lm = dense.landmarks
     rest = dense.mesh.positions.astype(np.float64)
     deltas = dense.mesh.morph_deltas.astype(np.float64)
@@ -133,7 +133,7 @@ def test_wide_mouth_moves_the_mouth_corners_apart(dense: Character) -> None:
     assert 0.9 * gap < new_gap < 1.1 * gap
 
 
-def test_big_eyes_and_long_chin(dense: Character) -> None:
+def test_big_eyes_and_long_chin(dense: IctCharacter) -> None:
     lm = dense.landmarks
     rest = dense.mesh.positions.astype(np.float64)
     eyes, _ = _styled(dense, "big-eyes", 0.2)
@@ -167,7 +167,7 @@ def test_parse_stylise() -> None:
 
 
 def test_remesh_hits_the_vertex_count_and_keeps_the_slits(
-    dense: Character, remeshed: Character
+    dense: IctCharacter, remeshed: IctCharacter
 ) -> None:
     m = remeshed.mesh
     assert abs(m.vertex_count - 3264) <= 0.03 * 3264
@@ -210,7 +210,7 @@ def test_remesh_hits_the_vertex_count_and_keeps_the_slits(
 
 
 def test_remeshed_landmarks_are_distinct_and_in_place(
-    dense: Character, remeshed: Character
+    dense: IctCharacter, remeshed: IctCharacter
 ) -> None:
     lm = remeshed.landmarks
     assert lm.shape == (68,) and len(set(lm.tolist())) == 68
@@ -227,7 +227,7 @@ def test_remeshed_landmarks_are_distinct_and_in_place(
     assert len(set(everything.tolist())) == 88
 
 
-def test_glb_round_trip_and_determinism(remeshed: Character, tmp_path: Path) -> None:
+def test_glb_round_trip_and_determinism(remeshed: IctCharacter, tmp_path: Path) -> None:
     glb, lm_file = write_character(remeshed, tmp_path / "a")
     assert (glb, lm_file) == output_paths(tmp_path / "a.glb")
     mesh, animations = load_gltf(glb)
@@ -242,7 +242,7 @@ def test_glb_round_trip_and_determinism(remeshed: Character, tmp_path: Path) -> 
     assert again.read_bytes() == glb.read_bytes()  # the same character gives the same bytes
 
 
-def test_livelink_curves_drive_the_rig(dense: Character) -> None:
+def test_livelink_curves_drive_the_rig(dense: IctCharacter) -> None:
     if not CSV.is_file():
         pytest.skip("no Live Link Face recordings")
     header = CSV.read_text().splitlines()[0].split(",")
@@ -316,7 +316,7 @@ def _faceret_bin() -> Path | None:
     return None
 
 
-def test_rust_cli_reads_the_remeshed_rig(remeshed: Character, tmp_path: Path) -> None:
+def test_rust_cli_reads_the_remeshed_rig(remeshed: IctCharacter, tmp_path: Path) -> None:
     binary = _faceret_bin()
     if binary is None:
         pytest.skip("the faceret CLI is not built (cargo build -p faceret-cli)")

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from faceret_train.characters.demo import geometry as demo
+from faceret_train.characters import demo
 from faceret_train.core.names import bind_curves
 
 REPO = Path(__file__).resolve().parents[2]
@@ -27,7 +27,7 @@ FILES = [
 
 
 @pytest.fixture(scope="module")
-def pair() -> tuple[demo.Character, demo.Character]:
+def pair() -> tuple[demo.DemoCharacter, demo.DemoCharacter]:
     return demo.build_character(demo.SOURCE), demo.build_character(demo.TARGET)
 
 
@@ -56,11 +56,13 @@ def _floats(doc: dict[str, Any], blob: bytes, index: int) -> np.ndarray:
     return np.frombuffer(blob, "<f4", n, bv["byteOffset"] + acc.get("byteOffset", 0))
 
 
-def _delta(ch: demo.Character, name: str, points: list[int]) -> np.ndarray:
+def _delta(ch: demo.DemoCharacter, name: str, points: list[int]) -> np.ndarray:
     return ch.mesh.morph_deltas[demo.BLENDSHAPES.index(name)][np.asarray(ch.landmarks)[points]]
 
 
-def test_sizes_and_different_topologies(pair: tuple[demo.Character, demo.Character]) -> None:
+def test_sizes_and_different_topologies(
+    pair: tuple[demo.DemoCharacter, demo.DemoCharacter],
+) -> None:
     a, b = pair
     assert 3100 <= a.mesh.vertex_count <= 3500
     assert 3000 <= b.mesh.vertex_count <= 3400
@@ -81,7 +83,7 @@ def test_sizes_and_different_topologies(pair: tuple[demo.Character, demo.Charact
 
 @pytest.mark.parametrize("which", [0, 1])
 def test_mesh_is_a_clean_manifold_facing_the_viewer(
-    pair: tuple[demo.Character, demo.Character], which: int
+    pair: tuple[demo.DemoCharacter, demo.DemoCharacter], which: int
 ) -> None:
     ch = pair[which]
     mesh = ch.mesh
@@ -106,7 +108,7 @@ def test_mesh_is_a_clean_manifold_facing_the_viewer(
 
 
 @pytest.mark.parametrize("which", [0, 1])
-def test_landmarks(pair: tuple[demo.Character, demo.Character], which: int) -> None:
+def test_landmarks(pair: tuple[demo.DemoCharacter, demo.DemoCharacter], which: int) -> None:
     ch = pair[which]
     lm = np.asarray(ch.landmarks)
     assert len(lm) == 68 and len(set(lm.tolist())) == 68
@@ -127,7 +129,7 @@ def test_landmarks(pair: tuple[demo.Character, demo.Character], which: int) -> N
     assert y[48:68].max() > y[8] + 4
 
 
-def test_same_weights_same_motion(pair: tuple[demo.Character, demo.Character]) -> None:
+def test_same_weights_same_motion(pair: tuple[demo.DemoCharacter, demo.DemoCharacter]) -> None:
     a, b = pair
     for ch in pair:
         chin = _delta(ch, "jawOpen", [8])[0]
@@ -163,7 +165,7 @@ def test_same_weights_same_motion(pair: tuple[demo.Character, demo.Character]) -
         assert 0.7 < db / da < 1.45, name
 
 
-def test_blendshape_names_match_arkit(pair: tuple[demo.Character, demo.Character]) -> None:
+def test_blendshape_names_match_arkit(pair: tuple[demo.DemoCharacter, demo.DemoCharacter]) -> None:
     for ch in pair:
         assert ch.mesh.morph_names == demo.BLENDSHAPES
         assert ch.mesh.morph_deltas.shape == (len(demo.BLENDSHAPES), ch.mesh.vertex_count, 3)
@@ -202,7 +204,9 @@ def test_performances() -> None:
     assert not np.allclose(source[: len(target)], target)  # unpaired content
 
 
-def test_generated_files(generated: Path, pair: tuple[demo.Character, demo.Character]) -> None:
+def test_generated_files(
+    generated: Path, pair: tuple[demo.DemoCharacter, demo.DemoCharacter]
+) -> None:
     assert sorted(p.name for p in generated.iterdir()) == sorted(FILES)
     assert sum(p.stat().st_size for p in generated.iterdir()) < 4_000_000
     for stem, ch in (("source", pair[0]), ("target", pair[1])):

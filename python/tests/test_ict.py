@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from argparse import Namespace
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +12,11 @@ import pytest
 from faceret_train.characters.ict_import import (
     FACE_VERTICES,
     PACKED_KEYS,
-    import_command,
     import_facekit,
     load_packed,
     save_packed,
 )
+from faceret_train.cli import cmd_ict_import
 from faceret_train.core.errors import FaceretError
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
@@ -82,14 +83,14 @@ def test_clone_root_or_facexmodel_and_command(
     assert a["identity_names"].size == 0 and a["expression_names"].size == 0
     assert a["identity_modes"].shape == (0, FACE_VERTICES, 3)
     out = tmp_path / "face.npz"
-    import_command(folder.parent, out)
+    cmd_ict_import(Namespace(facexmodel=folder.parent, out=out))
     assert "9409 face vertices" in capsys.readouterr().out
     back = load_packed(out)
     np.testing.assert_array_equal(back["quads"], npz["quads"])
     assert back["expression_names"].dtype.kind == "U"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ICT-FaceKit", "face.npz"]
     with pytest.raises(FaceretError, match=r"\.npz"):
-        import_command(folder, tmp_path / "face.txt")
+        cmd_ict_import(Namespace(facexmodel=folder, out=tmp_path / "face.txt"))
 
 
 def test_missing_neutral_or_index(npz: dict[str, np.ndarray], tmp_path: Path) -> None:

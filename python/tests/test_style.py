@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceret_train.characters.demo.geometry import BLENDSHAPES, FPS
+from faceret_train.characters.demo import BLENDSHAPES, FPS
 from faceret_train.characters.floating_pieces import add_floating_pieces
 from faceret_train.core.gltf_write import glb_bytes
 from faceret_train.core.landmarks import LandmarkFile

@@ -35,8 +35,6 @@ ground-truth motion is at least the median).
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -44,7 +42,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.atomic import write_text_atomic
 from ..core.errors import FaceretError
 from ..core.mesh import Mesh
 from ..core.names import ARKIT_NAMES, rig_weights
@@ -52,7 +49,6 @@ from ..core.units import MM_PER_UNIT, check_units, face_height, infer_units
 from ..data import Character, frames_of_part, rig_of
 from ..methods.baselines import BASELINES
 from .read import Bundle, OrtRetargeter, load_bundle
-from .write import update_metrics
 
 UNIT_SCALE = MM_PER_UNIT
 MOVING_FRACTION = 0.1  # a vertex "moves" when its peak motion is ≥ this share of the largest
@@ -346,53 +342,3 @@ def format_per_shape(table: dict[str, Any]) -> str:
     means = [np.nanmean([row[m]["relative"] for row in table.values()]) for m in METHOD_ORDER]
     lines.append("| **mean** | " + " | ".join(f"**{v:.3f}**" for v in means) + " | |")
     return "\n".join(lines)
-
-
-def add_eval_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("bundle", type=Path, help="the bundle folder (models/NAME)")
-    p.add_argument("--source-anim", type=Path, required=True, help="the test performance of A")
-    p.add_argument("--source-rig", type=Path, help="A's rig (default: the bundle's a_rest.glb)")
-    p.add_argument("--target-rig", type=Path, help="B's rig (default: the bundle's b_rest.glb)")
-    p.add_argument(
-        "--target-gt", type=Path, help="B's ground-truth animation (default: the same weights)"
-    )
-    p.add_argument(
-        "--units",
-        choices=sorted(UNIT_SCALE),
-        help="the target mesh's unit (default: the bundle's, else read off the face's size)",
-    )
-    p.add_argument("--json", type=Path, help="output JSON (default: BUNDLE/eval_NAME.json)")
-    p.add_argument("--figure", type=Path, help="output PNG (default: BUNDLE/eval_NAME.png)")
-    p.add_argument("--figure-frames", type=int, default=4)
-    p.add_argument(
-        "--no-manifest", action="store_true", help="do not write the metrics into faceret.json"
-    )
-
-
-def eval_command(args: argparse.Namespace) -> None:
-    stem = args.source_anim.stem if not args.source_anim.is_dir() else args.source_anim.name
-    out_json = args.json or args.bundle / f"eval_{stem}.json"
-    out_png = args.figure or args.bundle / f"eval_{stem}.png"
-    inputs = [args.source_anim, args.source_rig, args.target_rig, args.target_gt]
-    for p in inputs:
-        if p is not None and Path(p).resolve() in (out_json.resolve(), out_png.resolve()):
-            raise FaceretError(f"{p}: an input cannot be an output of the evaluation")
-    result = evaluate(
-        args.bundle,
-        args.source_anim,
-        source_rig=args.source_rig,
-        target_rig=args.target_rig,
-        target_gt=args.target_gt,
-        units=args.units,
-        figure=out_png,
-        figure_frames=args.figure_frames,
-    )
-    write_text_atomic(out_json, json.dumps(result, indent=2) + "\n")
-    if not args.no_manifest:
-        from .read import read_manifest
-
-        metrics = read_manifest(args.bundle).get("metrics") or {}
-        metrics[stem] = result
-        update_metrics(args.bundle, metrics)
-    print(format_table(result))
-    print(f"wrote {out_json} and {out_png}")

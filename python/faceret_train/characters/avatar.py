@@ -41,6 +41,7 @@ from ..core.atomic import write_bytes_atomic
 from ..core.errors import FaceretError
 from ..core.gltf_write import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, _Builder, smooth_normals
 from ..core.mesh import Mesh
+from .demo import TARGET, build_character
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -501,8 +502,6 @@ def make_avatar(
     """Writes `avatar.glb` and `avatar.gltf` (+ `avatar.bin`, `avatar_skin.png`) into
     `out_dir`; returns a summary (files, meshes, the face's placement)."""
     if face is None:
-        from .demo.geometry import TARGET, build_character
-
         face = build_character(TARGET).mesh
     if not (math.isfinite(face_scale) and face_scale > 0):
         raise FaceretError(f"make-avatar: the face scale must be positive, not {face_scale}")
@@ -527,21 +526,6 @@ def make_avatar(
         "face_rotation": rot.tolist(),
         "face_translation": t.tolist(),
     }
-
-
-def make_avatar_command(out: Path, face_path: Path | None, face_scale: float) -> None:
-    face = None
-    if face_path is not None:
-        from ..core.gltf import load_gltf
-
-        face = load_gltf(face_path)[0]
-    summary = make_avatar(out, face, face_scale)
-    for name, size in summary["files"].items():
-        print(f"wrote {out / name} ({size} bytes)")
-    print(
-        f"meshes: {', '.join(summary['meshes'])}; the face ({summary['face_vertices']} vertices, "
-        f"{len(summary['face_targets'])} targets: {', '.join(summary['face_targets'])})"
-    )
 
 
 __all__ = ["arkit_face_targets", "arkit_target_names", "face_to_avatar", "make_avatar"]

@@ -56,7 +56,7 @@ class CharacterSpec:
 
 
 @dataclass
-class Character:
+class IctCharacter:
     """A built character; `stretch` / `dense_stretch`: per `STRETCH_POSES` pose, (max edge
     length ratio, max elongation in cm) on this mesh / on the mesh before re-meshing."""
 
@@ -231,7 +231,7 @@ def build_character(
     *,
     source: str = "ict_face.npz",
     progress: bool = False,
-) -> Character:
+) -> IctCharacter:
     """Build the character `spec` describes from the packed ICT arrays (`ict.load_packed`)."""
     from .stylise import stylise
 
@@ -281,7 +281,7 @@ def build_character(
         morph_deltas=deltas.astype(np.float32),
     )
     mesh.validate(f"character from {source}")
-    return Character(
+    return IctCharacter(
         mesh=mesh,
         landmarks=landmarks.astype(np.int64),
         source_vertices=source_vertices,
@@ -302,7 +302,7 @@ def output_paths(out: str | Path) -> tuple[Path, Path]:
     return p.with_name(p.name + ".glb"), p.with_name(p.name + "_landmarks.json")
 
 
-def write_character(character: Character, out: str | Path) -> tuple[Path, Path]:
+def write_character(character: IctCharacter, out: str | Path) -> tuple[Path, Path]:
     """Write `out.glb` and `out_landmarks.json` atomically; return their paths."""
     from ..core.gltf_write import write_glb
     from ..core.landmarks import LandmarkFile
@@ -349,7 +349,7 @@ def _draw(ax: Any, positions: NDArray[np.floating], triangles: NDArray[np.intege
     ax.axis("off")
 
 
-def render_character(character: Character, path: str | Path, title: str = "") -> None:
+def render_character(character: IctCharacter, path: str | Path, title: str = "") -> None:
     """A PNG of the rig: rest, jawOpen = 1, eyeBlink = 1, and close-ups of the open mouth and
     the closed eye, with the 68 landmarks on the rest shape."""
     import matplotlib
@@ -398,7 +398,7 @@ def render_character(character: Character, path: str | Path, title: str = "") ->
     write_bytes_atomic(Path(path), buffer.getvalue())
 
 
-def describe(name: str, character: Character) -> str:
+def describe(name: str, character: IctCharacter) -> str:
     m = character.mesh
     loops = boundary_loops(m.triangles, m.vertex_count)
     parts = [
@@ -426,68 +426,17 @@ def parse_identity(text: str) -> tuple[float, ...]:
     return values
 
 
-def make_ict_command(args: Any) -> None:
-    """`faceret-train make-ict`: one character, or a named pair with `--pair`."""
-    from .expression_style import parse_expression_style
-    from .ict_import import load_packed
-    from .stylise import parse_stylise
-
-    npz = Path(args.npz)
-    arrays = load_packed(npz)
-    progress = not getattr(args, "quiet", False)
-    jobs: list[tuple[str, CharacterSpec, Path]] = []
-    if args.pair is not None:
-        if args.pair not in PAIRS:
-            raise FaceretError(f"--pair: '{args.pair}' is not one of {', '.join(PAIRS)}")
-        for name, spec in PAIRS[args.pair]:
-            jobs.append((name, spec, Path(args.out) / name))
-    else:
-        if args.identity is None and args.identity_seed is None:
-            raise FaceretError("make-ict: give --identity-seed N, --identity c0,c1,... or --pair")
-        spec = CharacterSpec(
-            identity_seed=args.identity_seed,
-            identity=parse_identity(args.identity) if args.identity is not None else None,
-            area=args.area,
-            stylise=tuple(parse_stylise(args.stylise)) if args.stylise else (),
-            vertices=args.vertices,
-            seed=args.seed,
-            expression_style=(
-                tuple(parse_expression_style(args.expression_style))
-                if getattr(args, "expression_style", None)
-                else ()
-            ),
-            floating_pieces=bool(getattr(args, "floating_pieces", False)),
-        )
-        jobs.append((Path(args.out).name.removesuffix(".glb"), spec, Path(args.out)))
-    for name, spec, out in jobs:
-        glb, lm = output_paths(out)
-        for written in (glb, lm):
-            if written.resolve() == npz.resolve():
-                raise FaceretError(f"{written}: refusing to write over the input {npz}")
-        character = build_character(arrays, spec, source=str(npz), progress=progress)
-        write_character(character, out)
-        print(describe(name, character))
-        print(f"  wrote {glb} and {lm}")
-        if args.figure is not None:
-            figure = Path(args.figure)
-            if len(jobs) > 1:
-                figure = figure.with_name(f"{figure.stem}_{name}{figure.suffix or '.png'}")
-            render_character(character, figure, title=name)
-            print(f"  wrote {figure}")
-
-
 __all__ = [
     "AREAS",
     "BENCHMARK_STYLE",
     "PAIRS",
     "STRETCH_POSES",
-    "Character",
+    "IctCharacter",
     "CharacterSpec",
     "build_character",
     "describe",
     "identity_coefficients",
     "livelink_unbound",
-    "make_ict_command",
     "output_paths",
     "parse_identity",
     "pose_deltas",

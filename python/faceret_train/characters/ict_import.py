@@ -196,28 +196,11 @@ def load_packed(npz_path: str | Path) -> dict[str, NDArray[Any]]:
     return arrays
 
 
-def import_command(src: Path, out: Path) -> None:
-    """`faceret-train ict-import SRC OUT`: pack an ICT-FaceKit clone (or its FaceXModel/) into
-    OUT (.npz) and print what was imported."""
-    src_folder = facexmodel_folder(src)
-    if out.suffix.lower() != ".npz":
-        raise FaceretError(f"{out}: the output must be an .npz file")
-    arrays = import_facekit(src_folder)
-    save_packed(out, arrays)
-    print(
-        f"{out}: {arrays['neutral'].shape[0]} face vertices, {arrays['quads'].shape[0]} quads, "
-        f"{arrays['identity_names'].size} identity modes, "
-        f"{arrays['expression_names'].size} expression modes, "
-        f"{arrays['landmarks68'].size} landmarks"
-    )
-
-
 __all__ = [
     "FACE_VERTICES",
     "NARROW_FACE_VERTICES",
     "PACKED_KEYS",
     "facexmodel_folder",
-    "import_command",
     "import_facekit",
     "load_packed",
     "save_packed",

@@ -156,18 +156,6 @@ def make_template(npz: str | Path, vertices: int = TEMPLATE_VERTICES) -> tuple[T
     return template, dec.kept
 
 
-def make_template_command(args: Any) -> None:
-    out = Path(args.out)
-    if out.resolve() == Path(args.npz).resolve():
-        raise FaceretError(f"{out}: refusing to write over the input")
-    template, kept = make_template(args.npz, args.vertices)
-    template.save(out, kept)
-    print(
-        f"{out}: {len(template.positions)} vertices, {len(template.triangles)} triangles, "
-        f"68 landmarks ({out.stat().st_size / 1024:.0f} KiB)"
-    )
-
-
 # --------------------------------------------------------------------------- geometry helpers
 
 
@@ -921,7 +909,6 @@ __all__ = [
     "coarse_align",
     "landmark_file",
     "make_template",
-    "make_template_command",
     "nicp",
     "place_landmarks",
     "select_part",
@@ -998,41 +985,6 @@ def write_placement(
             picture,
             title,
         )
-
-
-def landmarks_command(args: Any) -> None:
-    """`faceret-train landmarks MESH [--part NAME] -o L.json [--picture L.png]`."""
-    mesh_path = Path(args.mesh)
-    out = Path(args.out)
-    picture = Path(args.picture) if args.picture is not None else None
-    inputs = [mesh_path] + ([Path(args.template)] if args.template else [])
-    for written in (out, picture):
-        if written is not None and written.resolve() in {p.resolve() for p in inputs}:
-            raise FaceretError(f"{written}: refusing to write over an input")
-    mesh = load_mesh(mesh_path)
-    template = Template.load(args.template) if args.template else None
-    t0 = time.perf_counter()
-    placement = place_landmarks(
-        mesh, part=args.part, up=args.up, forward=args.forward, template=template
-    )
-    seconds = time.perf_counter() - t0
-    if placement.orientation_note:
-        print(placement.orientation_note)
-    if placement.dropped_components:
-        print(
-            f"left out {placement.dropped_components} small separate piece(s) of the mesh "
-            "(eyes, teeth, brow strips...): landmarks go on the face surface"
-        )
-    write_placement(mesh, placement, out, picture, inputs, f"{mesh_path.name}: 68 landmarks")
-    print(f"{mesh_path}: 68 landmarks placed in {seconds:.1f} s; {placement.summary()}")
-    if placement.poor:
-        print(
-            "warning: the template did not fit this mesh well; check the landmarks (e.g. "
-            f"faceret view ... --edit-landmarks source --source-landmarks {out}) or try "
-            "--part/--up/--forward",
-            file=sys.stderr,
-        )
-    print(f"wrote {out}" + (f" and {picture}" if picture is not None else ""))
 
 
 def landmarks_for_fit(

@@ -12,9 +12,8 @@ face (automatic blue, true green).
 
 from __future__ import annotations
 
-import json
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,9 +21,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.errors import FaceretError
 from ..core.mesh import Mesh
-from ..core.paths import DEFAULT_NPZ, DEMO_DIR
+from ..core.paths import DEMO_DIR
 
 
 @dataclass
@@ -185,56 +183,4 @@ def evaluate_face(face: Face) -> dict[str, Any]:
     }
 
 
-def eval_command(args: Any) -> None:
-    from .landmarks_auto import landmark_picture
-
-    sources: list[Callable[[], Iterator[Face]]] = [demo_faces]
-    npz = Path(args.npz) if args.npz is not None else DEFAULT_NPZ
-    if npz.is_file():
-        sources.append(lambda: ict_faces(npz))
-    elif args.npz is not None:
-        raise FaceretError(f"{npz}: no such file")
-    else:
-        print(f"({npz} not found: ICT-FaceKit faces skipped)")
-    rows = []
-    header = (
-        f"{'face':<40} {'verts':>6} {'mean mm':>8} {'max mm':>7} {'inner mean':>10} "
-        f"{'inner max':>9} {'resid %':>7} {'match %':>7} {'bend %':>6} {'s':>5}"
-    )
-    print(header)
-    for source in sources:
-        for face in source():
-            row = evaluate_face(face)
-            placement = row.pop("_placement")
-            rows.append(row)
-            print(
-                f"{row['face']:<40} {row['vertices']:>6} {row['mean_mm']:>8.2f} "
-                f"{row['max_mm']:>7.2f} {row['inner_mean_mm']:>10.2f} {row['inner_max_mm']:>9.2f} "
-                f"{100 * row['residual']:>7.2f} {100 * row['matched']:>7.0f} "
-                f"{100 * row['bend']:>6.1f} {row['seconds']:>5.1f}"
-                + (f"  {row['orientation']}" if row["orientation"] else "")
-            )
-            if args.pictures is not None:
-                slug = "".join(c if c.isalnum() else "_" for c in face.name).strip("_")
-                out = Path(args.pictures) / f"{slug}.png"
-                positions = face.mesh.positions.astype(np.float64) @ placement.rotation.T
-                landmark_picture(
-                    positions,
-                    face.mesh.triangles,
-                    placement.indices,
-                    out,
-                    f"{face.name}: automatic (blue) vs true (green)",
-                    truth=face.truth,
-                )
-    if rows:
-        mean = np.mean([r["mean_mm"] for r in rows])
-        inner = np.mean([r["inner_mean_mm"] for r in rows])
-        print(f"{'average over the faces':<40} {'':>6} {mean:>8.2f} {'':>7} {inner:>10.2f}")
-    if args.json is not None:
-        from ..core.atomic import write_text_atomic
-
-        write_text_atomic(Path(args.json), json.dumps(rows, indent=1) + "\n")
-        print(f"wrote {args.json}")
-
-
-__all__ = ["Face", "capped", "demo_faces", "eval_command", "evaluate_face", "ict_faces"]
+__all__ = ["Face", "capped", "demo_faces", "evaluate_face", "ict_faces"]

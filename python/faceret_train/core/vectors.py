@@ -9,7 +9,6 @@ Regenerate: `python -m faceret_train.vectors --out tests/vectors` (from the repo
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 from typing import Any
@@ -149,15 +148,11 @@ VECTORS = {
 }
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Write the cross-language table test vectors.")
-    parser.add_argument("--out", type=Path, default=VECTORS_DIR)
-    args = parser.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+def write_vectors(out: Path = VECTORS_DIR) -> list[Path]:
+    """Write every vector file into `out`; returns their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
     for name, make in VECTORS.items():
-        write_text_atomic(args.out / name, json.dumps(make()) + "\n")
-        print(f"wrote {args.out / name}")
-
-
-if __name__ == "__main__":
-    main()
+        write_text_atomic(out / name, json.dumps(make()) + "\n")
+        written.append(out / name)
+    return written

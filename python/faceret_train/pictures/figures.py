@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from ..core.landmarks import IBUG_COUNT, LANDMARK_NAMES, LandmarkFile  # noqa: E402
+from ..core.landmarks import IBUG_COUNT, LANDMARK_NAMES  # noqa: E402
 from ..core.mesh import Mesh  # noqa: E402
 from ..core.tables import assign_regions  # noqa: E402
 
@@ -93,12 +93,3 @@ def save_png(fig: plt.Figure, out: Path, dpi: int) -> None:
     image.save(packed, format="png", optimize=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out, packed.getvalue())
-
-
-def ict_landmark_figure(npz: Path, out: Path) -> None:
-    from ..characters.ict_import import load_packed  # one-line errors for a missing or broken file
-
-    ict = load_packed(npz)
-    positions = ict["neutral"].astype(np.float32)
-    lm = LandmarkFile(indices=ict["landmarks68"].tolist()).landmarks88(positions, str(npz))
-    landmark_figure(positions, ict["triangles"].astype(np.int64), lm, out, "ICT-FaceKit neutral")
