@@ -19,6 +19,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
+import numpy as np
+
 from .bundle.evaluate import UNIT_SCALE
 from .characters.ict import AREAS, PAIRS, CharacterSpec
 from .characters.landmarks_auto import DEFAULT_TEMPLATE, TEMPLATE_VERTICES
@@ -158,8 +160,6 @@ def _landmark_figure_parser(sub: Subparsers) -> None:
 
 
 def cmd_landmark_figure(args: argparse.Namespace) -> None:
-    import numpy as np
-
     from .characters.ict_import import load_packed  # one-line errors for a missing or bad file
     from .core.landmarks import LandmarkFile
     from .pictures.figures import landmark_figure
@@ -341,8 +341,6 @@ def _landmarks_eval_parser(sub: Subparsers) -> None:
 
 def cmd_landmarks_eval(args: argparse.Namespace) -> None:
     """The automatic landmarks against the true ones on each test face, as a table."""
-    import numpy as np
-
     from .characters.landmarks_eval import demo_faces, ict_faces
 
     sources: list[Callable[[], Iterator[Face]]] = [demo_faces]
@@ -369,8 +367,6 @@ def cmd_landmarks_eval(args: argparse.Namespace) -> None:
 
 def _landmarks_eval_rows(faces: Iterator[Face], pictures: Path | None) -> Iterator[dict[str, Any]]:
     """Each face's row, printed as it is measured (and its picture into `pictures`)."""
-    import numpy as np
-
     from .characters.landmarks_auto import landmark_picture
     from .characters.landmarks_eval import evaluate_face
 

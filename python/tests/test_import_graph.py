@@ -1,5 +1,7 @@
 """The package's import graph, read from the source with `ast`: no import circle (function-local
-imports included, so a circle cannot hide inside a function), and function-local imports only
+imports included, so a circle cannot hide inside a function); every module imports only its
+own layer and those the layer table (`MAY_IMPORT`, ARCHITECTURE.md) lists under it, so `core`
+never imports the methods, the bundle or the command line; and function-local imports only
 where they are meant: heavy libraries (torch, matplotlib, onnx, ...) that light commands must
 not pay for, and the command line's handlers (cli.py), which import what each command needs.
 
@@ -23,6 +25,45 @@ HEAVY = {"torch", "onnx", "onnxruntime", "onnxscript", "matplotlib", "scipy", "P
 # modules that may import the package's own modules inside functions: the command handlers,
 # so that `faceret-train tables` does not load the trainer's torch
 LAZY_IMPORTERS = {"faceret_train.cli"}
+
+# The layers, lowest first: each module (or package, with everything below it) belongs to the
+# layer of its longest listed prefix; a module that matches none fails the test, so a new one
+# must be placed here (and in ARCHITECTURE.md).
+LAYERS: dict[str, tuple[str, ...]] = {
+    "package": ("faceret_train",),  # the root package's own module: a docstring only
+    "core": ("faceret_train.core",),
+    "pictures": ("faceret_train.pictures",),
+    "data": ("faceret_train.data",),
+    "characters": ("faceret_train.characters",),
+    "checkpoint": ("faceret_train.checkpoint",),
+    "bundle": (
+        "faceret_train.bundle",
+        "faceret_train.bundle.format",
+        "faceret_train.bundle.write",
+        "faceret_train.bundle.read",
+    ),
+    "methods": ("faceret_train.methods",),
+    "export": ("faceret_train.bundle.export", "faceret_train.bundle.evaluate"),
+    "cli": (
+        "faceret_train.cli",
+        "faceret_train.__main__",
+        "faceret_train.demo",
+        "faceret_train.vectors",
+    ),
+}
+# what each layer may import besides itself (and the root package)
+MAY_IMPORT: dict[str, set[str]] = {
+    "package": set(),
+    "core": set(),
+    "pictures": {"core"},
+    "data": {"core"},
+    "characters": {"core", "pictures"},
+    "checkpoint": {"core", "data"},
+    "bundle": {"core", "data"},
+    "methods": {"core", "pictures", "data", "checkpoint", "bundle"},
+    "export": {"core", "pictures", "data", "checkpoint", "bundle", "methods"},
+    "cli": set(LAYERS) - {"cli"},
+}
 
 
 @dataclass
@@ -205,12 +246,51 @@ def disallowed_local_imports(modules: dict[str, Module]) -> list[str]:
     return bad
 
 
+def layer_of(name: str) -> str | None:
+    """The layer of a module: that of the longest prefix `LAYERS` lists for it."""
+    best: tuple[int, str] | None = None
+    for layer, prefixes in LAYERS.items():
+        for prefix in prefixes:
+            # the root package's entry is its own module, not everything below it
+            below = prefix != "faceret_train" and name.startswith(prefix + ".")
+            if name == prefix or below:
+                if best is None or len(prefix) > best[0]:
+                    best = (len(prefix), layer)
+    return None if best is None else best[1]
+
+
+def layer_violations(modules: dict[str, Module]) -> list[str]:
+    """Every import (function-local ones included) of a layer the table does not allow, and
+    every module of no layer."""
+    bad = []
+    for m in sorted(modules.values(), key=lambda m: m.name):
+        mine = layer_of(m.name)
+        if mine is None:
+            bad.append(f"{m.name}: in no layer (add it to LAYERS)")
+            continue
+        for target in sorted(m.imports):
+            theirs = layer_of(target)
+            if theirs not in {mine, "package"} | MAY_IMPORT[mine]:
+                bad.append(f"{m.name} ({mine}) imports {target} ({theirs})")
+    return bad
+
+
 # --------------------------------------------------------------------------- the tests
 
 
 def test_the_package_has_no_import_circle() -> None:
     found = cycles(load_modules())
     assert not found, "import circles: " + "; ".join(" ↔ ".join(c) for c in found)
+
+
+def test_each_layer_imports_only_the_layers_the_table_allows() -> None:
+    bad = layer_violations(load_modules())
+    assert not bad, "\n".join(bad)
+
+
+def test_function_local_imports_are_only_heavy_libraries_or_command_handlers() -> None:
+    bad = disallowed_local_imports(load_modules())
+    assert not bad, "\n".join(bad)
 
 
 def test_the_checker_sees_a_circle_hidden_in_a_function(tmp_path: Path) -> None:
@@ -227,6 +307,28 @@ def test_the_checker_sees_a_circle_hidden_in_a_function(tmp_path: Path) -> None:
         f"{pkg / 'sub' / 'b.py'}:2: imports faceret_train.a inside a function"
     ]
     assert package_edges(modules) == {"a": {"sub"}, "sub": {"a"}}
+
+
+def test_the_checker_sees_core_importing_a_method(tmp_path: Path) -> None:
+    """A function-local import of the methods from core is refused; core importing core, and
+    the command line importing anything, are not; a module of no layer is named."""
+    pkg = tmp_path / "faceret_train"
+    for sub in ("core", "methods"):
+        (pkg / sub).mkdir(parents=True)
+        (pkg / sub / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "methods" / "fit.py").write_text("from ..core.mesh import Mesh\n")
+    (pkg / "core" / "mesh.py").write_text("class Mesh:\n    pass\n")
+    (pkg / "core" / "obj.py").write_text(
+        "from .mesh import Mesh\n\ndef read():\n    from ..methods import fit\n    return fit\n"
+    )
+    (pkg / "cli.py").write_text("from .methods import fit\nfrom .core import obj\n")
+    (pkg / "stray.py").write_text("")
+    assert layer_violations(load_modules(pkg)) == [
+        "faceret_train.core.obj (core) imports faceret_train.methods (methods)",
+        "faceret_train.core.obj (core) imports faceret_train.methods.fit (methods)",
+        "faceret_train.stray: in no layer (add it to LAYERS)",
+    ]
 
 
 # --------------------------------------------------------------------------- the report
@@ -246,6 +348,7 @@ def report(root: Path) -> None:
     print(f"import circles: {len(found)}")
     for c in found:
         print("  " + " ↔ ".join(c))
+    print(f"layer violations: {len(layer_violations(modules))}")
     print("subpackage dependencies:")
     for a, bs in sorted(package_edges(modules).items()):
         print(f"  {a} → {', '.join(sorted(bs))}")

@@ -48,6 +48,7 @@ from ..core.names import ARKIT_NAMES, rig_weights
 from ..core.units import MM_PER_UNIT, check_units, face_height, infer_units
 from ..data import Character, frames_of_part, rig_of
 from ..methods.baselines import BASELINES
+from ..pictures.plots import retarget_figure_png
 from .read import Bundle, OrtRetargeter, load_bundle
 
 UNIT_SCALE = MM_PER_UNIT
@@ -273,8 +274,6 @@ def evaluate(
             shape_preds[method.name] = method.predict(shape_src)
         result["per_shape"] = per_shape_table(names, shape_truth, shape_preds, rest_b, scale)
     if figure is not None and src.shape[0]:
-        from ..pictures.plots import retarget_figure_png
-
         frames = pick_figure_frames(motion, figure_frames)
         retarget_figure_png(
             Path(figure),

@@ -21,11 +21,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.atomic import write_bytes_atomic
 from ..core.errors import FaceretError
+from ..core.gltf_write import write_glb
+from ..core.landmarks import LandmarkFile
 from ..core.mesh import Mesh
+from ..core.names import bind_curves
 from .expression_style import apply_expression_style
 from .floating_pieces import add_floating_pieces
 from .remesh import boundary_loops, decimate, edge_stretch, nearest_distinct
+from .stylise import stylise
 
 AREAS = ("narrow", "full")
 FULL_FACE_VERTICES = 9409
@@ -233,8 +238,6 @@ def build_character(
     progress: bool = False,
 ) -> IctCharacter:
     """Build the character `spec` describes from the packed ICT arrays (`ict.load_packed`)."""
-    from .stylise import stylise
-
     _require(arrays, source)
     n = area_vertices(arrays, spec.area)
     tris_all = np.asarray(arrays["triangles"], np.int64)
@@ -304,9 +307,6 @@ def output_paths(out: str | Path) -> tuple[Path, Path]:
 
 def write_character(character: IctCharacter, out: str | Path) -> tuple[Path, Path]:
     """Write `out.glb` and `out_landmarks.json` atomically; return their paths."""
-    from ..core.gltf_write import write_glb
-    from ..core.landmarks import LandmarkFile
-
     glb, lm = output_paths(out)
     deltas = character.mesh.morph_deltas
     moved = int(np.any(deltas != 0, axis=2).sum())
@@ -318,8 +318,6 @@ def write_character(character: IctCharacter, out: str | Path) -> tuple[Path, Pat
 
 def livelink_unbound(morph_names: list[str], curve_names: list[str]) -> list[str]:
     """The Live Link Face (ARKit) curves that drive no morph target of the rig."""
-    from ..core.names import bind_curves
-
     bound = {c for c, _ in bind_curves(curve_names, morph_names)}
     return [name for i, name in enumerate(curve_names) if i not in bound]
 
@@ -356,8 +354,6 @@ def render_character(character: IctCharacter, path: str | Path, title: str = "")
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..core.atomic import write_bytes_atomic
 
     mesh = character.mesh
     rest = np.asarray(mesh.positions, np.float64)

@@ -34,6 +34,7 @@ from __future__ import annotations
 import io
 import sys
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,11 +45,16 @@ from scipy import sparse
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
+from ..core.atomic import write_bytes_atomic
 from ..core.errors import FaceretError
 from ..core.landmarks import IBUG_COUNT, LandmarkFile
 from ..core.load import load_mesh
 from ..core.mesh import Mesh
-from ..core.region import Region
+from ..core.region import Region, vertex_components
+from ..core.region import select_part as shared_select_part
+from ..pictures.figures import save_png, shaded_front_view
+from .ict_import import load_packed
+from .remesh import boundary_edges, boundary_loops, decimate, unique_edges
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -101,8 +107,6 @@ class Template:
         return Template(positions, triangles, landmarks, source)
 
     def save(self, path: str | Path, kept: I64 | None = None) -> None:
-        from ..core.atomic import write_bytes_atomic
-
         arrays: dict[str, Any] = {
             "positions": self.positions.astype(np.float32),
             "triangles": self.triangles.astype(np.int32),
@@ -116,8 +120,6 @@ class Template:
 
 def _npz_bytes(arrays: dict[str, Any]) -> bytes:
     """A compressed .npz with fixed time stamps: the same arrays give the same bytes."""
-    import zipfile
-
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
         for name, value in arrays.items():
@@ -132,9 +134,6 @@ def _npz_bytes(arrays: dict[str, Any]) -> bytes:
 def make_template(npz: str | Path, vertices: int = TEMPLATE_VERTICES) -> tuple[Template, I64]:
     """The ICT-FaceKit neutral's narrow face area decimated to `vertices` (slits kept open,
     landmarks kept), and the ICT vertex index of each template vertex."""
-    from .ict_import import load_packed
-    from .remesh import decimate
-
     arrays = load_packed(npz)
     if "landmarks68" not in arrays:
         raise FaceretError(f"{npz}: no 'landmarks68' (not an ICT face npz?)")
@@ -170,14 +169,10 @@ def vertex_normals(positions: F64, triangles: I64) -> F64:
 
 
 def edges_of(triangles: I64, vertex_count: int) -> I64:
-    from .remesh import unique_edges
-
     return unique_edges(triangles, vertex_count)
 
 
 def boundary_mask(triangles: I64, vertex_count: int) -> NDArray[np.bool_]:
-    from .remesh import boundary_edges
-
     mask = np.zeros(vertex_count, bool)
     mask[boundary_edges(triangles, vertex_count).reshape(-1)] = True
     return mask
@@ -253,8 +248,6 @@ class Surface:
 def select_part(mesh: Mesh, part: str | None) -> Region:
     """The face part of `mesh`: the parts `part` names, else the mesh that carries the morph
     targets — the same pick as `fit` (`faceret_train.region.select_part`)."""
-    from ..core.region import select_part as shared_select_part
-
     choice = shared_select_part(mesh, part, "the mesh", "--part")
     if choice.region is None:
         return Region(mesh=mesh, to_full=np.arange(mesh.vertex_count, dtype=np.int64))
@@ -263,8 +256,6 @@ def select_part(mesh: Mesh, part: str | None) -> Region:
 
 def build_surface(positions: F64, triangles: I64, to_file: I64, rotation: F64) -> Surface:
     """Weld by position, keep the large components, compute normals and boundary flags."""
-    from ..core.region import vertex_components
-
     p = np.asarray(positions, np.float64)
     diag = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
     if not diag > 0:
@@ -643,8 +634,6 @@ def _paired_slits(
     nearest to it of a similar size: (template rim vertices, their goals in the front view), a
     goal the target rim's point at the same arc-length position between the corners, so the
     corners meet the corners."""
-    from .remesh import boundary_edges
-
     t_loops = _slit_loops(template_triangles, len(template_points))
     x_loops = _slit_loops(target_triangles, len(target_points))
     t_dir = {int(a): int(b) for a, b in boundary_edges(template_triangles, len(template_points))}
@@ -686,16 +675,12 @@ def _paired_slits(
 
 def _slit_loops(triangles: I64, n: int) -> list[I64]:
     """The boundary loops of a face except its largest (the outer rim)."""
-    from .remesh import boundary_loops
-
     loops = boundary_loops(triangles, n)
     return [np.asarray(loop, np.int64) for loop in loops[1:]]
 
 
 def slit_sides(surface: Surface) -> I64:
     """Per vertex: +1 above an open slit (upper lip or lid), −1 below, 0 away from slits."""
-    from .remesh import boundary_edges
-
     n = len(surface.positions)
     directed = {int(a): int(b) for a, b in boundary_edges(surface.triangles, n)}
     adjacency = _adjacency(surface.triangles, n)
@@ -930,8 +915,6 @@ def landmark_picture(
     """Front view with the 68 numbered landmarks and a side view (from the subject's right),
     positions in faceret's axes; `truth` adds the true landmarks (green) and the error lines."""
     import matplotlib.pyplot as plt
-
-    from ..pictures.figures import save_png, shaded_front_view
 
     p = np.asarray(positions, np.float64)
     side = np.stack([-p[:, 2], p[:, 1], -p[:, 0]], axis=1)  # turned: the right cheek faces us

@@ -21,8 +21,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.landmarks import LandmarkFile
+from ..core.load import load_mesh
 from ..core.mesh import Mesh
+from ..core.obj import load_obj
 from ..core.paths import DEMO_DIR
+from .ict import CharacterSpec, build_character
+from .ict_import import load_packed
+from .landmarks_auto import place_landmarks
+from .remesh import boundary_edges, boundary_loops, decimate, nearest_distinct
 
 
 @dataclass
@@ -54,8 +61,6 @@ def scaled(mesh: Mesh, factor: float) -> Mesh:
 def capped(mesh: Mesh, loop: list[int]) -> Mesh:
     """The mesh with a boundary loop closed by a fan around its centroid: lips touching as one
     connected surface."""
-    from .remesh import boundary_edges
-
     p = mesh.positions.astype(np.float64)
     centre = p[loop].mean(axis=0)
     edges = boundary_edges(mesh.triangles, mesh.vertex_count)
@@ -69,9 +74,6 @@ def capped(mesh: Mesh, loop: list[int]) -> Mesh:
 
 
 def demo_faces() -> Iterator[Face]:
-    from ..core.landmarks import LandmarkFile
-    from ..core.load import load_mesh
-
     for key, name in (("source", "demo A (grid)"), ("target", "demo B (rings)")):
         rig = DEMO_DIR / f"{key}_rig.glb"
         truth = np.asarray(LandmarkFile.load(DEMO_DIR / f"{key}_landmarks.json").indices, np.int64)
@@ -97,9 +99,6 @@ def _ict_face(
     quicker than make-ict, which also weighs the 53 expressions) does not keep the landmark
     vertices, as an artist's mesh would not have them: the truth is then the vertex nearest to
     each landmark (make-ict keeps them, which would favour snapping onto them)."""
-    from .ict import CharacterSpec, build_character
-    from .remesh import decimate, nearest_distinct
-
     ch = build_character(arrays, CharacterSpec(identity_seed=seed, area=area, stylise=stylise))
     mesh, truth = ch.mesh, ch.landmarks
     if vertices is not None:
@@ -114,10 +113,6 @@ STRONG_STYLE = (("wide-mouth", 0.5), ("big-eyes", 0.4), ("long-chin", 0.5))
 
 
 def ict_faces(npz: Path) -> Iterator[Face]:
-    from ..core.obj import load_obj
-    from .ict_import import load_packed
-    from .remesh import boundary_loops
-
     arrays = load_packed(npz)
     specs: list[tuple[str, dict[str, Any]]] = [
         ("ICT id 3, 2500 v", {"seed": 3, "vertices": 2500, "remesh_seed": 5}),
@@ -158,8 +153,6 @@ def ict_faces(npz: Path) -> Iterator[Face]:
 
 
 def evaluate_face(face: Face) -> dict[str, Any]:
-    from .landmarks_auto import place_landmarks
-
     t0 = time.perf_counter()
     placement = place_landmarks(face.mesh, part=face.part, up=face.up, forward=face.forward)
     seconds = time.perf_counter() - t0

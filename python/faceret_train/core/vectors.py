@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .atomic import write_text_atomic
+from .gltf import load_gltf
 from .landmarks import LandmarkFile
 from .mesh import Mesh
 from .paths import REPO_ROOT, VECTORS_DIR
@@ -124,8 +125,6 @@ def grid_vector() -> dict[str, Any]:
 
 
 def file_vector(mesh_file: str, landmark_file: str) -> dict[str, Any]:
-    from .gltf import load_gltf
-
     mesh, _ = load_gltf(REPO_ROOT / mesh_file)
     lm = LandmarkFile.load(REPO_ROOT / landmark_file)
     return {

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from tqdm import tqdm
 
 from ..core.errors import FaceretError
 
@@ -207,7 +208,6 @@ def adversarial_refine(
     """The paper's adversarial loss on the latents, from the closed-form maps."""
     import torch
     from torch import nn
-    from tqdm import tqdm
 
     gen = torch.Generator().manual_seed(cfg.seed)
     torch.manual_seed(cfg.seed)

@@ -2,28 +2,38 @@
 
 from __future__ import annotations
 
+from io import BytesIO
 from pathlib import Path
+from typing import Any
 
-import matplotlib
+import numpy as np
+from numpy.typing import NDArray
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import PolyCollection  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+from ..core.atomic import write_bytes_atomic
+from ..core.landmarks import IBUG_COUNT, LANDMARK_NAMES
+from ..core.mesh import Mesh
+from ..core.tables import assign_regions
 
-from ..core.landmarks import IBUG_COUNT, LANDMARK_NAMES  # noqa: E402
-from ..core.mesh import Mesh  # noqa: E402
-from ..core.tables import assign_regions  # noqa: E402
+
+def _pyplot() -> Any:
+    """matplotlib's pyplot on the file backend, imported when a picture is drawn (2 s)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def shaded_front_view(
-    ax: plt.Axes,
+    ax: Any,
     positions: NDArray[np.float32],
     triangles: NDArray[np.int64],
     colors: NDArray[np.float64] | None = None,
 ) -> None:
     """Orthographic front view (+Z toward the viewer), painter-sorted, Lambert-shaded."""
+    from matplotlib.collections import PolyCollection
+
     p = positions.astype(np.float64)
     tri = p[triangles]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -49,6 +59,7 @@ def landmark_figure(
     title: str,
 ) -> None:
     """Left: the 68 ibug (blue) and 20 derived (red) landmarks, numbered. Right: their regions."""
+    plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(16, 10))
     shaded_front_view(axes[0], positions, triangles)
     pts = positions[landmarks88]
@@ -77,17 +88,13 @@ def landmark_figure(
     save_png(fig, out, dpi=110)
 
 
-def save_png(fig: plt.Figure, out: Path, dpi: int) -> None:
+def save_png(fig: Any, out: Path, dpi: int) -> None:
     """Saves a palette PNG (a third of the RGBA size for these flat-shaded renders)."""
-    from io import BytesIO
-
     from PIL import Image
-
-    from ..core.atomic import write_bytes_atomic
 
     buffer = BytesIO()
     fig.savefig(buffer, dpi=dpi, format="png")
-    plt.close(fig)
+    _pyplot().close(fig)
     image = Image.open(BytesIO(buffer.getvalue())).convert("RGB").quantize(256)
     packed = BytesIO()
     image.save(packed, format="png", optimize=True)
