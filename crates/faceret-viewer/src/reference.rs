@@ -1,8 +1,8 @@
 //! The reference picture of the landmark numbering: a canonical 2D layout of the 68 ibug
 //! points (after the construction of the demo characters' landmarks in
-//! `python/faceret_train/demo.py`, with the source character's proportions and rounder, wider
-//! eyes for legibility), the 20 extra points by faceret's own rules, point names and the
-//! contours to draw.
+//! `python/faceret_train/characters/demo/`, with the source character's proportions and
+//! rounder, wider eyes for legibility), the 20 extra points by faceret's own rules, point names
+//! and the contours to draw.
 //!
 //! Coordinates are canonical face coordinates: u across the face (−1 the subject's right, on
 //! the viewer's left), v up (−1 the chin). The picture is drawn with y = −v.

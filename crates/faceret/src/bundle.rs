@@ -47,7 +47,7 @@ impl Manifest {
     /// Parses and checks manifest text; `path` names it in errors. Refuses anything but a JSON
     /// object with the known `format` and `version`, a `landmark_count` other than 88 (when
     /// given), and file names that are not plain names inside the bundle folder (absolute,
-    /// `..`, empty). `python/faceret_train/bundle.py` refuses exactly the same.
+    /// `..`, empty). `python/faceret_train/bundle/read.py` refuses exactly the same.
     pub fn parse(text: &str, path: &Path) -> Result<Manifest> {
         let value: serde_json::Value = serde_json::from_str(text)
             .map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;

@@ -1,7 +1,7 @@
 //! The 88 landmarks of the paper: the 68 ibug/Multi-PIE points from a landmark file, plus 20
 //! more derived from them and the surface by fixed geometric rules (unless the file gives them).
 //!
-//! The rules are mirrored exactly in `python/faceret_train/landmarks.py`; test vectors in
+//! The rules are mirrored exactly in `python/faceret_train/core/landmarks.py`; test vectors in
 //! `tests/vectors/` prove both sides pick the same vertices.
 
 use std::path::Path;

@@ -14,7 +14,7 @@
 //!   D̃^-1/2 (A + I) D̃^-1/2 of Kipf & Welling, w_ij = 1 / sqrt((deg_i + 1)(deg_j + 1)),
 //!   computed in f64 and rounded to f32.
 //!
-//! `python/faceret_train/tables.py` computes the same, bit for bit (tests/vectors/).
+//! `python/faceret_train/core/tables.py` computes the same, bit for bit (tests/vectors/).
 
 use serde::{Deserialize, Serialize};
 

@@ -1,6 +1,6 @@
 //! The engine against onnxruntime-python: tests/fixtures/engine_tiny is an untrained test-fixture
 //! bundle (tests/fixtures/make_engine_fixture.py) whose parity.bin holds input frames and the
-//! outputs onnxruntime-python computed for them, with tables from faceret_train.tables. Both
+//! outputs onnxruntime-python computed for them, with tables from faceret_train.core.tables. Both
 //! directions, the batch and the per-frame paths, batch splitting, and the tract backend when
 //! faceret is built with `--features tract`.
 //!

@@ -6,7 +6,7 @@ the target. The model runs through onnxruntime on the bundle's model.onnx, fed w
 computed from the bundle's own rest meshes and landmark files (as the engine does).
 
 Metrics, per method, in millimetres (the target's unit: `--units`, else the bundle's
-"units", else read off the target face's size — `units.py`; never assumed), over the vertices
+"units", else read off the target face's size — `core/units.py`; never assumed), over the vertices
 of every frame:
 
 - `mean_mm`: mean vertex error |prediction − truth|;

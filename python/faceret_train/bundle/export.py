@@ -95,7 +95,7 @@ def export_bundle(
 
 
 def character_units(c: CharacterState) -> str:
-    """The unit of a character's mesh, read off its face (units.py)."""
+    """The unit of a character's mesh, read off its face (core/units.py)."""
     return infer_units(c.mesh.positions, c.landmarks)
 
 

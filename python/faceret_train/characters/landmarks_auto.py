@@ -150,7 +150,7 @@ def make_template(npz: str | Path, vertices: int = TEMPLATE_VERTICES) -> tuple[T
         triangles=dec.triangles,
         landmarks=new_index[landmarks],
         source=f"ICT-FaceKit generic neutral, narrow face ({n} vertices) decimated to "
-        f"{dec.vertex_count} by faceret_train.remesh.decimate, landmarks kept",
+        f"{dec.vertex_count} by faceret_train.characters.remesh.decimate, landmarks kept",
     )
     return template, dec.kept
 
@@ -247,7 +247,7 @@ class Surface:
 
 def select_part(mesh: Mesh, part: str | None) -> Region:
     """The face part of `mesh`: the parts `part` names, else the mesh that carries the morph
-    targets — the same pick as `fit` (`faceret_train.region.select_part`)."""
+    targets — the same pick as `fit` (`faceret_train.core.region.select_part`)."""
     choice = shared_select_part(mesh, part, "the mesh", "--part")
     if choice.region is None:
         return Region(mesh=mesh, to_full=np.arange(mesh.vertex_count, dtype=np.int64))

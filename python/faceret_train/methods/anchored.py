@@ -631,17 +631,7 @@ def configure(options: FitOptions) -> AnchoredConfig:
 
 
 def fit_job(job: FitJob, config: AnchoredConfig) -> list[str]:
-    s = fit_anchored(
-        source=job.source,
-        source_anims=list(job.source_anims),
-        target=job.target,
-        target_anims=list(job.target_anims),
-        out_dir=job.out_dir,
-        config=config,
-        progress=job.progress,
-        export=job.export,
-        warn=job.warn,
-    )
+    s = fit_anchored(**job.inputs(), config=config, warn=job.warn)
     lines = []
     for key in ("a", "b"):
         r = s[key]

@@ -72,6 +72,18 @@ class FitJob:
     export: Exporter | None = None  # None: train only, no bundle
     warn: Callable[[str], None] | None = None
 
+    def inputs(self) -> dict[str, Any]:
+        """The keyword arguments every method's fit function takes from the job."""
+        return {
+            "source": self.source,
+            "source_anims": list(self.source_anims),
+            "target": self.target,
+            "target_anims": list(self.target_anims),
+            "out_dir": self.out_dir,
+            "progress": self.progress,
+            "export": self.export,
+        }
+
 
 @dataclass(frozen=True)
 class Method:

@@ -1,4 +1,4 @@
-"""Classical retargeting baselines the network is measured against (evaluate.py).
+"""Classical retargeting baselines the network is measured against (bundle/evaluate.py).
 
 - **zero motion**: the target's rest shape for every frame.
 - **landmark RBF**: A's 88 landmark displacements, turned and scaled by the similarity

@@ -501,16 +501,7 @@ def configure(options: FitOptions) -> GcnConfig:
 
 def fit_job(job: FitJob, config: GcnConfig) -> list[str]:
     torch.set_num_threads(job.options.threads or 1)  # one thread was measured faster (paper)
-    s = fit_gcn(
-        source=job.source,
-        source_anims=list(job.source_anims),
-        target=job.target,
-        target_anims=list(job.target_anims),
-        out_dir=job.out_dir,
-        config=config,
-        progress=job.progress,
-        export=job.export,
-    )
+    s = fit_gcn(**job.inputs(), config=config)
     return [
         f"{job.out_dir}: {config.iterations} iterations, {s['ms_per_iteration']:.1f} ms per "
         f"iteration, plateau near iteration {s['plateau_iteration']}, fitted in "

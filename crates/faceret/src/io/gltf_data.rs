@@ -10,7 +10,7 @@
 //! the buffers (accessor elements, meshopt output, the merged mesh, sampled animation) is
 //! charged to a [`Budget`] of [`BUDGET_FLOOR_VALUES`] plus [`BUDGET_VALUES_PER_BYTE`] values per
 //! byte of the file and its buffer files, so memory stays proportional to what is on disk.
-//! `python/faceret_train/io_gltf.py` charges the same counts with the same limit.
+//! `python/faceret_train/core/gltf.py` charges the same counts with the same limit.
 
 use std::cell::Cell;
 use std::collections::HashMap;

@@ -255,7 +255,7 @@ pub fn moving_targets(mesh: &Mesh, piece: &Piece) -> usize {
 /// The piece a face most likely is, for the commands that need one mesh without being told
 /// which: the one whose vertices the most morph targets move (then the one with the most
 /// vertices, then the first). `None` when the file has a single piece, or none that a morph
-/// target moves: then the whole mesh is meant. `python/faceret_train/region.py` picks alike.
+/// target moves: then the whole mesh is meant. `python/faceret_train/core/region.py` picks alike.
 pub fn face_piece(mesh: &Mesh, pieces: &[Piece]) -> Option<usize> {
     if pieces.len() < 2 {
         return None;

@@ -8,7 +8,7 @@
 //! 2. the bundle manifest: `characters.a|b.units`, or the top-level `units`, either keyed by
 //!    character as `faceret-train fit` writes it (`"units": {"a": "cm", "b": "m"}`) or one
 //!    value for both; a value is `"m"`, `"cm"`, `"mm"`, `"in"` or metres per unit as a number;
-//! 3. the face's size, by the rule `fit` uses (`python/faceret_train/units.py`): the distance
+//! 3. the face's size, by the rule `fit` uses (`python/faceret_train/core/units.py`): the distance
 //!    from the brow middle (between ibug 21 and 22) to the chin (ibug 8) is 8–14 cm on people
 //!    and within 3–40 cm on stylised characters, so read in the mesh's units it says which unit
 //!    it is: under 1 → metres, 1 to 60 → centimetres, more → millimetres.
@@ -138,7 +138,7 @@ fn manifest_entry<'m>(
 }
 
 /// The distance from the brow middle (between ibug 21 and 22) to the chin (ibug 8), in mesh
-/// units, computed in f64 as `face_height` in `python/faceret_train/units.py`.
+/// units, computed in f64 as `face_height` in `python/faceret_train/core/units.py`.
 pub fn face_height(positions: &[[f32; 3]], landmarks: &[u32]) -> Result<f64> {
     let point = |l: usize| -> Result<[f64; 3]> {
         let v = *landmarks.get(l).ok_or_else(|| {

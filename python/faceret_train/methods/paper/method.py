@@ -29,17 +29,11 @@ def fit_job(job: FitJob, config: TrainConfig) -> list[str]:
     """Train (one process of a torchrun group, or the only one); the summary from rank 0."""
     o = job.options
     result = fit(
-        source=job.source,
-        source_anims=list(job.source_anims),
-        target=job.target,
-        target_anims=list(job.target_anims),
-        out_dir=job.out_dir,
+        **job.inputs(),
         config=config,
         device=o.device,
         threads=o.threads,
         resume=o.resume,
-        progress=job.progress,
-        export=job.export,
         checkpoint_every=o.checkpoint_every,
     )
     lines = []

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ...bundle.format import TABLE_INPUTS, table_inputs
 from ...core.tables import NeighborTable, PoolingTables
 
 LANDMARKS = 88
@@ -177,16 +178,10 @@ class GatherOps:
 
     @staticmethod
     def from_tables(tables: PoolingTables, device: torch.device | str = "cpu") -> GatherOps:
-        def t(a: np.ndarray) -> Tensor:
-            return torch.from_numpy(np.ascontiguousarray(a)).to(device)
-
+        """The six table inputs the bundle feeds (bundle/format.py), as tensors."""
+        feeds = table_inputs("x", tables)
         return GatherOps(
-            t(tables.mesh_neighbors.indices),
-            t(tables.mesh_neighbors.weights),
-            t(tables.assignment.astype(np.int64)),
-            t(tables.pool_weights),
-            t(tables.pooled_neighbors.indices),
-            t(tables.pooled_neighbors.weights),
+            *(torch.from_numpy(feeds[f"x_{name}"]).to(device) for name in TABLE_INPUTS)
         )
 
     def mesh_conv(self, x: Tensor) -> Tensor:

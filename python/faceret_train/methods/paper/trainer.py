@@ -11,22 +11,16 @@ and every `discriminator_every`-th iteration a discriminator step on the same ba
 L_C = ½[(C(real) − 1)² + C(fake)²] for each character, fakes detached. Adam for both.
 
 Checkpoints hold everything a run needs to continue bit for bit (networks, optimisers, the
-batch sampler's and torch's random state, the log), plain data only (checkpoint.py), written
-atomically every `checkpoint_every` iterations and when a run is stopped: Ctrl-C or SIGTERM
-ends the iteration in flight, saves and exits, so `--resume` continues bit for bit. Under
-`torchrun` each process takes `batch_size / world_size` frames and the generator and
+batch sampler's and torch's random state, the log), plain data only (faceret_train/checkpoint.py),
+written atomically every `checkpoint_every` iterations and when a run is stopped: Ctrl-C or
+SIGTERM ends the iteration in flight, saves and exits, so `--resume` continues bit for bit.
+Under `torchrun` each process takes `batch_size / world_size` frames and the generator and
 discriminator gradients are averaged by DistributedDataParallel (gloo on CPU, NCCL on CUDA).
 """
 
 from __future__ import annotations
 
-import csv
-import ctypes
-import io
 import math
-import os
-import signal
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -48,12 +42,13 @@ from ...checkpoint import (
     CharacterState,
     save_checkpoint,
 )
-from ...core.atomic import make_output_folder, write_text_atomic
+from ...core.atomic import make_output_folder
 from ...core.errors import FaceretError
 from ...data import Character, prepare_character
 from ...pictures.plots import loss_curve_png
 from ..base import CURVE_NAME, LOG_NAME, Exporter, check_outputs_spare_inputs, plateau_iteration
 from .config import TrainConfig
+from .log import LOG_FIELDS, write_log_csv
 from .model import (
     Retargeter,
     SparseOps,
@@ -61,67 +56,8 @@ from .model import (
     node_major,
     set_statistics_tracking,
 )
+from .runtime import Runtime, StopRequest, setup_runtime, tune_allocator
 from .state import load_state
-
-# --------------------------------------------------------------------------- runtime
-
-
-@dataclass
-class Runtime:
-    device: torch.device
-    rank: int = 0
-    world_size: int = 1
-    local_rank: int = 0
-
-    @property
-    def distributed(self) -> bool:
-        return self.world_size > 1
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-
-def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda":
-        if not torch.cuda.is_available():
-            raise FaceretError("--device cuda: no CUDA device is available")
-        return torch.device("cuda", local_rank % torch.cuda.device_count())
-    if name == "cpu":
-        return torch.device("cpu")
-    raise FaceretError(f"unknown device '{name}' (auto, cpu, cuda)")
-
-
-def setup_runtime(device: str, threads: int | None) -> Runtime:
-    """Single process, or one process of a `torchrun` group (WORLD_SIZE > 1)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank = int(os.environ.get("RANK", "0"))
-    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    dev = resolve_device(device, local_rank)
-    if dev.type == "cpu":
-        # measured on the shared 2-core machine (load 3-6): one thread per process was
-        # faster than two
-        n = threads or 1
-        torch.set_num_threads(n)
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if dev.type == "cuda" else "gloo")
-        if dev.type == "cuda":
-            torch.cuda.set_device(dev)
-    return Runtime(device=dev, rank=rank, world_size=world, local_rank=local_rank)
-
-
-def _tune_allocator() -> None:
-    """glibc: keep freed large blocks in the heap instead of returning them with munmap, so
-    the many equal-sized activations of a training step reuse memory without page faults."""
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD
-        libc.mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD
-    except (OSError, AttributeError):
-        pass
-
 
 # --------------------------------------------------------------------------- modules
 
@@ -173,22 +109,6 @@ class TrainResult:
     log: list[dict[str, float]]
     checkpoint: Path
     summary: dict[str, Any] = field(default_factory=dict)
-
-
-LOG_FIELDS = [
-    "iteration",
-    "elapsed_s",
-    "ms_per_iteration",
-    "loss_g",
-    "rec",
-    "cyc",
-    "adv_g",
-    "loss_d",
-    "test_rec_a",
-    "test_rec_b",
-    "test_cyc_a",
-    "test_cyc_b",
-]
 
 
 class Trainer:
@@ -440,7 +360,7 @@ class Trainer:
         stop: Callable[[], bool] | None = None,
     ) -> None:
         """Train up to `iterations`, checkpointing every `checkpoint_every`. When `stop()`
-        turns true (a signal, see `_StopRequest`), the loop ends after the iteration in flight:
+        turns true (a signal, see `StopRequest`), the loop ends after the iteration in flight:
         it saves that state, whole, and raises KeyboardInterrupt. A KeyboardInterrupt raised
         inside an iteration saves nothing: the networks, optimisers and sampler would be
         caught between two steps (the batch drawn, the update half done), and resuming from
@@ -506,23 +426,6 @@ class Trainer:
             loss_curve_png(out_dir / CURVE_NAME, self.log, title=f"faceret · {self.config.name}")
 
 
-def write_log_csv(path: Path, log: list[dict[str, float]]) -> None:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=LOG_FIELDS, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for row in log:
-        w.writerow({k: _fmt(row.get(k)) for k in LOG_FIELDS})
-    write_text_atomic(path, buf.getvalue())
-
-
-def _fmt(v: float | None) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return ""
-    if float(v).is_integer() and abs(v) < 1e15:
-        return str(int(v))
-    return f"{v:.6g}"
-
-
 # --------------------------------------------------------------------------- entry point
 
 
@@ -549,7 +452,7 @@ def fit(
     out = Path(out_dir)
     rt = setup_runtime(device, threads)
     if rt.device.type == "cpu":
-        _tune_allocator()
+        tune_allocator()
     ckpt_path = out / CHECKPOINT_NAME
     state: dict[str, Any] | None = None
     if resume and ckpt_path.exists():
@@ -602,7 +505,7 @@ def fit(
             f"{data_a.test_idx.size} test frames; B {target.vertex_count} vertices, "
             f"{data_b.train_idx.size} / {data_b.test_idx.size}"
         )
-    request = _StopRequest()
+    request = StopRequest()
     previous = request.install()
     try:
         trainer.run(
@@ -620,44 +523,6 @@ def fit(
     if rt.distributed:
         dist.barrier()
     return TrainResult(out, trainer.iteration, trainer.log, ckpt_path, summary)
-
-
-class _StopRequest:
-    """Ctrl-C (SIGINT) and SIGTERM while training: the first asks the loop to stop after the
-    iteration in flight (it saves a whole state, so a resumed run repeats the uninterrupted
-    one bit for bit); a second one stops at once, keeping the last checkpoint."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-    def asked(self) -> bool:
-        return self.signum is not None
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-        print(
-            f"\n{signal.Signals(signum).name}: stopping after this iteration "
-            "(again to stop at once, without saving it)",
-            file=sys.stderr,
-        )
-
-    def install(self) -> dict[int, Any]:
-        previous: dict[int, Any] = {}
-        for s in self.SIGNALS:
-            try:
-                previous[s] = signal.signal(s, self._handler)
-            except ValueError:  # not the main thread: signals stay as they are
-                pass
-        return previous
-
-    @staticmethod
-    def uninstall(previous: dict[int, Any]) -> None:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 def _check_in_sync(trainer: Trainer) -> None:
