@@ -1,4 +1,4 @@
-"""Landmarks placed for you (`faceret-train landmarks`, `landmarks_auto.py`): accuracy against
+"""Landmarks placed for you (`faceret-train landmarks`, `characters/landmarks_auto/`): accuracy against
 the true landmarks on faces the template was not made from, invariance to unit, orientation
 and position, the command's files, `fit` without landmark files."""
 
