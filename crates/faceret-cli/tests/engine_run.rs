@@ -620,7 +620,11 @@ fn demo_rig_output_is_as_close_to_the_ground_truth_as_the_engine() {
         text.contains("rig fit to the bundle's target rig (18 morph targets)"),
         "{text}"
     );
-    assert!(text.contains("B's unit: cm (read off the face"), "{text}");
+    // The demo bundle's manifest records its units (`fit` writes them).
+    assert!(
+        text.contains("B's unit: cm (the bundle's manifest)"),
+        "{text}"
+    );
     ok(&faceret(&[
         "run",
         "models/demo/source_test_anim.glb",
