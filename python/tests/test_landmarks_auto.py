@@ -1,6 +1,6 @@
-"""Landmarks placed for you (`faceret-train landmarks`, `characters/landmarks_auto/`): accuracy against
-the true landmarks on faces the template was not made from, invariance to unit, orientation
-and position, the command's files, `fit` without landmark files."""
+"""Landmarks placed for you (`faceret-train landmarks`, `characters/landmarks_auto/`): accuracy
+against the true landmarks on faces the template was not made from, invariance to unit,
+orientation and position, the command's files, `fit` without landmark files."""
 
 from __future__ import annotations
 
