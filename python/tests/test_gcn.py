@@ -64,6 +64,12 @@ def test_bundle_runs_in_onnxruntime_as_in_pytorch(fitted: tuple[Path, dict[str, 
         assert np.abs(g - w.numpy()).max() <= 1e-4 * max(float(w.abs().max()), 1.0)
     rest = sess.run(OUTPUT_NAMES, graph_inputs(a, b, a.mesh.positions[None], fb[:0]))[0]
     assert np.abs(rest[0] - b.mesh.positions).max() < 1e-3  # rest to rest
+    # PyTorch too runs the half with no frames, as the engine and its benchmark feed it.
+    one_way = graph_inputs(a, b, fa, fb[:0])
+    with torch.no_grad():
+        b_from_a, a_from_b = graph(*[torch.from_numpy(one_way[n]) for n in INPUT_NAMES])
+    assert a_from_b.shape[0] == 0
+    assert np.abs(b_from_a.numpy() - got[0]).max() <= 1e-4 * max(float(np.abs(got[0]).max()), 1.0)
 
 
 def test_untrained_gcn_is_the_closed_form(tmp_path: Path) -> None:

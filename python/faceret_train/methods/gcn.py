@@ -99,7 +99,7 @@ class GcnConfig:
     w_adv: float = 0.25
     w_lap: float = 0.1
     w_temp: float = 0.1
-    iterations: int = 2000
+    iterations: int = 400  # measured: the loss plateaus near 350–400 (README)
     log_every: int = 50
     calibration_frames: int = 1024
     frames: int | None = None
@@ -343,7 +343,8 @@ class GcnGraph(nn.Module):
         key = "ab"[dst]
         z = self.closed.code(x, src, turn)  # (F, 264)
         f = z.shape[0]
-        zn = z.reshape(f, -1, 3).transpose(0, 1)  # (88, F, 3)
+        # The landmark count spelt out: with 0 frames (the engine's unused half) -1 is ambiguous.
+        zn = z.reshape(f, z.shape[1] // 3, 3).transpose(0, 1)  # (88, F, 3)
         g = (self.decoders[dst](zn / self.zeta[dst], ops) * self.sigma[dst]).transpose(0, 1)
         g = g - getattr(self, f"{key}_rest_offset")
         motion = bound_lengths(self.closed.motion(z, key) + g, self.closed.bounds[key])
