@@ -73,13 +73,9 @@ def load_bundle(
     for key in ("a", "b"):
         c = manifest["characters"][key]
         mesh, _ = load_gltf(bundle / c["rest"])
-        lm = LandmarkFile.load(bundle / c["landmarks"]).landmarks88(
-            mesh.positions, c["landmarks"]
-        )
+        lm = LandmarkFile.load(bundle / c["landmarks"]).landmarks88(mesh.positions, c["landmarks"])
         meshes[key] = mesh
-        feeds.update(
-            table_inputs(key, PoolingTables.compute(mesh.positions, mesh.edges(), lm))
-        )
+        feeds.update(table_inputs(key, PoolingTables.compute(mesh.positions, mesh.edges(), lm)))
     return manifest, meshes, feeds
 
 
@@ -97,9 +93,7 @@ def sample_frames(mesh: Mesh, count: int) -> NDArray[np.float32]:
     return mesh.blend(w.astype(np.float32)).astype(np.float32)
 
 
-def timed(
-    fn: Any, frames: NDArray, runs: int, batch: int, seconds: float
-) -> dict[str, float]:
+def timed(fn: Any, frames: NDArray, runs: int, batch: int, seconds: float) -> dict[str, float]:
     """Batch-1 latency over `runs` calls, then batch throughput for about `seconds`."""
     n = len(frames)
     for i in range(10):
@@ -148,13 +142,9 @@ def onnxruntime_timings(
         sess = ort.InferenceSession(str(model), so, providers=["CPUExecutionProvider"])
 
         def run(x: NDArray, sess: Any = sess) -> Any:
-            return sess.run(
-                ["b_from_a"], {"a_vertices": x, "b_vertices": empty, **feeds}
-            )
+            return sess.run(["b_from_a"], {"a_vertices": x, "b_vertices": empty, **feeds})
 
-        out.append(
-            {"threads": t, **timed(run, frames, args.frames, args.batch, args.seconds)}
-        )
+        out.append({"threads": t, **timed(run, frames, args.frames, args.batch, args.seconds)})
     return out
 
 
@@ -163,9 +153,7 @@ def torch_timings(
 ) -> list[dict[str, Any]] | str:
     ckpt = bundle / "checkpoint.pt"
     if not ckpt.is_file():
-        return (
-            f"not measured: {ckpt} is absent (the trainer's checkpoint of this bundle)"
-        )
+        return f"not measured: {ckpt} is absent (the trainer's checkpoint of this bundle)"
     try:
         import torch
         from faceret_train.bundle.export import bundle_graph
@@ -187,7 +175,7 @@ def torch_timings(
             return y * graph.std_b + graph.mean_b
 
     else:  # any other configuration: its whole forward, B with 0 frames as the engine feeds
-        # B's vertex count from its tables (every graph kind has them; not every one keeps b_rest).
+        # B's vertex count from its tables (every kind has them; not every one keeps b_rest).
         no_b = torch.zeros((0, int(tt["b_assign"].shape[0]), 3))
         tables = [tt[n] for n in INPUT_NAMES[2:]]
 
@@ -221,9 +209,7 @@ def _einsum_flops(equation: str, shapes: list[list[int]]) -> float:
     return 2.0 * float(np.prod(list(sizes.values()))) * max(1, len(lhs) - 1)
 
 
-def count_flops(
-    model_path: Path, feeds: dict[str, NDArray], frames: NDArray, vb: int
-) -> dict:
+def count_flops(model_path: Path, feeds: dict[str, NDArray], frames: NDArray, vb: int) -> dict:
     """FLOPs of A→B for 1 and 2 frames from the shapes onnxruntime actually produces (every
     node output exposed as a graph output); per frame = difference, per run = the rest."""
     import onnx
@@ -236,9 +222,7 @@ def count_flops(
             if name and name not in known:
                 model.graph.output.append(onnx.ValueInfoProto(name=name))
                 known.add(name)
-    sess = ort.InferenceSession(
-        model.SerializeToString(), providers=["CPUExecutionProvider"]
-    )
+    sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
     names = [o.name for o in sess.get_outputs()]
     inits = {i.name: list(i.dims) for i in model.graph.initializer}
     consts = {
@@ -273,11 +257,7 @@ def count_flops(
             if op == "MatMul" and len(ins) == 2 and ins[0]:
                 fl = 2.0 * float(np.prod(out)) * ins[0][-1]
             elif op == "Gemm" and len(ins) >= 2 and ins[0]:
-                fl = (
-                    2.0
-                    * float(np.prod(out))
-                    * ins[0][-1 if not _attr(node, "transA") else 0]
-                )
+                fl = 2.0 * float(np.prod(out)) * ins[0][-1 if not _attr(node, "transA") else 0]
             elif op == "Einsum":
                 fl = _einsum_flops(_attr(node, "equation") or "", ins)
             elif op in ELEMENTWISE:
@@ -299,9 +279,7 @@ def count_flops(
         "per_frame": per_frame,
         "per_frame_nonzero": nz2 - nz1,
         "per_run": f1 - per_frame,
-        "per_frame_by_op": {
-            k: by2[k] - by1.get(k, 0.0) for k in by2 if by2[k] - by1.get(k, 0.0)
-        },
+        "per_frame_by_op": {k: by2[k] - by1.get(k, 0.0) for k in by2 if by2[k] - by1.get(k, 0.0)},
         "method": "MatMul/Gemm/Einsum 2·M·N·K, element-wise ops 1 per output, reductions 1 per "
         "input, gathers 0, unoptimised graph, A→B; per_frame_nonzero counts matrix products by "
         "the non-zeros of their left operand (the one-hot pooling matrix is mostly zeros)",
@@ -329,11 +307,7 @@ def machine_rate(threads: list[int], n: int = 1024) -> dict[str, Any]:
         "sgemm",
         [helper.make_tensor_value_info("x", TensorProto.FLOAT, [n, n])],
         [helper.make_tensor_value_info("y", TensorProto.FLOAT, [n, n])],
-        [
-            onnx.numpy_helper.from_array(
-                np.random.default_rng(0).random((n, n), np.float32), "w"
-            )
-        ],
+        [onnx.numpy_helper.from_array(np.random.default_rng(0).random((n, n), np.float32), "w")],
     )
     m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
     m.ir_version = 9
@@ -342,9 +316,7 @@ def machine_rate(threads: list[int], n: int = 1024) -> dict[str, Any]:
     for t in threads:
         so = ort.SessionOptions()
         so.intra_op_num_threads = t
-        sess = ort.InferenceSession(
-            m.SerializeToString(), so, providers=["CPUExecutionProvider"]
-        )
+        sess = ort.InferenceSession(m.SerializeToString(), so, providers=["CPUExecutionProvider"])
         sess.run(None, {"x": x})
         best = min(_once(sess, x) for _ in range(15))
         rates[str(t)] = 2.0 * n**3 / best / 1e9
@@ -377,9 +349,7 @@ def time_command(args: argparse.Namespace) -> int:
     model = bundle / manifest["model"]
     result["flops"] = count_flops(model, feeds, frames, b.vertex_count)
     result["machine"] = machine_rate(args.threads)
-    result["onnxruntime"] = onnxruntime_timings(
-        model, feeds, frames, b.vertex_count, args
-    )
+    result["onnxruntime"] = onnxruntime_timings(model, feeds, frames, b.vertex_count, args)
     result["torch"] = torch_timings(bundle, feeds, frames, args)
     try:
         import torch
@@ -392,9 +362,7 @@ def time_command(args: argparse.Namespace) -> int:
         return 0
     print(f"{bundle}: A {a.vertex_count} → B {b.vertex_count} vertices")
     fl = result["flops"]
-    print(
-        f"FLOPs per frame {fl['per_frame'] / 1e6:.2f} M (+ {fl['per_run'] / 1e6:.2f} M per run)"
-    )
+    print(f"FLOPs per frame {fl['per_frame'] / 1e6:.2f} M (+ {fl['per_run'] / 1e6:.2f} M per run)")
     for t, g in result["machine"]["sgemm_gflops"].items():
         print(f"sgemm {t} thread(s): {g:.1f} GFLOP/s")
     for key in ("onnxruntime", "torch"):
@@ -469,17 +437,11 @@ def make_command(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
-    )
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
-    t = sub.add_parser(
-        "time", help="time a bundle in onnxruntime-python and PyTorch eager"
-    )
+    t = sub.add_parser("time", help="time a bundle in onnxruntime-python and PyTorch eager")
     t.add_argument("bundle")
-    t.add_argument(
-        "--threads", default="1,2", type=lambda s: [int(x) for x in s.split(",")]
-    )
+    t.add_argument("--threads", default="1,2", type=lambda s: [int(x) for x in s.split(",")])
     t.add_argument("--frames", type=int, default=300, help="batch-1 calls timed")
     t.add_argument("--batch", type=int, default=64)
     t.add_argument("--seconds", type=float, default=2.0)
