@@ -128,28 +128,42 @@ enum PlanKind<'a> {
     },
 }
 
+/// The bytes of the file: every input is checked and planned first, then encoded in file order.
 fn encode(
     mesh: &Mesh,
     animations: &[Animation],
     normals: TargetNormals,
     context: &str,
 ) -> Result<Vec<u8>> {
+    check_mesh(mesh, normals, context)?;
+    let (plans, target_names) = plan_animations(mesh, animations, context)?;
+    let target_count = target_names.len();
+
+    let mut b = Builder::default();
+    let position = b.vec3(&mesh.positions, true)?;
+    let rest_normals = smooth_normals(mesh);
+    let normal = b.vec3(&rest_normals, false)?;
+    let indices = b.indices(&mesh.triangles)?;
+    let mut targets = Vec::with_capacity(target_count);
+    encode_mesh_targets(&mut b, mesh, normals, &rest_normals, &mut targets)?;
+    encode_frame_targets(&mut b, mesh, &plans, &rest_normals, &mut targets)?;
+    let mut gltf_animations = Vec::with_capacity(plans.len());
+    for (anim, plan) in animations.iter().zip(&plans) {
+        gltf_animations.push(encode_animation(&mut b, mesh, anim, plan, target_count)?);
+    }
+    let primitive = json!({ "POSITION": position, "NORMAL": normal });
+    let gltf_mesh = mesh_json(primitive, indices, targets, target_names);
+    let root = document_json(gltf_mesh, gltf_animations, &mut b);
+    let json = serde_json::to_vec(&root)
+        .map_err(|e| Error::invalid(context, format!("cannot encode the glTF JSON: {e}")))?;
+    assemble(json, b.bin, context)
+}
+
+/// Checks the mesh and the caller's normal offsets before any animation is looked at.
+fn check_mesh(mesh: &Mesh, normals: TargetNormals, context: &str) -> Result<()> {
     mesh.validate(context)?;
     if let TargetNormals::Given(given) = normals {
-        let n = mesh.vertex_count();
-        if given.len() != mesh.morph_targets.len() || given.iter().any(|g| g.len() != n) {
-            return Err(Error::invalid(
-                context,
-                format!(
-                    "{} normal offset lists for {} morph targets of {n} vertices",
-                    given.len(),
-                    mesh.morph_targets.len()
-                ),
-            ));
-        }
-        if given.iter().flatten().flatten().any(|c| !c.is_finite()) {
-            return Err(Error::invalid(context, "a normal offset is not finite"));
-        }
+        check_given_normals(mesh, given, context)?;
     }
     let n = mesh.vertex_count();
     if n >= u32::MAX as usize {
@@ -158,9 +172,35 @@ fn encode(
             format!("{n} vertices do not fit 32-bit indices"),
         ));
     }
+    Ok(())
+}
 
-    // Check every animation and collect the morph targets of the file: the mesh's, then one per
-    // frame of each shapes animation. Nothing is encoded before all input is known to be good.
+/// [`TargetNormals::Given`] must hold one finite offset per vertex for each mesh target.
+fn check_given_normals(mesh: &Mesh, given: &[Vec<[f32; 3]>], context: &str) -> Result<()> {
+    let n = mesh.vertex_count();
+    if given.len() != mesh.morph_targets.len() || given.iter().any(|g| g.len() != n) {
+        return Err(Error::invalid(
+            context,
+            format!(
+                "{} normal offset lists for {} morph targets of {n} vertices",
+                given.len(),
+                mesh.morph_targets.len()
+            ),
+        ));
+    }
+    if given.iter().flatten().flatten().any(|c| !c.is_finite()) {
+        return Err(Error::invalid(context, "a normal offset is not finite"));
+    }
+    Ok(())
+}
+
+/// Checks every animation and collects the morph targets of the file: the mesh's, then one per
+/// frame of each shapes animation. Nothing is encoded before all input is known to be good.
+fn plan_animations<'a>(
+    mesh: &Mesh,
+    animations: &'a [Animation],
+    context: &str,
+) -> Result<(Vec<Plan<'a>>, Vec<String>)> {
     let mut target_names: Vec<String> = mesh.morph_targets.iter().map(|t| t.name.clone()).collect();
     let mut taken: HashSet<String> = target_names.iter().cloned().collect();
     let mut plans = Vec::with_capacity(animations.len());
@@ -173,69 +213,86 @@ fn encode(
             ));
         }
         let (frames, kind) = match &anim.data {
-            AnimationData::Weights { names, values } => {
-                let frames = weight_frames(&actx, names, values)?;
-                let binding = crate::names::bind_curves(names, mesh)
-                    .map_err(|e| e.in_context(actx.as_str()))?;
-                let k = names.len();
-                let mut rig_weights = Vec::with_capacity(frames * mesh.morph_targets.len());
-                for f in 0..frames {
-                    rig_weights.extend(binding.rig_weights(&values[f * k..(f + 1) * k]));
-                }
-                (frames, PlanKind::Weights { rig_weights })
-            }
+            AnimationData::Weights { names, values } => plan_weights(&actx, mesh, names, values)?,
             AnimationData::Shapes {
                 vertex_count,
                 positions,
             } => {
-                let frames = shape_frames(&actx, *vertex_count, positions, n)?;
+                let frames = shape_frames(&actx, *vertex_count, positions, mesh.vertex_count())?;
+                check_frame_offsets(&actx, mesh, positions)?;
                 let first_target = target_names.len();
                 target_names.extend(frame_names(frames, &mut taken));
-                for (f, frame) in positions.chunks_exact(n).enumerate() {
-                    let mut deltas = frame_offsets(frame, &mesh.positions);
-                    if deltas.any(|d| d.iter().any(|c| !c.is_finite())) {
-                        return Err(Error::invalid(
-                            actx,
-                            format!(
-                                "frame {f} is too far from the rest shape to store as an offset"
-                            ),
-                        ));
-                    }
-                }
-                (
-                    frames,
-                    PlanKind::Shapes {
-                        positions,
-                        first_target,
-                    },
-                )
+                let kind = PlanKind::Shapes {
+                    positions,
+                    first_target,
+                };
+                (frames, kind)
             }
         };
-        let times: Vec<f32> = (0..frames).map(|f| key_time(f, anim.fps)).collect();
-        if let Some(f) = times.windows(2).position(|w| w[1] <= w[0]) {
-            return Err(Error::invalid(
-                actx,
-                format!(
-                    "frames {f} and {} fall on the same time at {} fps ({frames} frames)",
-                    f + 1,
-                    anim.fps
-                ),
-            ));
-        }
-        if let Some(t) = times.last().filter(|t| !t.is_finite()) {
-            return Err(Error::invalid(actx, format!("the last key time is {t}")));
-        }
+        let times = key_times(&actx, frames, anim.fps)?;
         plans.push(Plan { times, kind });
     }
-    let target_count = target_names.len();
+    Ok((plans, target_names))
+}
 
-    let mut b = Builder::default();
-    let position = b.vec3(&mesh.positions, true)?;
-    let rest_normals = smooth_normals(mesh);
-    let normal = b.vec3(&rest_normals, false)?;
-    let indices = b.indices(&mesh.triangles)?;
-    let mut targets = Vec::with_capacity(target_count);
-    let mut shape = Vec::with_capacity(n);
+/// A weights animation's frame count and its curves bound to the mesh's morph targets.
+fn plan_weights<'a>(
+    actx: &str,
+    mesh: &Mesh,
+    names: &[String],
+    values: &[f32],
+) -> Result<(usize, PlanKind<'a>)> {
+    let frames = weight_frames(actx, names, values)?;
+    let binding = crate::names::bind_curves(names, mesh).map_err(|e| e.in_context(actx))?;
+    let k = names.len();
+    let mut rig_weights = Vec::with_capacity(frames * mesh.morph_targets.len());
+    for f in 0..frames {
+        rig_weights.extend(binding.rig_weights(&values[f * k..(f + 1) * k]));
+    }
+    Ok((frames, PlanKind::Weights { rig_weights }))
+}
+
+/// Every frame of a shapes animation must be storable as a finite offset from the rest shape.
+fn check_frame_offsets(actx: &str, mesh: &Mesh, positions: &[[f32; 3]]) -> Result<()> {
+    for (f, frame) in positions.chunks_exact(mesh.vertex_count()).enumerate() {
+        let mut deltas = frame_offsets(frame, &mesh.positions);
+        if deltas.any(|d| d.iter().any(|c| !c.is_finite())) {
+            return Err(Error::invalid(
+                actx,
+                format!("frame {f} is too far from the rest shape to store as an offset"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The key times of `frames` frames, which must increase and stay finite.
+fn key_times(actx: &str, frames: usize, fps: f32) -> Result<Vec<f32>> {
+    let times: Vec<f32> = (0..frames).map(|f| key_time(f, fps)).collect();
+    if let Some(f) = times.windows(2).position(|w| w[1] <= w[0]) {
+        return Err(Error::invalid(
+            actx,
+            format!(
+                "frames {f} and {} fall on the same time at {fps} fps ({frames} frames)",
+                f + 1,
+            ),
+        ));
+    }
+    if let Some(t) = times.last().filter(|t| !t.is_finite()) {
+        return Err(Error::invalid(actx, format!("the last key time is {t}")));
+    }
+    Ok(times)
+}
+
+/// Appends the mesh's own morph targets, with their normal offsets chosen by `normals`.
+fn encode_mesh_targets(
+    b: &mut Builder,
+    mesh: &Mesh,
+    normals: TargetNormals,
+    rest_normals: &[[f32; 3]],
+    targets: &mut Vec<Value>,
+) -> Result<()> {
+    let mut shape = Vec::with_capacity(mesh.vertex_count());
     for (t, target) in mesh.morph_targets.iter().enumerate() {
         let accessor = b.vec3(&target.deltas, true)?;
         let normal_deltas = match normals {
@@ -248,72 +305,105 @@ fn encode(
                         .zip(&target.deltas)
                         .map(|(p, d)| [p[0] + d[0], p[1] + d[1], p[2] + d[2]]),
                 );
-                let moved = normal_offsets(&shape, &mesh.triangles, &rest_normals);
+                let moved = normal_offsets(&shape, &mesh.triangles, rest_normals);
                 b.vec3(&moved, false)?
             }
         };
         targets.push(json!({ "POSITION": accessor, "NORMAL": normal_deltas }));
     }
+    Ok(())
+}
+
+/// Appends one morph target per frame of each shapes animation (the exact form).
+fn encode_frame_targets(
+    b: &mut Builder,
+    mesh: &Mesh,
+    plans: &[Plan],
+    rest_normals: &[[f32; 3]],
+    targets: &mut Vec<Value>,
+) -> Result<()> {
+    let n = mesh.vertex_count();
     let mut deltas = Vec::with_capacity(n);
-    for plan in &plans {
+    for plan in plans {
         if let PlanKind::Shapes { positions, .. } = plan.kind {
             for frame in positions.chunks_exact(n) {
                 deltas.clear();
                 deltas.extend(frame_offsets(frame, &mesh.positions));
                 let accessor = b.vec3(&deltas, true)?;
-                let moved = normal_offsets(frame, &mesh.triangles, &rest_normals);
+                let moved = normal_offsets(frame, &mesh.triangles, rest_normals);
                 let normal_deltas = b.vec3(&moved, false)?;
                 targets.push(json!({ "POSITION": accessor, "NORMAL": normal_deltas }));
             }
         }
     }
+    Ok(())
+}
 
-    let mut gltf_animations = Vec::with_capacity(plans.len());
-    for (anim, plan) in animations.iter().zip(&plans) {
-        let frames = plan.times.len();
-        let mut weights = vec![0.0f32; frames * target_count];
-        let interpolation = match &plan.kind {
-            PlanKind::Weights { rig_weights } => {
-                let m = mesh.morph_targets.len();
-                if m > 0 {
-                    for (out, rig) in weights
-                        .chunks_exact_mut(target_count)
-                        .zip(rig_weights.chunks_exact(m))
-                    {
-                        out[..m].copy_from_slice(rig);
-                    }
-                }
-                "LINEAR"
-            }
-            PlanKind::Shapes { first_target, .. } => {
-                for (f, out) in weights.chunks_exact_mut(target_count).enumerate() {
-                    out[first_target + f] = 1.0;
-                }
-                "STEP"
-            }
-        };
-        let input = b.scalars(&plan.times, true)?;
-        let output = b.scalars(&weights, false)?;
-        let mut animation = Map::new();
-        if !anim.name.is_empty() {
-            animation.insert("name".into(), json!(anim.name));
-        }
-        animation.insert(
-            "channels".into(),
-            json!([{ "sampler": 0, "target": { "node": 0, "path": "weights" } }]),
-        );
-        animation.insert(
-            "samplers".into(),
-            json!([{ "input": input, "output": output, "interpolation": interpolation }]),
-        );
-        gltf_animations.push(Value::Object(animation));
+/// One glTF animation: a single `weights` channel on the node, its keys and weights encoded.
+fn encode_animation(
+    b: &mut Builder,
+    mesh: &Mesh,
+    anim: &Animation,
+    plan: &Plan,
+    target_count: usize,
+) -> Result<Value> {
+    let (weights, interpolation) = key_weights(mesh, plan, target_count);
+    let input = b.scalars(&plan.times, true)?;
+    let output = b.scalars(&weights, false)?;
+    let mut animation = Map::new();
+    if !anim.name.is_empty() {
+        animation.insert("name".into(), json!(anim.name));
     }
-
-    let mut primitive = Map::new();
-    primitive.insert(
-        "attributes".into(),
-        json!({ "POSITION": position, "NORMAL": normal }),
+    animation.insert(
+        "channels".into(),
+        json!([{ "sampler": 0, "target": { "node": 0, "path": "weights" } }]),
     );
+    animation.insert(
+        "samplers".into(),
+        json!([{ "input": input, "output": output, "interpolation": interpolation }]),
+    );
+    Ok(Value::Object(animation))
+}
+
+/// A weight per key for every morph target of the file (`target_count`), and the
+/// interpolation: the rig's weights for a weights animation, one frame target at 1 per key for
+/// a shapes animation.
+fn key_weights(mesh: &Mesh, plan: &Plan, target_count: usize) -> (Vec<f32>, &'static str) {
+    let frames = plan.times.len();
+    let mut weights = vec![0.0f32; frames * target_count];
+    match &plan.kind {
+        PlanKind::Weights { rig_weights } => {
+            let m = mesh.morph_targets.len();
+            if m > 0 {
+                for (out, rig) in weights
+                    .chunks_exact_mut(target_count)
+                    .zip(rig_weights.chunks_exact(m))
+                {
+                    out[..m].copy_from_slice(rig);
+                }
+            }
+            (weights, "LINEAR")
+        }
+        PlanKind::Shapes { first_target, .. } => {
+            for (f, out) in weights.chunks_exact_mut(target_count).enumerate() {
+                out[first_target + f] = 1.0;
+            }
+            (weights, "STEP")
+        }
+    }
+}
+
+/// The glTF mesh: one triangle primitive with `attributes`, and the morph targets (named in
+/// `extras.targetNames`, default weights 0) when there are any.
+fn mesh_json(
+    attributes: Value,
+    indices: usize,
+    targets: Vec<Value>,
+    target_names: Vec<String>,
+) -> Value {
+    let target_count = target_names.len();
+    let mut primitive = Map::new();
+    primitive.insert("attributes".into(), attributes);
     primitive.insert("indices".into(), json!(indices));
     primitive.insert("mode".into(), json!(4));
     let mut gltf_mesh = Map::new();
@@ -324,7 +414,12 @@ fn encode(
         gltf_mesh.insert("extras".into(), json!({ "targetNames": target_names }));
     }
     gltf_mesh.insert("primitives".into(), json!([Value::Object(primitive)]));
+    Value::Object(gltf_mesh)
+}
 
+/// The root JSON object: one scene, one node showing `gltf_mesh`, and the builder's accessors
+/// and buffer views (taken out of `b`, whose binary chunk stays for [`assemble`]).
+fn document_json(gltf_mesh: Value, gltf_animations: Vec<Value>, b: &mut Builder) -> Value {
     let bin_len = b.bin.len();
     let mut root = Map::new();
     root.insert(
@@ -334,17 +429,20 @@ fn encode(
     root.insert("scene".into(), json!(0));
     root.insert("scenes".into(), json!([{ "nodes": [0] }]));
     root.insert("nodes".into(), json!([{ "name": "face", "mesh": 0 }]));
-    root.insert("meshes".into(), json!([Value::Object(gltf_mesh)]));
+    root.insert("meshes".into(), json!([gltf_mesh]));
     if !gltf_animations.is_empty() {
         root.insert("animations".into(), Value::Array(gltf_animations));
     }
-    root.insert("accessors".into(), Value::Array(b.accessors));
-    root.insert("bufferViews".into(), Value::Array(b.buffer_views));
+    root.insert(
+        "accessors".into(),
+        Value::Array(std::mem::take(&mut b.accessors)),
+    );
+    root.insert(
+        "bufferViews".into(),
+        Value::Array(std::mem::take(&mut b.buffer_views)),
+    );
     root.insert("buffers".into(), json!([{ "byteLength": bin_len }]));
-
-    let json = serde_json::to_vec(&Value::Object(root))
-        .map_err(|e| Error::invalid(context, format!("cannot encode the glTF JSON: {e}")))?;
-    assemble(json, b.bin, context)
+    Value::Object(root)
 }
 
 /// A frame's offsets from the rest positions.
