@@ -484,135 +484,233 @@ pub fn into_bytes(
         json: &mut json,
         bin: &mut bin,
     };
-    let face_targets = face.placed.morph_targets.len();
-    let mut driven = Vec::new();
-    let mut channels: Vec<(usize, Vec<f32>)> = Vec::new(); // (node, frames × mesh targets)
-    let mut added_targets = 0;
-    let step;
-    match animation.form {
-        IntoForm::Rig { weights } => {
-            step = false;
-            if face_targets == 0 || weights.len() != frames * face_targets {
-                return Err(Error::invalid(
-                    &ctx,
-                    format!(
-                        "{} rig weights are not {frames} frames of the face's {face_targets} \
-                         morph targets",
-                        weights.len()
-                    ),
-                ));
-            }
-            for &node in &face.nodes {
-                channels.push((node, weights.to_vec()));
-            }
-            driven.push((face.name.clone(), face_targets));
-            // Every other mesh with targets of the same names follows.
-            let by_name: HashMap<String, usize> = face
-                .placed
-                .morph_targets
-                .iter()
-                .enumerate()
-                .map(|(i, t)| (canonical_name(&t.name), i))
-                .rev()
-                .collect();
-            let meshes = array(&avatar.json, "meshes").to_vec();
-            for (m, mesh) in meshes.iter().enumerate() {
-                if m == face.mesh {
-                    continue;
-                }
-                let names = target_names(mesh, array(mesh, "primitives"));
-                let map: Vec<Option<usize>> = names
-                    .iter()
-                    .map(|n| by_name.get(&canonical_name(n)).copied())
-                    .collect();
-                let hits = map.iter().flatten().count();
-                let nodes = avatar.nodes_of(m);
-                if hits == 0 || nodes.is_empty() {
-                    continue;
-                }
-                let mut mw = Vec::with_capacity(frames * names.len());
-                for row in weights.chunks_exact(face_targets) {
-                    mw.extend(map.iter().map(|s| s.map_or(0.0, |i| row[i])));
-                }
-                for node in nodes {
-                    channels.push((node, mw.clone()));
-                }
-                driven.push((mesh_name(mesh, m), hits));
-            }
-        }
+    let drive = match animation.form {
+        IntoForm::Rig { weights } => drive_rig(avatar, face, frames, weights, &ctx)?,
         IntoForm::Targets {
             targets,
             normal_offsets,
             weights,
-            step: is_step,
+            step,
         } => {
-            step = is_step;
-            let t = targets.len();
-            let v = face.placed.vertex_count();
-            if t == 0
-                || weights.len() != frames * t
-                || normal_offsets.len() != t
-                || targets.iter().any(|x| x.deltas.len() != v)
-                || normal_offsets.iter().any(|x| x.len() != v)
-            {
-                return Err(Error::invalid(
-                    &ctx,
-                    "the new morph targets, their normals and weights do not match the face",
-                ));
-            }
-            if weights.iter().any(|x| !x.is_finite())
-                || targets
-                    .iter()
-                    .flat_map(|x| &x.deltas)
-                    .flatten()
-                    .any(|c| !c.is_finite())
-            {
-                return Err(Error::invalid(&ctx, "the new morph targets are not finite"));
-            }
-            add_targets(&mut w, face, targets, normal_offsets)?;
-            added_targets = t;
-            let total = face_targets + t;
-            let mut mw = vec![0.0f32; frames * total];
-            for (out, row) in mw.chunks_exact_mut(total).zip(weights.chunks_exact(t)) {
-                out[face_targets..].copy_from_slice(row);
-            }
-            for &node in &face.nodes {
-                channels.push((node, mw.clone()));
-            }
-            driven.push((face.name.clone(), t));
+            let new = NewTargets {
+                targets,
+                normal_offsets,
+                weights,
+            };
+            drive_new_targets(&mut w, face, frames, &new, step, &ctx)?
         }
-    }
-    if channels.is_empty() {
+    };
+    if drive.channels.is_empty() {
         return Err(Error::invalid(
             &ctx,
             format!("no node shows the face mesh '{}'", face.name),
         ));
     }
-    // Nodes with their own default weights get the new targets' zeros too.
-    if added_targets > 0 {
-        for &node in &face.nodes {
-            if let Some(Value::Array(nw)) = w.json["nodes"][node].get_mut("weights") {
-                nw.extend(std::iter::repeat_n(json!(0.0), added_targets));
-            }
-        }
-        extend_weight_animations(avatar, &mut w, face, face_targets, added_targets)?;
+    if drive.added_targets > 0 {
+        make_room_for_new_targets(avatar, &mut w, face, drive.added_targets)?;
     }
+    let times = animation_key_times(animation, &ctx)?;
+    add_animation(&mut w, animation.name, &times, &drive)?;
+    let bytes = encode_glb(&mut json, bin, &ctx)?;
+    Ok((
+        bytes,
+        IntoReport {
+            driven: drive.driven,
+            added_targets: drive.added_targets,
+            bytes: 0,
+        },
+    ))
+}
+
+/// What the new animation plays, before it is encoded.
+struct Drive {
+    /// (node, frames × the mesh's targets) for each weights channel.
+    channels: Vec<(usize, Vec<f32>)>,
+    /// (mesh name, morph targets of it driven) for the report.
+    driven: Vec<(String, usize)>,
+    /// Morph targets appended to the face mesh.
+    added_targets: usize,
+    /// `STEP` keys rather than `LINEAR`.
+    step: bool,
+}
+
+/// The parts of [`IntoForm::Targets`] that describe the new morph targets.
+struct NewTargets<'a> {
+    targets: &'a [MorphTarget],
+    normal_offsets: &'a [Vec<[f32; 3]>],
+    weights: &'a [f32],
+}
+
+/// [`IntoForm::Rig`]: the face's own targets get `weights`, and every other mesh with targets
+/// of the same names follows.
+fn drive_rig(
+    avatar: &Avatar,
+    face: &FaceMesh,
+    frames: usize,
+    weights: &[f32],
+    ctx: &str,
+) -> Result<Drive> {
+    let face_targets = face.placed.morph_targets.len();
+    if face_targets == 0 || weights.len() != frames * face_targets {
+        return Err(Error::invalid(
+            ctx,
+            format!(
+                "{} rig weights are not {frames} frames of the face's {face_targets} morph \
+                 targets",
+                weights.len()
+            ),
+        ));
+    }
+    let mut drive = Drive {
+        channels: face.nodes.iter().map(|&n| (n, weights.to_vec())).collect(),
+        driven: vec![(face.name.clone(), face_targets)],
+        added_targets: 0,
+        step: false,
+    };
+    add_followers(avatar, face, frames, weights, &mut drive);
+    Ok(drive)
+}
+
+/// Channels for every mesh other than the face that has morph targets named like the face's
+/// (teeth, eyes): each such target plays its namesake's weights, the others stay at 0.
+fn add_followers(
+    avatar: &Avatar,
+    face: &FaceMesh,
+    frames: usize,
+    weights: &[f32],
+    drive: &mut Drive,
+) {
+    let face_targets = face.placed.morph_targets.len();
+    let by_name: HashMap<String, usize> = face
+        .placed
+        .morph_targets
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (canonical_name(&t.name), i))
+        .rev()
+        .collect();
+    for (m, mesh) in array(&avatar.json, "meshes").iter().enumerate() {
+        if m == face.mesh {
+            continue;
+        }
+        let names = target_names(mesh, array(mesh, "primitives"));
+        let map: Vec<Option<usize>> = names
+            .iter()
+            .map(|n| by_name.get(&canonical_name(n)).copied())
+            .collect();
+        let hits = map.iter().flatten().count();
+        let nodes = avatar.nodes_of(m);
+        if hits == 0 || nodes.is_empty() {
+            continue;
+        }
+        let mut mw = Vec::with_capacity(frames * names.len());
+        for row in weights.chunks_exact(face_targets) {
+            mw.extend(map.iter().map(|s| s.map_or(0.0, |i| row[i])));
+        }
+        for node in nodes {
+            drive.channels.push((node, mw.clone()));
+        }
+        drive.driven.push((mesh_name(mesh, m), hits));
+    }
+}
+
+/// [`IntoForm::Targets`]: the new targets appended to the face mesh, played by their weights
+/// while the face's own targets stay at 0.
+fn drive_new_targets(
+    w: &mut Writer,
+    face: &FaceMesh,
+    frames: usize,
+    new: &NewTargets,
+    step: bool,
+    ctx: &str,
+) -> Result<Drive> {
+    check_new_targets(face, frames, new, ctx)?;
+    add_targets(w, face, new.targets, new.normal_offsets)?;
+    let face_targets = face.placed.morph_targets.len();
+    let t = new.targets.len();
+    let total = face_targets + t;
+    let mut mw = vec![0.0f32; frames * total];
+    for (out, row) in mw.chunks_exact_mut(total).zip(new.weights.chunks_exact(t)) {
+        out[face_targets..].copy_from_slice(row);
+    }
+    Ok(Drive {
+        channels: face.nodes.iter().map(|&n| (n, mw.clone())).collect(),
+        driven: vec![(face.name.clone(), t)],
+        added_targets: t,
+        step,
+    })
+}
+
+/// The new targets, their normals and weights must fit the face and `frames`, and be finite.
+fn check_new_targets(face: &FaceMesh, frames: usize, new: &NewTargets, ctx: &str) -> Result<()> {
+    let t = new.targets.len();
+    let v = face.placed.vertex_count();
+    if t == 0
+        || new.weights.len() != frames * t
+        || new.normal_offsets.len() != t
+        || new.targets.iter().any(|x| x.deltas.len() != v)
+        || new.normal_offsets.iter().any(|x| x.len() != v)
+    {
+        return Err(Error::invalid(
+            ctx,
+            "the new morph targets, their normals and weights do not match the face",
+        ));
+    }
+    if new.weights.iter().any(|x| !x.is_finite())
+        || new
+            .targets
+            .iter()
+            .flat_map(|x| &x.deltas)
+            .flatten()
+            .any(|c| !c.is_finite())
+    {
+        return Err(Error::invalid(ctx, "the new morph targets are not finite"));
+    }
+    Ok(())
+}
+
+/// Whatever gives a weight per face target gets zeros for the `added` ones: the face's nodes'
+/// own default weights and the avatar's animations of the face.
+fn make_room_for_new_targets(
+    avatar: &Avatar,
+    w: &mut Writer,
+    face: &FaceMesh,
+    added: usize,
+) -> Result<()> {
+    for &node in &face.nodes {
+        if let Some(Value::Array(nw)) = w.json["nodes"][node].get_mut("weights") {
+            nw.extend(std::iter::repeat_n(json!(0.0), added));
+        }
+    }
+    let face_targets = face.placed.morph_targets.len();
+    extend_weight_animations(avatar, w, face, face_targets, added)
+}
+
+/// Key times `frame / fps` rounded once to `f32`; they must increase and stay finite.
+fn animation_key_times(animation: &IntoAnimation, ctx: &str) -> Result<Vec<f32>> {
+    let frames = animation.frames;
     let times: Vec<f32> = (0..frames)
         .map(|f| (f as f64 / f64::from(animation.fps)) as f32)
         .collect();
     if times.windows(2).any(|p| p[1] <= p[0]) || times.iter().any(|t| !t.is_finite()) {
         return Err(Error::invalid(
-            &ctx,
+            ctx,
             format!(
                 "{frames} frames at {} fps do not give increasing key times",
                 animation.fps
             ),
         ));
     }
-    let input = w.scalars(&times, true)?;
+    Ok(times)
+}
+
+/// Appends the new glTF animation: one sampler and `weights` channel per driven node, all on
+/// the same key times.
+fn add_animation(w: &mut Writer, name: &str, times: &[f32], drive: &Drive) -> Result<()> {
+    let input = w.scalars(times, true)?;
     let mut samplers = Vec::new();
     let mut gl_channels = Vec::new();
-    for (node, weights) in &channels {
+    for (node, weights) in &drive.channels {
         let output = w.scalars(weights, false)?;
         gl_channels.push(json!({
             "sampler": samplers.len(),
@@ -621,32 +719,28 @@ pub fn into_bytes(
         samplers.push(json!({
             "input": input,
             "output": output,
-            "interpolation": if step { "STEP" } else { "LINEAR" }
+            "interpolation": if drive.step { "STEP" } else { "LINEAR" }
         }));
     }
     let mut anim = Map::new();
-    if !animation.name.is_empty() {
-        anim.insert("name".into(), json!(animation.name));
+    if !name.is_empty() {
+        anim.insert("name".into(), json!(name));
     }
     anim.insert("channels".into(), Value::Array(gl_channels));
     anim.insert("samplers".into(), Value::Array(samplers));
     push(w.json, "animations", Value::Object(anim));
+    Ok(())
+}
 
+/// The `.glb` of `json` and its binary chunk `bin` (buffer 0, whose length is set here).
+fn encode_glb(json: &mut Value, bin: Vec<u8>, ctx: &str) -> Result<Vec<u8>> {
     let bin_len = bin.len();
     if let Some(Value::Object(b0)) = json.get_mut("buffers").and_then(|b| b.get_mut(0)) {
         b0.insert("byteLength".into(), json!(bin_len));
     }
-    let text = serde_json::to_vec(&json)
-        .map_err(|e| Error::invalid(&ctx, format!("cannot encode the glTF JSON: {e}")))?;
-    let bytes = crate::io::gltf_write::assemble(text, bin, &ctx)?;
-    Ok((
-        bytes,
-        IntoReport {
-            driven,
-            added_targets,
-            bytes: 0,
-        },
-    ))
+    let text = serde_json::to_vec(json)
+        .map_err(|e| Error::invalid(ctx, format!("cannot encode the glTF JSON: {e}")))?;
+    crate::io::gltf_write::assemble(text, bin, ctx)
 }
 
 /// Appends `targets` (B space) to every primitive of the face mesh, in each primitive's own
