@@ -87,10 +87,44 @@ impl Compact {
 
 /// Compacts the frames of `source` (of the mesh `rest`) to at most `components` components.
 pub fn compact(source: &mut dyn FrameSource, rest: &Mesh, components: usize) -> Result<Compact> {
+    check_input(source, rest, components)?;
     let n = source.frame_count();
+    let rest_pos = rest.positions.clone();
+    let mut d = Vec::with_capacity(3 * rest.vertex_count());
+    let mut passes = 0usize;
+    let q = range_finder(source, &rest_pos, components, &mut d, &mut passes)?;
+    // Bᵀ = Dᵀ Q; the right singular vectors of B from B Bᵀ = ZᵀZ.
+    let bt = transpose_product(source, &rest_pos, &q, &mut d, "compact: basis")?;
+    passes += 1;
+    let basis = leading_directions(&bt, components);
+    let coords = project(source, &rest_pos, &basis, &mut d)?;
+    passes += 1;
+    let (targets, weights) = unit_box_targets(&basis, coords, n, 3 * rest.vertex_count());
+    let mesh = Mesh {
+        positions: rest_pos.clone(),
+        triangles: rest.triangles.clone(),
+        parts: Vec::new(),
+        morph_targets: targets,
+    };
+    let rest_normals = vertex_normals(&mesh.positions, &mesh.triangles);
+    let normal_offsets = fit_normal_offsets(&mesh, &weights, n, &rest_normals);
+    let (error, normal_error) =
+        played_error(source, &mesh, &weights, &normal_offsets, &rest_normals)?;
+    passes += 1;
+    Ok(Compact {
+        targets: mesh.morph_targets,
+        normal_offsets,
+        weights,
+        error,
+        normal_error,
+        passes,
+    })
+}
+
+/// Frames, vertices and components there must be, with the mesh's vertex count.
+fn check_input(source: &dyn FrameSource, rest: &Mesh, components: usize) -> Result<()> {
     let v = rest.vertex_count();
-    let cols = 3 * v;
-    if n == 0 || v == 0 {
+    if source.frame_count() == 0 || v == 0 {
         return Err(Error::invalid("compact", "no frames to compact"));
     }
     if source.vertex_count() != v {
@@ -108,17 +142,25 @@ pub fn compact(source: &mut dyn FrameSource, rest: &Mesh, components: usize) -> 
             "at least one component is needed",
         ));
     }
-    let rest_pos = rest.positions.clone();
-    let sketch = (components + OVERSAMPLE).min(n).min(cols);
-    let mut passes = 0usize;
-    let mut d = Vec::with_capacity(cols);
+    Ok(())
+}
 
-    // Y = D Ω.
+/// An orthonormal basis `Q` (frames × sketch) of the range of `D`: `Y = D Ω`, then
+/// [`POWER_ITERATIONS`] rounds of `Z = Dᵀ Q`, `Y = D Z`. Counts its passes into `passes`.
+fn range_finder(
+    source: &mut dyn FrameSource,
+    rest: &[[f32; 3]],
+    components: usize,
+    d: &mut Vec<f64>,
+    passes: &mut usize,
+) -> Result<DMatrix<f64>> {
+    let (n, cols) = (source.frame_count(), 3 * rest.len());
+    let sketch = (components + OVERSAMPLE).min(n).min(cols);
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
     let omega: Vec<f32> = (0..cols * sketch).map(|_| gaussian(&mut rng)).collect();
     let mut y = DMatrix::<f64>::zeros(n, sketch);
     source.pass("compact: sketch", &mut |f, frame| {
-        crate::output::offsets_into(frame, &rest_pos, &mut d);
+        crate::output::offsets_into(frame, rest, d);
         for (c, &x) in d.iter().enumerate() {
             if x != 0.0 {
                 let row = &omega[c * sketch..(c + 1) * sketch];
@@ -129,41 +171,67 @@ pub fn compact(source: &mut dyn FrameSource, rest: &Mesh, components: usize) -> 
         }
         Ok(())
     })?;
-    passes += 1;
+    *passes += 1;
     let mut q = y.qr().q();
     for _ in 0..POWER_ITERATIONS {
-        let z = transpose_product(source, &rest_pos, &q, &mut d, "compact: power iteration")?;
+        let z = transpose_product(source, rest, &q, d, "compact: power iteration")?;
         let z = z.qr().q();
-        passes += 1;
-        let mut y = DMatrix::<f64>::zeros(n, z.ncols());
-        source.pass("compact: power iteration", &mut |f, frame| {
-            crate::output::offsets_into(frame, &rest_pos, &mut d);
-            for j in 0..z.ncols() {
-                y[(f, j)] = z.column(j).iter().zip(&d).map(|(a, b)| a * b).sum();
-            }
-            Ok(())
-        })?;
-        passes += 1;
+        *passes += 1;
+        let y = product(source, rest, &z, d, "compact: power iteration")?;
+        *passes += 1;
         q = y.qr().q();
     }
-    // Bᵀ = Dᵀ Q; the right singular vectors of B from B Bᵀ = ZᵀZ.
-    let bt = transpose_product(source, &rest_pos, &q, &mut d, "compact: basis")?;
-    passes += 1;
-    let basis = leading_directions(&bt, components);
-    let k = basis.len();
+    Ok(q)
+}
 
-    // c = C d for every frame.
-    let mut coords = vec![0.0f64; n * k];
-    source.pass("compact: weights", &mut |f, frame| {
-        crate::output::offsets_into(frame, &rest_pos, &mut d);
-        for (i, c) in basis.iter().enumerate() {
-            coords[f * k + i] = c.iter().zip(&d).map(|(a, b)| a * b).sum();
+/// `D Z` (frames × columns of Z) in one pass.
+fn product(
+    source: &mut dyn FrameSource,
+    rest: &[[f32; 3]],
+    z: &DMatrix<f64>,
+    d: &mut Vec<f64>,
+    what: &str,
+) -> Result<DMatrix<f64>> {
+    let mut y = DMatrix::<f64>::zeros(source.frame_count(), z.ncols());
+    source.pass(what, &mut |f, frame| {
+        crate::output::offsets_into(frame, rest, d);
+        for j in 0..z.ncols() {
+            y[(f, j)] = z.column(j).iter().zip(d.iter()).map(|(a, b)| a * b).sum();
         }
         Ok(())
     })?;
-    passes += 1;
+    Ok(y)
+}
 
-    // Shift and scale each component into [0, 1]; the shifts make the offset target.
+/// `c = C d` for every frame (frames × components, frame-major) in one pass.
+fn project(
+    source: &mut dyn FrameSource,
+    rest: &[[f32; 3]],
+    basis: &[Vec<f64>],
+    d: &mut Vec<f64>,
+) -> Result<Vec<f64>> {
+    let k = basis.len();
+    let mut coords = vec![0.0f64; source.frame_count() * k];
+    source.pass("compact: weights", &mut |f, frame| {
+        crate::output::offsets_into(frame, rest, d);
+        for (i, c) in basis.iter().enumerate() {
+            coords[f * k + i] = c.iter().zip(d.iter()).map(|(a, b)| a * b).sum();
+        }
+        Ok(())
+    })?;
+    Ok(coords)
+}
+
+/// Each component shifted and scaled into [0, 1] over the take's `n` frames (see the module
+/// docs): the targets ([`OFFSET_TARGET`] holding the shifts, then `pc{i}`; `cols` numbers
+/// each) and their `n × targets` weights. Takes `coords` to free them before the normals fit.
+fn unit_box_targets(
+    basis: &[Vec<f64>],
+    coords: Vec<f64>,
+    n: usize,
+    cols: usize,
+) -> (Vec<MorphTarget>, Vec<f32>) {
+    let k = basis.len();
     let mut offset = vec![0.0f64; cols];
     let mut targets = vec![MorphTarget {
         name: OFFSET_TARGET.into(),
@@ -185,25 +253,26 @@ pub fn compact(source: &mut dyn FrameSource, rest: &Mesh, components: usize) -> 
         ranges.push((lo, range));
     }
     targets[0].deltas = to_vec3(offset.iter().copied());
-    let t = targets.len();
-    let mut weights = Vec::with_capacity(n * t);
+    let mut weights = Vec::with_capacity(n * targets.len());
     for f in 0..n {
         weights.push(1.0f32);
         for (i, &(lo, range)) in ranges.iter().enumerate() {
             weights.push(((coords[f * k + i] - lo) / range).clamp(0.0, 1.0) as f32);
         }
     }
-    drop(coords);
-    let mesh = Mesh {
-        positions: rest_pos.clone(),
-        triangles: rest.triangles.clone(),
-        parts: Vec::new(),
-        morph_targets: targets,
-    };
-    let rest_normals = vertex_normals(&mesh.positions, &mesh.triangles);
-    let normal_offsets = fit_normal_offsets(&mesh, &weights, n, &rest_normals);
+    (targets, weights)
+}
 
-    // The file as a client plays it, against every frame.
+/// The file as a client plays it (`f32` blend, linearly blended normals) against every frame,
+/// in one pass: position and normal errors.
+fn played_error(
+    source: &mut dyn FrameSource,
+    mesh: &Mesh,
+    weights: &[f32],
+    normal_offsets: &[Vec<[f32; 3]>],
+    rest_normals: &[[f32; 3]],
+) -> Result<(ErrorStats, AngleStats)> {
+    let (v, t) = (mesh.vertex_count(), mesh.morph_targets.len());
     let mut error = ErrorStats::default();
     let mut normal_error = AngleStats::default();
     let mut shape = Vec::with_capacity(v);
@@ -215,7 +284,7 @@ pub fn compact(source: &mut dyn FrameSource, rest: &Mesh, components: usize) -> 
             error.add(f, j, crate::output::distance(*p, *q));
         }
         let truth = vertex_normals(&shape, &mesh.triangles);
-        blended.copy_from_slice(&rest_normals);
+        blended.copy_from_slice(rest_normals);
         for (offsets, &wi) in normal_offsets.iter().zip(w) {
             for (b, o) in blended.iter_mut().zip(offsets) {
                 for c in 0..3 {
@@ -228,15 +297,7 @@ pub fn compact(source: &mut dyn FrameSource, rest: &Mesh, components: usize) -> 
         }
         Ok(())
     })?;
-    passes += 1;
-    Ok(Compact {
-        targets: mesh.morph_targets,
-        normal_offsets,
-        weights,
-        error,
-        normal_error,
-        passes,
-    })
+    Ok((error, normal_error))
 }
 
 /// `Dᵀ Q` (3·vertices × columns of Q) in one pass.
