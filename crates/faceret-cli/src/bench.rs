@@ -182,7 +182,28 @@ fn python_side(args: &BenchArgs) -> std::result::Result<Value, String> {
     serde_json::from_slice(&out.stdout).map_err(|e| format!("bad JSON from the script: {e}"))
 }
 
+/// What the Python side gave (the script's JSON), or why there is none.
+type PythonSide = std::result::Result<Value, String>;
+
+/// `faceret bench`: times every backend at every thread count, then prints the report.
 pub fn run(args: &BenchArgs) -> Result<()> {
+    check_args(args)?;
+    let (rows, described) = measure_all(args)?;
+    let bundle = faceret::bundle::Bundle::load(&args.bundle)?;
+    let py = if args.no_python {
+        Err("skipped (--no-python)".to_string())
+    } else {
+        python_side(args)
+    };
+    if args.json {
+        let v = json_report(args, &bundle, &described, &rows, &py);
+        return crate::emit(&(serde_json::to_string_pretty(&v)? + "\n"));
+    }
+    crate::emit(&text_report(args, &bundle, &described, &rows, &py))
+}
+
+/// Refuses arguments that would measure nothing (before any bundle is loaded).
+fn check_args(args: &BenchArgs) -> Result<()> {
     if args.threads.is_empty() || args.threads.contains(&0) {
         bail!("--threads needs thread counts of at least 1");
     }
@@ -192,6 +213,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if args.backend.is_empty() {
         bail!("--backend needs at least one backend");
     }
+    Ok(())
+}
+
+/// A row per backend and thread count, and the distinct engine descriptions.
+fn measure_all(args: &BenchArgs) -> Result<(Vec<Row>, Vec<String>)> {
     let mut rows = Vec::new();
     let mut described = Vec::new();
     for &b in &args.backend {
@@ -203,44 +229,45 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             }
         }
     }
-    let bundle = faceret::bundle::Bundle::load(&args.bundle)?;
-    let py = if args.no_python {
-        Err("skipped (--no-python)".to_string())
-    } else {
-        python_side(args)
-    };
+    Ok((rows, described))
+}
 
-    let flops = py
-        .as_ref()
-        .ok()
-        .and_then(|v| v["flops"]["per_frame"].as_f64());
-    let peak = |t: usize| -> Option<f64> {
-        py.as_ref()
-            .ok()
-            .and_then(|v| v["machine"]["sgemm_gflops"][t.to_string()].as_f64())
-    };
-    if args.json {
-        let rust: Vec<Value> = rows
-            .iter()
-            .map(|r| {
-                serde_json::json!({
-                    "backend": r.backend.name(),
-                    "threads": r.threads, "batch1_median_ms": r.median_ms,
-                    "batch1_p99_ms": r.p99_ms, "batch_ms_per_frame": r.batch_ms_per_frame,
-                    "batch_frames_per_s": r.frames_per_s, "batch": args.batch,
-                })
+/// The results as `--json` prints them.
+fn json_report(
+    args: &BenchArgs,
+    bundle: &faceret::bundle::Bundle,
+    described: &[String],
+    rows: &[Row],
+    py: &PythonSide,
+) -> Value {
+    let rust: Vec<Value> = rows
+        .iter()
+        .map(|r| {
+            serde_json::json!({
+                "backend": r.backend.name(),
+                "threads": r.threads, "batch1_median_ms": r.median_ms,
+                "batch1_p99_ms": r.p99_ms, "batch_ms_per_frame": r.batch_ms_per_frame,
+                "batch_frames_per_s": r.frames_per_s, "batch": args.batch,
             })
-            .collect();
-        let v = serde_json::json!({
-            "bundle": args.bundle, "a_vertices": bundle.a.vertex_count(),
-            "b_vertices": bundle.b.vertex_count(), "engine": described, "rust": rust,
-            "python": py.clone().unwrap_or_else(Value::String),
-        });
-        return crate::emit(&(serde_json::to_string_pretty(&v)? + "\n"));
-    }
+        })
+        .collect();
+    serde_json::json!({
+        "bundle": args.bundle, "a_vertices": bundle.a.vertex_count(),
+        "b_vertices": bundle.b.vertex_count(), "engine": described, "rust": rust,
+        "python": py.clone().unwrap_or_else(Value::String),
+    })
+}
 
-    let mut s = String::new();
-    s += &format!(
+/// The results as a table, with the bundle, the engines and the Python side's FLOP counts above
+/// it and the speed-ups over PyTorch below.
+fn text_report(
+    args: &BenchArgs,
+    bundle: &faceret::bundle::Bundle,
+    described: &[String],
+    rows: &[Row],
+    py: &PythonSide,
+) -> String {
+    let mut s = format!(
         "bundle {}: A {} vertices → B {} vertices ({})\n",
         args.bundle.display(),
         bundle.a.vertex_count(),
@@ -249,58 +276,143 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             .as_str()
             .unwrap_or("training config not recorded")
     );
-    for d in &described {
+    for d in described {
         s += &format!("engine: {d}\n");
     }
-    match &py {
-        Ok(v) => {
-            if let Some(f) = v["flops"].as_object() {
-                let m = |k: &str| f.get(k).and_then(Value::as_f64).unwrap_or(0.0) / 1e6;
-                s += &format!(
-                    "FLOPs per frame (A→B): {:.2} M in the graph ({:.2} M of them by non-zero \
-                     matrix entries) + {:.2} M per run (table preparation); {} — counted from \
-                     onnxruntime's tensor shapes\n",
-                    m("per_frame"),
-                    m("per_frame_nonzero"),
-                    m("per_run"),
-                    f.get("method").and_then(Value::as_str).unwrap_or("")
-                );
-            }
-            if let Some(m) = v["machine"]["sgemm_gflops"].as_object() {
-                let parts: Vec<String> = m
-                    .iter()
-                    .map(|(t, g)| format!("{t} thread(s) {:.1} GFLOP/s", g.as_f64().unwrap_or(0.0)))
-                    .collect();
-                s += &format!(
-                    "machine: {} ({})\n",
-                    parts.join(", "),
-                    v["machine"]["method"].as_str().unwrap_or("")
-                );
-            }
-        }
+    match py {
+        Ok(v) => s += &python_summary(v),
         Err(e) => s += &format!("python comparison: {e}\n"),
     }
-    s += &format!(
-        "\n{:<24} {:>7} {:>12} {:>10} {:>16} {:>10} {:>18}\n",
-        "engine",
-        "threads",
-        "b1 median",
-        "b1 p99",
-        &format!("b{} ms/frame", args.batch),
-        "frames/s",
-        "GFLOP/s (% peak)"
-    );
-    let flop_col = |ms: f64, t: usize| -> String {
-        match (flops, peak(t)) {
-            (Some(f), Some(p)) => {
-                let g = f / (ms * 1e-3) / 1e9;
-                format!("{g:.2} ({:.1}%)", 100.0 * g / p)
-            }
-            (Some(f), None) => format!("{:.2}", f / (ms * 1e-3) / 1e9),
-            _ => "-".into(),
-        }
+    let table = Table {
+        python: py.as_ref().ok(),
+        batch: args.batch,
     };
-    let line = |name: &str, t: usize, med: f64, p99: f64, bms: f64| -> String {
+    s += &table.header();
+    for r in rows {
+        s += &table.line(
+            &format!("faceret {} (Rust)", r.backend),
+            r.threads,
+            r.median_ms,
+            r.p99_ms,
+            r.batch_ms_per_frame,
+        );
+    }
+    if let Ok(v) = py {
+        s += &python_rows(v, &table);
+        s += &speedups_over_torch(v, rows);
+    }
+    s += "(GFLOP/s from the batch throughput; % of the measured single-precision matrix-multiply rate at the same thread count)\n";
+    s
+}
+
+/// The Python side's FLOP count per frame and the machine's measured FLOP rates.
+fn python_summary(v: &Value) -> String {
+    let mut s = String::new();
+    if let Some(f) = v["flops"].as_object() {
+        let m = |k: &str| f.get(k).and_then(Value::as_f64).unwrap_or(0.0) / 1e6;
+        s += &format!(
+            "FLOPs per frame (A→B): {:.2} M in the graph ({:.2} M of them by non-zero \
+             matrix entries) + {:.2} M per run (table preparation); {} — counted from \
+             onnxruntime's tensor shapes\n",
+            m("per_frame"),
+            m("per_frame_nonzero"),
+            m("per_run"),
+            f.get("method").and_then(Value::as_str).unwrap_or("")
+        );
+    }
+    if let Some(m) = v["machine"]["sgemm_gflops"].as_object() {
+        let parts: Vec<String> = m
+            .iter()
+            .map(|(t, g)| format!("{t} thread(s) {:.1} GFLOP/s", g.as_f64().unwrap_or(0.0)))
+            .collect();
+        s += &format!(
+            "machine: {} ({})\n",
+            parts.join(", "),
+            v["machine"]["method"].as_str().unwrap_or("")
+        );
+    }
+    s
+}
+
+/// Table rows for onnxruntime-python and PyTorch eager (or why one was not measured).
+fn python_rows(v: &Value, table: &Table) -> String {
+    let mut s = String::new();
+    for (key, label) in [
+        ("onnxruntime", "onnxruntime-python"),
+        ("torch", "PyTorch eager"),
+    ] {
+        match v[key].as_array() {
+            Some(list) => {
+                for e in list {
+                    let g = |k: &str| e[k].as_f64().unwrap_or(f64::NAN);
+                    s += &table.line(
+                        label,
+                        e["threads"].as_u64().unwrap_or(0) as usize,
+                        g("batch1_median_ms"),
+                        g("batch1_p99_ms"),
+                        g("batch_ms_per_frame"),
+                    );
+                }
+            }
+            None => {
+                s += &format!(
+                    "{label:<24} {}\n",
+                    v[key].as_str().unwrap_or("not measured")
+                )
+            }
+        }
+    }
+    s
+}
+
+/// Batch-1 speed-up of each Rust row over PyTorch eager at the same thread count.
+fn speedups_over_torch(v: &Value, rows: &[Row]) -> String {
+    let mut s = String::new();
+    let Some(torch) = v["torch"].as_array() else {
+        return s;
+    };
+    for r in rows {
+        let Some(t) = torch
+            .iter()
+            .find(|e| e["threads"].as_u64() == Some(r.threads as u64))
+        else {
+            continue;
+        };
+        let tm = t["batch1_median_ms"].as_f64().unwrap_or(f64::NAN);
+        s += &format!(
+            "batch 1, {} thread(s): faceret {} {:.3} ms vs PyTorch eager {:.3} ms: {:.1}×\n",
+            r.threads,
+            r.backend,
+            r.median_ms,
+            tm,
+            tm / r.median_ms
+        );
+    }
+    s
+}
+
+/// The text table's layout, with the GFLOP/s column from the Python side's FLOP count and
+/// machine rates when it has them.
+struct Table<'a> {
+    python: Option<&'a Value>,
+    batch: usize,
+}
+
+impl Table<'_> {
+    fn header(&self) -> String {
+        format!(
+            "\n{:<24} {:>7} {:>12} {:>10} {:>16} {:>10} {:>18}\n",
+            "engine",
+            "threads",
+            "b1 median",
+            "b1 p99",
+            &format!("b{} ms/frame", self.batch),
+            "frames/s",
+            "GFLOP/s (% peak)"
+        )
+    }
+
+    fn line(&self, name: &str, t: usize, med: f64, p99: f64, bms: f64) -> String {
         format!(
             "{:<24} {:>7} {:>9.3} ms {:>7.3} ms {:>13.3} ms {:>10.0} {:>18}\n",
             name,
@@ -309,64 +421,23 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             p99,
             bms,
             1e3 / bms,
-            flop_col(bms, t)
+            self.flop_col(bms, t)
         )
-    };
-    for r in &rows {
-        s += &line(
-            &format!("faceret {} (Rust)", r.backend),
-            r.threads,
-            r.median_ms,
-            r.p99_ms,
-            r.batch_ms_per_frame,
-        );
     }
-    if let Ok(v) = &py {
-        for (key, label) in [
-            ("onnxruntime", "onnxruntime-python"),
-            ("torch", "PyTorch eager"),
-        ] {
-            match v[key].as_array() {
-                Some(list) => {
-                    for e in list {
-                        let g = |k: &str| e[k].as_f64().unwrap_or(f64::NAN);
-                        s += &line(
-                            label,
-                            e["threads"].as_u64().unwrap_or(0) as usize,
-                            g("batch1_median_ms"),
-                            g("batch1_p99_ms"),
-                            g("batch_ms_per_frame"),
-                        );
-                    }
-                }
-                None => {
-                    s += &format!(
-                        "{label:<24} {}\n",
-                        v[key].as_str().unwrap_or("not measured")
-                    )
-                }
+
+    /// GFLOP/s at `ms` per frame, with the share of the machine's rate at `t` threads.
+    fn flop_col(&self, ms: f64, t: usize) -> String {
+        let flops = self.python.and_then(|v| v["flops"]["per_frame"].as_f64());
+        let peak = self
+            .python
+            .and_then(|v| v["machine"]["sgemm_gflops"][t.to_string()].as_f64());
+        match (flops, peak) {
+            (Some(f), Some(p)) => {
+                let g = f / (ms * 1e-3) / 1e9;
+                format!("{g:.2} ({:.1}%)", 100.0 * g / p)
             }
-        }
-        if let Some(torch) = v["torch"].as_array() {
-            for r in &rows {
-                let Some(t) = torch
-                    .iter()
-                    .find(|e| e["threads"].as_u64() == Some(r.threads as u64))
-                else {
-                    continue;
-                };
-                let tm = t["batch1_median_ms"].as_f64().unwrap_or(f64::NAN);
-                s += &format!(
-                    "batch 1, {} thread(s): faceret {} {:.3} ms vs PyTorch eager {:.3} ms: {:.1}×\n",
-                    r.threads,
-                    r.backend,
-                    r.median_ms,
-                    tm,
-                    tm / r.median_ms
-                );
-            }
+            (Some(f), None) => format!("{:.2}", f / (ms * 1e-3) / 1e9),
+            _ => "-".into(),
         }
     }
-    s += "(GFLOP/s from the batch throughput; % of the measured single-precision matrix-multiply rate at the same thread count)\n";
-    crate::emit(&s)
 }
