@@ -294,19 +294,9 @@ impl Avatar {
         let mut seen: Vec<String> = Vec::new();
         let mut matches = Vec::new();
         for piece in pieces(&self.placed) {
-            let mut candidates: Vec<(String, Vec<usize>)> =
-                vec![(piece.name.clone(), piece.parts.clone())];
-            if piece.parts.len() > 1 {
-                for &p in &piece.parts {
-                    if let Some(s) = self.source(p) {
-                        candidates.push((format!("{}#{}", piece.name, s.primitive), vec![p]));
-                    }
-                }
-            }
-            for (label, chosen) in candidates {
+            for (label, chosen) in self.candidates(&piece) {
                 if let Some(part) = part {
-                    let whole = chosen.len() == piece.parts.len();
-                    if !(label == part || (whole && piece.node.as_deref() == Some(part))) {
+                    if !names_candidate(part, &piece, &label, &chosen) {
                         continue;
                     }
                 }
@@ -327,34 +317,39 @@ impl Avatar {
                 matches.push((label, face));
             }
         }
+        self.pick_face(&matches, &seen, n, part)
+    }
+
+    /// What of `piece` could be the face: the whole mesh, and each primitive of a mesh with
+    /// several (labelled `MESH#p`), as (label, the reader's parts).
+    fn candidates(&self, piece: &Piece) -> Vec<(String, Vec<usize>)> {
+        let mut candidates = vec![(piece.name.clone(), piece.parts.clone())];
+        if piece.parts.len() > 1 {
+            for &p in &piece.parts {
+                if let Some(s) = self.source(p) {
+                    candidates.push((format!("{}#{}", piece.name, s.primitive), vec![p]));
+                }
+            }
+        }
+        candidates
+    }
+
+    /// The one match B fits closely enough, or an error saying why there is none or which
+    /// several there are (`seen`: every candidate with its vertex count, for the message).
+    fn pick_face(
+        &self,
+        matches: &[(String, FaceMesh)],
+        seen: &[String],
+        n: usize,
+        part: Option<&str>,
+    ) -> Result<FaceMesh> {
         let fitting: Vec<&(String, FaceMesh)> = matches
             .iter()
             .filter(|(_, f)| f.fit.relative_residual() <= MAX_RELATIVE_RESIDUAL)
             .collect();
         match fitting.as_slice() {
             [(_, face)] => Ok(face.clone()),
-            [] => {
-                if let Some((label, face)) = matches.first() {
-                    return Err(self.fail(format!(
-                        "'{label}' has the bundle's {n} target vertices but not its shape (after \
-                         the best scale, rotation and translation a vertex is {:.3}% of the \
-                         face's size away): it is not the character the bundle was trained on, \
-                         or its vertices are in another order (glTF-Transform's meshopt \
-                         reorders them: fit the bundle on the file you animate)",
-                        100.0 * face.fit.relative_residual()
-                    )));
-                }
-                Err(self.fail(format!(
-                    "no mesh {}has the bundle's target character's {n} vertices (it has: {}); \
-                     pass --part MESH, or use the avatar the bundle was trained on",
-                    part.map(|p| format!("named '{p}' ")).unwrap_or_default(),
-                    if seen.is_empty() {
-                        "no triangle meshes".into()
-                    } else {
-                        seen.join(", ")
-                    }
-                )))
-            }
+            [] => Err(self.no_fitting_face(matches.first(), seen, n, part)),
             many => {
                 let first_mesh = many[0].1.mesh;
                 if many.iter().all(|(_, f)| f.mesh == first_mesh) {
@@ -370,6 +365,37 @@ impl Avatar {
                 )))
             }
         }
+    }
+
+    /// Why no candidate is the face: the first with B's vertex count has another shape, or
+    /// none has B's vertex count.
+    fn no_fitting_face(
+        &self,
+        first_match: Option<&(String, FaceMesh)>,
+        seen: &[String],
+        n: usize,
+        part: Option<&str>,
+    ) -> Error {
+        if let Some((label, face)) = first_match {
+            return self.fail(format!(
+                "'{label}' has the bundle's {n} target vertices but not its shape (after the \
+                 best scale, rotation and translation a vertex is {:.3}% of the face's size \
+                 away): it is not the character the bundle was trained on, or its vertices are \
+                 in another order (glTF-Transform's meshopt reorders them: fit the bundle on the \
+                 file you animate)",
+                100.0 * face.fit.relative_residual()
+            ));
+        }
+        self.fail(format!(
+            "no mesh {}has the bundle's target character's {n} vertices (it has: {}); pass \
+             --part MESH, or use the avatar the bundle was trained on",
+            part.map(|p| format!("named '{p}' ")).unwrap_or_default(),
+            if seen.is_empty() {
+                "no triangle meshes".into()
+            } else {
+                seen.join(", ")
+            }
+        ))
     }
 
     fn nodes_of(&self, mesh: usize) -> Vec<usize> {
@@ -396,27 +422,7 @@ impl Avatar {
         };
         let m = first.mesh;
         let prims = array(&self.json["meshes"][m], "primitives");
-        let mut spans = Vec::new();
-        for s in &sources {
-            let (lo, hi) = (s.first_vertex, s.first_vertex + s.vertex_count);
-            let from = region.to_full.partition_point(|&v| (v as usize) < lo);
-            let to = region.to_full.partition_point(|&v| (v as usize) < hi);
-            let local = region.to_full[from..to]
-                .iter()
-                .map(|&v| v - lo as u32)
-                .collect();
-            let has_normals = prims
-                .get(s.primitive)
-                .is_some_and(|p| p["attributes"].get("NORMAL").is_some());
-            let span = PrimitiveSpan::new(s, from, local, has_normals).ok_or_else(|| {
-                self.fail(format!(
-                    "'{label}' primitive {}: its node transform is singular, so offsets cannot \
-                     be carried into its data",
-                    s.primitive
-                ))
-            })?;
-            spans.push(span);
-        }
+        let spans = self.spans_of(label, &sources, region, prims)?;
         // The mesh's own targets, in the file's order (the reader merged them by name).
         let morph_targets = first
             .targets
@@ -444,6 +450,39 @@ impl Avatar {
             placed,
             fit,
         })
+    }
+
+    /// Where each primitive's vertices sit in `region` (B's vertex order), with the maps of
+    /// offsets into its data space.
+    fn spans_of(
+        &self,
+        label: &str,
+        sources: &[&GltfSource],
+        region: &Region,
+        prims: &[Value],
+    ) -> Result<Vec<PrimitiveSpan>> {
+        let mut spans = Vec::new();
+        for s in sources {
+            let (lo, hi) = (s.first_vertex, s.first_vertex + s.vertex_count);
+            let from = region.to_full.partition_point(|&v| (v as usize) < lo);
+            let to = region.to_full.partition_point(|&v| (v as usize) < hi);
+            let local = region.to_full[from..to]
+                .iter()
+                .map(|&v| v - lo as u32)
+                .collect();
+            let has_normals = prims
+                .get(s.primitive)
+                .is_some_and(|p| p["attributes"].get("NORMAL").is_some());
+            let span = PrimitiveSpan::new(s, from, local, has_normals).ok_or_else(|| {
+                self.fail(format!(
+                    "'{label}' primitive {}: its node transform is singular, so offsets cannot \
+                     be carried into its data",
+                    s.primitive
+                ))
+            })?;
+            spans.push(span);
+        }
+        Ok(spans)
     }
 }
 
@@ -751,50 +790,9 @@ fn add_targets(
     targets: &[MorphTarget],
     normal_offsets: &[Vec<[f32; 3]>],
 ) -> Result<()> {
-    let s = &face.fit.similarity;
     let m = face.mesh;
-    let existing = face.placed.morph_targets.len();
-    let prim_count = face.primitive_count;
-    for p in 0..prim_count {
-        let span = face.spans.iter().find(|sp| sp.primitive == p);
-        let prim = &w.json["meshes"][m]["primitives"][p];
-        let has_normals = prim["attributes"].get("NORMAL").is_some();
-        let count = prim["attributes"]
-            .get("POSITION")
-            .and_then(Value::as_u64)
-            .and_then(|a| w.json["accessors"].get(a as usize))
-            .and_then(|a| a.get("count"))
-            .and_then(Value::as_u64)
-            .unwrap_or(0) as usize;
-        let mut new = Vec::with_capacity(targets.len());
-        for (t, target) in targets.iter().enumerate() {
-            let mut entry = Map::new();
-            match span {
-                Some(sp) => {
-                    let mut d = vec![[0.0f32; 3]; sp.vertex_count];
-                    let mut n = vec![[0.0f32; 3]; if has_normals { sp.vertex_count } else { 0 }];
-                    for (j, &local) in sp.local_vertices.iter().enumerate() {
-                        let b = sp.first_vertex + j;
-                        d[local as usize] = apply(&sp.to_local, s.offset(target.deltas[b]));
-                        if has_normals {
-                            let placed = s.normal_offset(normal_offsets[t][b]);
-                            n[local as usize] = apply(&sp.normal_to_local, placed);
-                        }
-                    }
-                    entry.insert("POSITION".into(), json!(w.vec3(&d, true)?));
-                    if has_normals {
-                        entry.insert("NORMAL".into(), json!(w.vec3(&n, false)?));
-                    }
-                }
-                None => {
-                    entry.insert("POSITION".into(), json!(w.zeros(count, true)));
-                    if has_normals {
-                        entry.insert("NORMAL".into(), json!(w.zeros(count, false)));
-                    }
-                }
-            }
-            new.push(Value::Object(entry));
-        }
+    for p in 0..face.primitive_count {
+        let new = primitive_targets(w, face, p, targets, normal_offsets)?;
         let prim = &mut w.json["meshes"][m]["primitives"][p];
         match prim.get_mut("targets") {
             Some(Value::Array(list)) => list.extend(new),
@@ -803,7 +801,89 @@ fn add_targets(
             }
         }
     }
-    // Names and default weights.
+    let names = new_target_names(face, targets);
+    name_targets(&mut w.json["meshes"][m], names, face, targets.len());
+    Ok(())
+}
+
+/// The new targets of primitive `p`: carried into its data space where the primitive is part
+/// of B, zero accessors where it is not.
+fn primitive_targets(
+    w: &mut Writer,
+    face: &FaceMesh,
+    p: usize,
+    targets: &[MorphTarget],
+    normal_offsets: &[Vec<[f32; 3]>],
+) -> Result<Vec<Value>> {
+    let span = face.spans.iter().find(|sp| sp.primitive == p);
+    let prim = &w.json["meshes"][face.mesh]["primitives"][p];
+    let has_normals = prim["attributes"].get("NORMAL").is_some();
+    let count = prim["attributes"]
+        .get("POSITION")
+        .and_then(Value::as_u64)
+        .and_then(|a| w.json["accessors"].get(a as usize))
+        .and_then(|a| a.get("count"))
+        .and_then(Value::as_u64)
+        .unwrap_or(0) as usize;
+    let mut new = Vec::with_capacity(targets.len());
+    for (t, target) in targets.iter().enumerate() {
+        let entry = match span {
+            Some(sp) => {
+                let s = &face.fit.similarity;
+                let normals = has_normals.then(|| normal_offsets[t].as_slice());
+                span_target(w, s, sp, &target.deltas, normals)?
+            }
+            None => {
+                let mut entry = Map::new();
+                entry.insert("POSITION".into(), json!(w.zeros(count, true)));
+                if has_normals {
+                    entry.insert("NORMAL".into(), json!(w.zeros(count, false)));
+                }
+                entry
+            }
+        };
+        new.push(Value::Object(entry));
+    }
+    Ok(new)
+}
+
+/// One new target of a primitive that is part of B: B's offsets (and normal offsets, when the
+/// primitive has normals) carried by the similarity and into the primitive's data space.
+fn span_target(
+    w: &mut Writer,
+    s: &Similarity,
+    sp: &PrimitiveSpan,
+    deltas: &[[f32; 3]],
+    normal_offsets: Option<&[[f32; 3]]>,
+) -> Result<Map<String, Value>> {
+    let mut d = vec![[0.0f32; 3]; sp.vertex_count];
+    let mut n = vec![
+        [0.0f32; 3];
+        if normal_offsets.is_some() {
+            sp.vertex_count
+        } else {
+            0
+        }
+    ];
+    for (j, &local) in sp.local_vertices.iter().enumerate() {
+        let b = sp.first_vertex + j;
+        d[local as usize] = apply(&sp.to_local, s.offset(deltas[b]));
+        if let Some(normals) = normal_offsets {
+            let placed = s.normal_offset(normals[b]);
+            n[local as usize] = apply(&sp.normal_to_local, placed);
+        }
+    }
+    let mut entry = Map::new();
+    entry.insert("POSITION".into(), json!(w.vec3(&d, true)?));
+    if normal_offsets.is_some() {
+        entry.insert("NORMAL".into(), json!(w.vec3(&n, false)?));
+    }
+    Ok(entry)
+}
+
+/// The face's target names followed by the new targets' names, each new one given the first
+/// suffix `.1`, `.2`, ... that makes it unique.
+fn new_target_names(face: &FaceMesh, targets: &[MorphTarget]) -> Vec<String> {
     let mut names: Vec<String> = face
         .placed
         .morph_targets
@@ -821,12 +901,18 @@ fn add_targets(
         taken.insert(name.clone());
         names.push(name);
     }
-    let mesh = &mut w.json["meshes"][m];
+    names
+}
+
+/// Gives the face mesh's JSON default weights for its `added` new targets and `names` in
+/// `extras.targetNames`.
+fn name_targets(mesh: &mut Value, names: Vec<String>, face: &FaceMesh, added: usize) {
+    let existing = face.placed.morph_targets.len();
     let mut defaults: Vec<Value> = match mesh.get("weights") {
         Some(Value::Array(a)) => a.clone(),
         _ => vec![json!(0.0); existing],
     };
-    defaults.extend(std::iter::repeat_n(json!(0.0), targets.len()));
+    defaults.extend(std::iter::repeat_n(json!(0.0), added));
     mesh["weights"] = Value::Array(defaults);
     match mesh.get_mut("extras") {
         None | Some(Value::Null) => mesh["extras"] = json!({ "targetNames": names }),
@@ -835,7 +921,6 @@ fn add_targets(
         }
         Some(_) => {} // extras of another kind: left as they are (targets stay unnamed)
     }
-    Ok(())
 }
 
 /// The avatar's own animations that play the face's weights must give a value for every target
@@ -851,32 +936,14 @@ fn extend_weight_animations(
     old: usize,
     added: usize,
 ) -> Result<()> {
-    // (animation, sampler, output accessor, also drives other nodes)
-    let mut jobs: Vec<(usize, usize, usize, bool)> = Vec::new();
-    for (a, anim) in array(&avatar.json, "animations").iter().enumerate() {
-        let drives_face = |channel: &Value| drives_weights_of(channel, &face.nodes);
-        for channel in array(anim, "channels").iter().filter(|c| drives_face(c)) {
-            let Some(s) = channel.get("sampler").and_then(Value::as_u64) else {
-                continue;
-            };
-            let s = s as usize;
-            let Some(output) = anim["samplers"][s].get("output").and_then(Value::as_u64) else {
-                continue;
-            };
-            let shared = array(anim, "channels").iter().any(|c| {
-                c.get("sampler").and_then(Value::as_u64) == Some(s as u64) && !drives_face(c)
-            });
-            if !jobs.iter().any(|j| j.0 == a && j.1 == s) {
-                jobs.push((a, s, output as usize, shared));
-            }
-        }
-    }
+    let jobs = face_weight_samplers(avatar, face);
     if jobs.is_empty() || old == 0 {
         return Ok(());
     }
-    let outputs: Vec<usize> = jobs.iter().map(|j| j.2).collect();
+    let outputs: Vec<usize> = jobs.iter().map(|j| j.output).collect();
     let values = crate::io::gltf::accessor_floats(&avatar.path, &outputs)?;
-    for (&(a, s, _, shared), values) in jobs.iter().zip(values) {
+    for (job, values) in jobs.iter().zip(values) {
+        let (a, s) = (job.animation, job.sampler);
         if values.len() % old != 0 {
             return Err(avatar.fail(format!(
                 "animation {a} sampler {s}: {} weights are not a multiple of the face's {old}                  morph targets",
@@ -890,25 +957,77 @@ fn extend_weight_animations(
         }
         let accessor = w.scalars(&extended, false)?;
         let anim = &mut w.json["animations"][a];
-        let sampler = if shared {
-            let mut copy = anim["samplers"][s].clone();
-            copy["output"] = json!(accessor);
-            let new = push(anim, "samplers", copy);
-            if let Some(Value::Array(channels)) = anim.get_mut("channels") {
-                for c in channels.iter_mut() {
-                    let mine = drives_weights_of(c, &face.nodes);
-                    if mine && c.get("sampler").and_then(Value::as_u64) == Some(s as u64) {
-                        c["sampler"] = json!(new);
-                    }
-                }
-            }
-            new
+        let sampler = if job.shared {
+            copy_sampler_for_face(anim, s, face)
         } else {
             s
         };
         anim["samplers"][sampler]["output"] = json!(accessor);
     }
     Ok(())
+}
+
+/// An animation sampler that plays the face's weights.
+struct FaceSampler {
+    animation: usize,
+    sampler: usize,
+    /// Its output accessor.
+    output: usize,
+    /// Whether it also drives a channel that is not the face's weights.
+    shared: bool,
+}
+
+/// Every sampler of the avatar's animations that plays the weights of a node showing the face,
+/// once each.
+fn face_weight_samplers(avatar: &Avatar, face: &FaceMesh) -> Vec<FaceSampler> {
+    let mut jobs: Vec<FaceSampler> = Vec::new();
+    for (a, anim) in array(&avatar.json, "animations").iter().enumerate() {
+        let drives_face = |channel: &Value| drives_weights_of(channel, &face.nodes);
+        for channel in array(anim, "channels").iter().filter(|c| drives_face(c)) {
+            let Some(s) = channel.get("sampler").and_then(Value::as_u64) else {
+                continue;
+            };
+            let s = s as usize;
+            let Some(output) = anim["samplers"][s].get("output").and_then(Value::as_u64) else {
+                continue;
+            };
+            let shared = array(anim, "channels").iter().any(|c| {
+                c.get("sampler").and_then(Value::as_u64) == Some(s as u64) && !drives_face(c)
+            });
+            if !jobs.iter().any(|j| j.animation == a && j.sampler == s) {
+                jobs.push(FaceSampler {
+                    animation: a,
+                    sampler: s,
+                    output: output as usize,
+                    shared,
+                });
+            }
+        }
+    }
+    jobs
+}
+
+/// Copies sampler `s` of `anim` and points the face's channels that use it at the copy;
+/// returns the copy's index.
+fn copy_sampler_for_face(anim: &mut Value, s: usize, face: &FaceMesh) -> usize {
+    let copy = anim["samplers"][s].clone();
+    let new = push(anim, "samplers", copy);
+    if let Some(Value::Array(channels)) = anim.get_mut("channels") {
+        for c in channels.iter_mut() {
+            let mine = drives_weights_of(c, &face.nodes);
+            if mine && c.get("sampler").and_then(Value::as_u64) == Some(s as u64) {
+                c["sampler"] = json!(new);
+            }
+        }
+    }
+    new
+}
+
+/// Whether `--part` names a candidate: its label (`MESH` or `MESH#p`), or, for the whole
+/// mesh, the name of the node that shows it.
+fn names_candidate(part: &str, piece: &Piece, label: &str, chosen: &[usize]) -> bool {
+    let whole = chosen.len() == piece.parts.len();
+    label == part || (whole && piece.node.as_deref() == Some(part))
 }
 
 /// Whether an animation channel plays the morph weights of one of `nodes`.
@@ -987,8 +1106,33 @@ impl Writer<'_> {
 /// Puts every buffer with data into `bin` (buffer 0 of the output) and images given by URI
 /// into buffer views; buffers without data move behind it.
 fn merge_buffers(avatar: &Avatar, json: &mut Value, bin: &mut Vec<u8>) -> Result<()> {
-    let old = array(&avatar.json, "buffers").to_vec();
-    // Old buffer index → (new index, byte shift).
+    let map = concat_buffers(avatar, json, bin);
+    if let Some(Value::Array(views)) = json.get_mut("bufferViews") {
+        for view in views.iter_mut() {
+            remap_view(view, &map);
+            if let Some(ext) = view
+                .get_mut("extensions")
+                .and_then(|e| e.get_mut("EXT_meshopt_compression"))
+            {
+                remap_view(ext, &map);
+            }
+        }
+    }
+    embed_images(avatar, json, bin);
+    if bin.len() > u32::MAX as usize {
+        return Err(Error::invalid(
+            avatar.context(),
+            "the merged buffers exceed 4 GiB",
+        ));
+    }
+    Ok(())
+}
+
+/// Appends each buffer with data to `bin` (at a 16-byte boundary) and writes the output's
+/// `buffers`: the merged one (the first such buffer's entry, without its URI), then those
+/// without data. Returns, per old buffer, its new index and byte shift.
+fn concat_buffers(avatar: &Avatar, json: &mut Value, bin: &mut Vec<u8>) -> Vec<(usize, usize)> {
+    let old = array(&avatar.json, "buffers");
     let mut map = Vec::with_capacity(old.len());
     let mut kept: Vec<Value> = Vec::new();
     let mut first: Option<Value> = None;
@@ -1016,27 +1160,23 @@ fn merge_buffers(avatar: &Avatar, json: &mut Value, bin: &mut Vec<u8>) -> Result
     let mut buffers = vec![Value::Object(merged)];
     buffers.extend(kept);
     json["buffers"] = Value::Array(buffers);
-    let remap = |view: &mut Value| {
-        let index = view.get("buffer").and_then(Value::as_u64).unwrap_or(0) as usize;
-        if let Some(&(new, shift)) = map.get(index) {
-            let offset = view.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
-            view["buffer"] = json!(new);
-            if shift > 0 || view.get("byteOffset").is_some() {
-                view["byteOffset"] = json!(offset + shift);
-            }
-        }
-    };
-    if let Some(Value::Array(views)) = json.get_mut("bufferViews") {
-        for view in views.iter_mut() {
-            remap(view);
-            if let Some(ext) = view
-                .get_mut("extensions")
-                .and_then(|e| e.get_mut("EXT_meshopt_compression"))
-            {
-                remap(ext);
-            }
+    map
+}
+
+/// Points a buffer view (or its meshopt extension) at its buffer's new index and shift.
+fn remap_view(view: &mut Value, map: &[(usize, usize)]) {
+    let index = view.get("buffer").and_then(Value::as_u64).unwrap_or(0) as usize;
+    if let Some(&(new, shift)) = map.get(index) {
+        let offset = view.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
+        view["buffer"] = json!(new);
+        if shift > 0 || view.get("byteOffset").is_some() {
+            view["byteOffset"] = json!(offset + shift);
         }
     }
+}
+
+/// Moves images given by URI into buffer views of `bin`, with their MIME types.
+fn embed_images(avatar: &Avatar, json: &mut Value, bin: &mut Vec<u8>) {
     for (i, embedded) in avatar.images.iter().enumerate() {
         let Some((data, mime)) = embedded else {
             continue;
@@ -1056,13 +1196,6 @@ fn merge_buffers(avatar: &Avatar, json: &mut Value, bin: &mut Vec<u8>) -> Result
             o.insert("mimeType".into(), json!(mime));
         }
     }
-    if bin.len() > u32::MAX as usize {
-        return Err(Error::invalid(
-            avatar.context(),
-            "the merged buffers exceed 4 GiB",
-        ));
-    }
-    Ok(())
 }
 
 /// Appends `value` to the array `key` of `json` (created when missing); returns its index.
