@@ -946,7 +946,7 @@ fn extend_weight_animations(
         let (a, s) = (job.animation, job.sampler);
         if values.len() % old != 0 {
             return Err(avatar.fail(format!(
-                "animation {a} sampler {s}: {} weights are not a multiple of the face's {old}                  morph targets",
+                "animation {a} sampler {s}: {} weights are not a multiple of the face's {old} morph targets",
                 values.len()
             )));
         }
