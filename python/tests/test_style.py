@@ -24,7 +24,12 @@ from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.mesh import Animation, Mesh
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, CharacterData, Standardisation, load_character
-from faceret_train.methods.align import AlignConfig, fit_alignment, similarity_matrix
+from faceret_train.methods.align import (
+    AlignConfig,
+    fit_alignment,
+    narrow_take_warnings,
+    similarity_matrix,
+)
 from faceret_train.methods.anchored import (
     AnchoredConfig,
     fit_anchored,
@@ -188,6 +193,45 @@ def test_fit_warns_when_the_decoder_amplifies(
     )
     assert summary["amplification"]["a_to_b"]["ratio"] > 2.0
     assert any("A → B: the decoder amplifies" in w for w in warnings)
+
+
+def test_fit_warns_when_the_targets_takes_are_narrower(
+    tmp_path: Path, demo_pair: tuple[Character, Character]
+) -> None:
+    """B trained on a take a third as wide as A's: `moments` cannot tell that from style,
+    so `fit` says so (and names the way out); equally wide takes give no warning."""
+    a, b = demo_pair
+    src = _write_take(tmp_path / "a.glb", a.mesh, random_take(1, 300), "a")
+    runs = {}
+    for name, amplitude in (("narrow", 0.3), ("wide", 1.0)):
+        tgt = _write_take(tmp_path / f"{name}.glb", b.mesh, amplitude * random_take(2, 300), "b")
+        warnings: list[str] = []
+        fit_anchored(
+            source=a,
+            source_anims=[src],
+            target=b,
+            target_anims=[tgt],
+            out_dir=tmp_path / name,
+            config=replace(AnchoredConfig(), align="moments"),
+            progress=False,
+            warn=warnings.append,
+        )
+        runs[name] = [w for w in warnings if "training takes move" in w]
+    assert any(w.startswith("A → B: B's training takes") for w in runs["narrow"]), runs
+    assert "--align similarity" in runs["narrow"][0]
+    assert runs["wide"] == []
+
+
+def test_narrow_take_warnings_read_the_clipped_ratios() -> None:
+    clipped = {"a_to_b": {"amplitude_ratio_range": [0.5, 1.2]}}
+    assert len(narrow_take_warnings(clipped, 2.0)) == 1
+    assert narrow_take_warnings({"a_to_b": {"amplitude_ratio_range": [0.6, 2.0]}}, 2.0) == []
+    assert narrow_take_warnings({"method": "similarity"}, 2.0) == []
+    both = {
+        "a_to_b": {"amplitude_ratio_range": [0.5, 1]},
+        "b_to_a": {"amplitude_ratio_range": [0.5, 1]},
+    }
+    assert [w[:6] for w in narrow_take_warnings(both, 2.0)] == ["A → B:", "B → A:"]
 
 
 def test_rig_poses_teach_the_decoder_each_shape_alone(

@@ -171,6 +171,26 @@ def moments_map(codes_a: F64, codes_b: F64, cfg: AlignConfig) -> tuple[F64, dict
     return shrunk, report
 
 
+def narrow_take_warnings(report: dict[str, Any], max_scale: float) -> list[str]:
+    """Warnings for a `moments` (or `adversarial`) fit whose amplitude ratio hit its lower
+    clip: one character's takes move some direction of the landmarks at most 1/max_scale as
+    much as the other's. That is style when both show the same range, but usage when one
+    take is narrower (a speech take against a range of motion: measured on the style pair,
+    0.359 against the similarity's 0.306), and the fit cannot tell the two apart."""
+    out = []
+    for key, src, dst in (("a_to_b", "A", "B"), ("b_to_a", "B", "A")):
+        ratios = report.get(key, {}).get("amplitude_ratio_range")
+        if ratios and ratios[0] <= (1.0 + 1e-9) / max_scale:
+            out.append(
+                f"{src} → {dst}: {dst}'s training takes move some direction of the landmarks "
+                f"at most {1.0 / max_scale:g}× as much as {src}'s, so the alignment shrinks "
+                f"{src}'s motion there; if {dst}'s takes are narrower than what {dst} does "
+                f"(a speech take against a range of motion), give {dst} a range-of-motion take "
+                "or use --align similarity"
+            )
+    return out
+
+
 def fit_alignment(
     codes_a: F64,
     codes_b: F64,

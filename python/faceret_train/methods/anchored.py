@@ -51,7 +51,7 @@ from ..core.errors import FaceretError, config_from_json
 from ..core.mesh import Mesh
 from ..core.region import vertex_components
 from ..data import Character, CharacterData, prepare_character
-from .align import AlignConfig, fit_alignment, similarity_matrix
+from .align import AlignConfig, fit_alignment, narrow_take_warnings, similarity_matrix
 from .base import Exporter, FitJob, FitOptions, Method, data_overrides
 from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
 
@@ -563,6 +563,9 @@ def fit_anchored(
     bar.update()
     bar.close()
     a_to_b, b_to_a = alignment.a_to_b, alignment.b_to_a
+    for message in narrow_take_warnings(alignment.report, AlignConfig().max_scale):
+        if warn is not None:
+            warn(message)
     amp = {
         "a_to_b": amplification(source, data_a.train, a_to_b, dec_b, config.chunk_frames),
         "b_to_a": amplification(target, data_b.train, b_to_a, dec_a, config.chunk_frames),
