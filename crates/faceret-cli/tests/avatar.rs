@@ -2,42 +2,16 @@
 //! (tests/fixtures/make_avatar_fixtures.py): one entry per glTF mesh, the face picked by
 //! default, parts chosen by mesh name, compressed files read like plain ones.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn faceret(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_faceret"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("run faceret")
-}
-
-fn stdout(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "faceret failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn stderr(out: &Output) -> String {
-    assert!(!out.status.success(), "faceret should have failed");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod common;
+use common::{faceret, failed, ok};
 
 #[test]
 fn inspect_lists_one_entry_per_mesh_and_the_default_face() {
     for file in ["avatar.glb", "avatar_quantized.glb", "avatar_anime.glb"] {
         let path = format!("tests/fixtures/{file}");
-        let json: Value = serde_json::from_str(&stdout(&faceret(&["inspect", &path, "--json"])))
+        let json: Value = serde_json::from_str(&ok(&faceret(&["inspect", &path, "--json"])))
             .expect("inspect --json prints JSON");
         let meshes = json["meshes"].as_array().unwrap();
         let names: Vec<&str> = meshes.iter().map(|m| m["name"].as_str().unwrap()).collect();
@@ -64,12 +38,12 @@ fn inspect_lists_one_entry_per_mesh_and_the_default_face() {
         assert_eq!(json["vertices"], 609);
         assert!(json.get("geometry").is_none(), "--full only");
     }
-    let text = stdout(&faceret(&["inspect", "tests/fixtures/avatar.glb"]));
+    let text = ok(&faceret(&["inspect", "tests/fixtures/avatar.glb"]));
     assert!(
         text.contains("meshes:        6 (fit and landmarks use 'AvatarHead'"),
         "{text}"
     );
-    let full = stdout(&faceret(&[
+    let full = ok(&faceret(&[
         "inspect",
         "tests/fixtures/avatar.glb",
         "--json",
@@ -97,7 +71,7 @@ fn tables_take_a_mesh_name_as_part() {
             "--json",
         ])
     };
-    let json: Value = serde_json::from_str(&stdout(&run("avatar.glb", "AvatarHead"))).unwrap();
+    let json: Value = serde_json::from_str(&ok(&run("avatar.glb", "AvatarHead"))).unwrap();
     assert_eq!(json["vertices"], 333);
     assert_eq!(json["landmarks"].as_array().unwrap().len(), 88);
     // Landmarks are reported as vertices of the whole file; the face's come after the hair's
@@ -105,12 +79,11 @@ fn tables_take_a_mesh_name_as_part() {
     let first = json["landmarks"][0].as_u64().unwrap();
     assert!((146..146 + 333).contains(&first), "{first}");
     // The quantised file keeps the vertex order, so the same landmark file fits it.
-    let q: Value =
-        serde_json::from_str(&stdout(&run("avatar_quantized.glb", "AvatarHead"))).unwrap();
+    let q: Value = serde_json::from_str(&ok(&run("avatar_quantized.glb", "AvatarHead"))).unwrap();
     assert_eq!(q["landmarks"], json["landmarks"]);
-    let m = stderr(&run("avatar.glb", "EyeLeft"));
+    let m = failed(&run("avatar.glb", "EyeLeft"));
     assert!(m.contains("is not in the selected region"), "{m}");
-    let m = stderr(&run("avatar.glb", "Face"));
+    let m = failed(&run("avatar.glb", "Face"));
     assert!(
         m.contains("no mesh, node, part or material named") && m.contains("'AvatarHead'"),
         "{m}"

@@ -1,21 +1,11 @@
 //! The `faceret` binary as a user runs it: JSON keys, text output, and errors that name the file.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn faceret(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_faceret"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("run faceret")
-}
+mod common;
+use common::faceret;
 
 fn json_of(out: &Output) -> Value {
     assert!(

@@ -24,13 +24,8 @@ use faceret::output::into::Avatar;
 use faceret::{Animation, AnimationData, Mesh};
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn fixture() -> PathBuf {
-    repo().join("tests/fixtures/engine_tiny")
-}
+mod common;
+use common::{engine_tiny, repo};
 
 const FRAMES: usize = 40;
 const FPS: f32 = 24.0;
@@ -40,7 +35,7 @@ const SAMPLES: [usize; 4] = [0, 7, 23, 39];
 /// A take of the fixture's character A: its two targets moving, the jaw past its range at the
 /// end (so the rig fit has something to clamp).
 fn take(dir: &Path) -> PathBuf {
-    let rig = load_gltf(&fixture().join("a_rest.glb"), 30.0)
+    let rig = load_gltf(&engine_tiny().join("a_rest.glb"), 30.0)
         .unwrap()
         .mesh
         .unwrap();
@@ -317,7 +312,7 @@ fn blender_reads(file: Option<&Path>) -> bool {
 fn every_output_form_plays_right_in_three_js_and_blender() {
     let dir = tempfile::tempdir().unwrap();
     let input = take(dir.path());
-    let b_rest = load_gltf(&fixture().join("b_rest.glb"), 30.0)
+    let b_rest = load_gltf(&engine_tiny().join("b_rest.glb"), 30.0)
         .unwrap()
         .mesh
         .unwrap();
@@ -343,7 +338,7 @@ fn every_output_form_plays_right_in_three_js_and_blender() {
         ("meshopt_compact", compact, Some(&meshopt)),
         ("meshopt_exact", &["--exact"], Some(&meshopt)),
     ];
-    let model = fixture();
+    let model = engine_tiny();
     let mut table = Vec::new();
     for (label, form, into) in cases {
         let out = dir.path().join(format!("{label}.glb"));

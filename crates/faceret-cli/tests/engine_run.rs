@@ -5,46 +5,15 @@
 //! an input, a take too long for the exact form) are errors that say so.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use faceret::io::gltf::load_gltf;
 use faceret::io::gltf_write::write_glb;
 use faceret::{Animation, AnimationData, Mesh, RetargetOptions, Retargeter};
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn fixture() -> PathBuf {
-    repo().join("tests/fixtures/engine_tiny")
-}
-
-fn faceret(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_faceret"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("run faceret")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "faceret failed: {}\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        String::from_utf8_lossy(&out.stdout)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn failed(out: &Output) -> String {
-    assert!(
-        !out.status.success(),
-        "faceret succeeded but should not have"
-    );
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod common;
+use common::{engine_tiny, faceret, failed, ok, repo};
 
 const FRAMES: usize = 70;
 const FPS: f32 = 24.0;
@@ -52,7 +21,7 @@ const FPS: f32 = 24.0;
 /// Character A of the fixture with a weights animation of its two morph targets.
 fn source_animation(dir: &Path) -> (PathBuf, Mesh, Animation) {
     let (rig, _) = {
-        let s = load_gltf(&fixture().join("a_rest.glb"), 30.0).unwrap();
+        let s = load_gltf(&engine_tiny().join("a_rest.glb"), 30.0).unwrap();
         (s.mesh.unwrap(), s.animations)
     };
     let mut values = Vec::new();
@@ -75,7 +44,7 @@ fn source_animation(dir: &Path) -> (PathBuf, Mesh, Animation) {
 
 /// What the library computes for the same frames (the reference for the CLI's output).
 fn expected(rig: &Mesh, anim: &Animation) -> Vec<[f32; 3]> {
-    let mut r = Retargeter::load(fixture(), RetargetOptions::default()).unwrap();
+    let mut r = Retargeter::load(engine_tiny(), RetargetOptions::default()).unwrap();
     let mut frames = Vec::new();
     let mut shape = Vec::new();
     for f in 0..anim.frame_count() {
@@ -152,7 +121,7 @@ fn exact_output_plays_the_engines_frames_at_the_source_times() {
         "run",
         input.to_str().unwrap(),
         "--model",
-        fixture().to_str().unwrap(),
+        engine_tiny().to_str().unwrap(),
         "-o",
         out_glb.to_str().unwrap(),
         "--obj-seq",
@@ -169,7 +138,7 @@ fn exact_output_plays_the_engines_frames_at_the_source_times() {
     );
     let want = expected(&rig, &anim);
     let (mesh, frames) = sampled(&out_glb, FPS);
-    let target = load_gltf(&fixture().join("b_rest.glb"), 30.0)
+    let target = load_gltf(&engine_tiny().join("b_rest.glb"), 30.0)
         .unwrap()
         .mesh
         .unwrap();
@@ -216,7 +185,7 @@ fn compact_output_stays_within_the_printed_error() {
         "run",
         input.to_str().unwrap(),
         "--model",
-        fixture().to_str().unwrap(),
+        engine_tiny().to_str().unwrap(),
         "-o",
         out_glb.to_str().unwrap(),
         "--compact",
@@ -272,7 +241,7 @@ fn the_default_is_b_rig_and_its_residual_is_printed_honestly() {
         "run",
         input.to_str().unwrap(),
         "--model",
-        fixture().to_str().unwrap(),
+        engine_tiny().to_str().unwrap(),
         "-o",
         out_glb.to_str().unwrap(),
         "--fps",
@@ -289,7 +258,7 @@ fn the_default_is_b_rig_and_its_residual_is_printed_honestly() {
     let worst = printed_max_mm(&text, "rig fit");
     let want = expected(&rig, &anim);
     let (mesh, frames) = sampled(&out_glb, FPS);
-    let target = load_gltf(&fixture().join("b_rest.glb"), 30.0)
+    let target = load_gltf(&engine_tiny().join("b_rest.glb"), 30.0)
         .unwrap()
         .mesh
         .unwrap();
@@ -336,7 +305,7 @@ fn the_default_is_b_rig_and_its_residual_is_printed_honestly() {
 fn live_link_curves_drive_the_rig_and_the_default_output_sits_beside_it() {
     let dir = tempfile::tempdir().unwrap();
     let rig = dir.path().join("rig.glb");
-    std::fs::copy(fixture().join("a_rest.glb"), &rig).unwrap();
+    std::fs::copy(engine_tiny().join("a_rest.glb"), &rig).unwrap();
     let mut csv = String::from("Timecode,BlendShapeCount,JawOpen,EyeBlinkLeft,TongueOut\n");
     for f in 0..12 {
         csv += &format!(
@@ -354,7 +323,7 @@ fn live_link_curves_drive_the_rig_and_the_default_output_sits_beside_it() {
         "--curves",
         take.to_str().unwrap(),
         "--model",
-        fixture().to_str().unwrap(),
+        engine_tiny().to_str().unwrap(),
     ]));
     let out = dir.path().join("rig_retargeted.glb");
     assert!(
@@ -387,7 +356,7 @@ fn obj_frames_of_a_take_retarget_like_the_take() {
             "run",
             input.to_str().unwrap(),
             "--model",
-            fixture().to_str().unwrap(),
+            engine_tiny().to_str().unwrap(),
             "-o",
             out.to_str().unwrap(),
             "--fps",
@@ -417,7 +386,7 @@ fn obj_frames_of_a_take_retarget_like_the_take() {
 fn mistakes_are_errors_that_say_what_is_wrong() {
     let dir = tempfile::tempdir().unwrap();
     let (input, _, _) = source_animation(dir.path());
-    let model = fixture();
+    let model = engine_tiny();
     // The target character is not the bundle's source.
     let e = failed(&faceret(&[
         "run",
@@ -500,7 +469,7 @@ fn mistakes_are_errors_that_say_what_is_wrong() {
 fn bench_prints_latency_and_throughput() {
     let text = ok(&faceret(&[
         "bench",
-        fixture().to_str().unwrap(),
+        engine_tiny().to_str().unwrap(),
         "--frames",
         "20",
         "--batch",
@@ -530,7 +499,7 @@ fn bench_prints_latency_and_throughput() {
 fn a_wrong_onnx_runtime_library_says_what_to_do() {
     let dir = tempfile::tempdir().unwrap();
     let (input, _, _) = source_animation(dir.path());
-    let not_a_library = fixture().join("faceret.json");
+    let not_a_library = engine_tiny().join("faceret.json");
     for (value, expect) in [
         (
             "/no/such/libonnxruntime.so",
@@ -543,7 +512,7 @@ fn a_wrong_onnx_runtime_library_says_what_to_do() {
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_faceret"))
             .args(["run", input.to_str().unwrap(), "--model"])
-            .arg(fixture())
+            .arg(engine_tiny())
             .env("ORT_DYLIB_PATH", value)
             .output()
             .unwrap();

@@ -5,55 +5,20 @@
 //! default form, B's rig from another file, and the avatar's face.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use faceret::io::gltf::load_gltf;
 use faceret::io::gltf_write::write_glb;
-use faceret::{AnimationData, Mesh};
+use faceret::AnimationData;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn fixture() -> PathBuf {
-    repo().join("tests/fixtures/engine_tiny")
-}
-
-fn faceret(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_faceret"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("run faceret")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "faceret failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn failed(out: &Output) -> String {
-    assert!(
-        !out.status.success(),
-        "faceret succeeded but should not have: {}",
-        String::from_utf8_lossy(&out.stdout)
-    );
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn mesh(path: &Path) -> Mesh {
-    load_gltf(path, 30.0).unwrap().mesh.unwrap()
-}
+mod common;
+use common::{engine_tiny, faceret, failed, mesh, ok, repo};
 
 /// A copy of the fixture bundle (so a broken guard could not damage the real one).
 fn bundle_copy(dir: &Path) -> PathBuf {
     let b = dir.join("bundle");
     std::fs::create_dir_all(&b).unwrap();
-    for e in std::fs::read_dir(fixture()).unwrap() {
+    for e in std::fs::read_dir(engine_tiny()).unwrap() {
         let e = e.unwrap();
         std::fs::copy(e.path(), b.join(e.file_name())).unwrap();
     }
@@ -63,7 +28,7 @@ fn bundle_copy(dir: &Path) -> PathBuf {
 /// An OBJ sequence of A's rest shape, `frames` frames; `huge` puts a vertex at 3e38 in one
 /// frame (finite, but the model overflows on it).
 fn obj_frames(dir: &Path, name: &str, frames: usize, huge: Option<usize>) -> PathBuf {
-    let a = mesh(&fixture().join("a_rest.glb"));
+    let a = mesh(&engine_tiny().join("a_rest.glb"));
     let out = dir.join(name);
     std::fs::create_dir_all(&out).unwrap();
     for f in 0..frames {
@@ -181,7 +146,7 @@ fn outputs_never_replace_what_the_run_reads() {
 fn only_regular_files_are_replaced() {
     let dir = tempfile::tempdir().unwrap();
     let frames = obj_frames(dir.path(), "frames", 2, None);
-    let f = fixture();
+    let f = engine_tiny();
     let run = |out: &Path| {
         faceret(&[
             "run",
@@ -245,7 +210,7 @@ fn only_regular_files_are_replaced() {
 fn a_frame_the_model_breaks_on_is_refused_in_every_output() {
     let dir = tempfile::tempdir().unwrap();
     let frames = obj_frames(dir.path(), "frames", 4, Some(2));
-    let f = fixture();
+    let f = engine_tiny();
     let objs = dir.path().join("objs");
     let e = failed(&faceret(&[
         "run",
@@ -305,8 +270,8 @@ fn csv(dir: &Path, frames: usize) -> PathBuf {
 fn curves_say_what_they_drive_and_strict_refuses_unbound_ones() {
     let dir = tempfile::tempdir().unwrap();
     let take = csv(dir.path(), 12);
-    let rig = fixture().join("a_rest.glb");
-    let f = fixture();
+    let rig = engine_tiny().join("a_rest.glb");
+    let f = engine_tiny();
     let out = dir.path().join("o.glb");
     let text = ok(&faceret(&[
         "run",
@@ -351,8 +316,8 @@ fn curves_say_what_they_drive_and_strict_refuses_unbound_ones() {
 fn the_exact_form_refuses_long_takes_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let take = csv(dir.path(), 1001);
-    let rig = fixture().join("a_rest.glb");
-    let f = fixture();
+    let rig = engine_tiny().join("a_rest.glb");
+    let f = engine_tiny();
     let out = dir.path().join("o.glb");
     let e = failed(&faceret(&[
         "run",
@@ -392,7 +357,7 @@ fn the_exact_form_refuses_long_takes_before_any_work() {
 
 /// The fixture's target rest mesh in metres, moved, with or without its targets.
 fn rig_in_metres(dir: &Path, targets: bool) -> PathBuf {
-    let mut m = mesh(&fixture().join("b_rest.glb"));
+    let mut m = mesh(&engine_tiny().join("b_rest.glb"));
     for p in &mut m.positions {
         *p = [0.01 * p[0] + 0.3, 0.01 * p[1] + 1.6, 0.01 * p[2]];
     }
@@ -413,7 +378,7 @@ fn rig_in_metres(dir: &Path, targets: bool) -> PathBuf {
 fn b_rig_from_another_file_and_the_default_without_targets() {
     let dir = tempfile::tempdir().unwrap();
     let frames = obj_frames(dir.path(), "frames", 5, None);
-    let f = fixture();
+    let f = engine_tiny();
     let (bundle_out, file_out) = (
         dir.path().join("bundle_rig.glb"),
         dir.path().join("file_rig.glb"),
@@ -502,7 +467,7 @@ fn b_rig_from_another_file_and_the_default_without_targets() {
         "{text}"
     );
     // Another shape with B's vertex count is refused.
-    let mut other = mesh(&fixture().join("b_rest.glb"));
+    let mut other = mesh(&engine_tiny().join("b_rest.glb"));
     other.positions.reverse();
     let other_path = dir.path().join("other.glb");
     write_glb(&other_path, &other, &[]).unwrap();
@@ -525,7 +490,7 @@ fn b_rig_from_another_file_and_the_default_without_targets() {
 fn into_the_avatar_finds_its_face_and_keeps_everything() {
     let dir = tempfile::tempdir().unwrap();
     let frames = obj_frames(dir.path(), "frames", 6, None);
-    let f = fixture();
+    let f = engine_tiny();
     let avatar_dir = dir.path().join("me");
     std::fs::create_dir_all(&avatar_dir).unwrap();
     for name in ["avatar.glb", "avatar.gltf", "avatar.bin", "avatar_skin.png"] {
@@ -663,7 +628,7 @@ fn into_the_avatar_finds_its_face_and_keeps_everything() {
     );
     // An avatar without the bundle's face.
     let demo_avatar = dir.path().join("plain.glb");
-    write_glb(&demo_avatar, &mesh(&fixture().join("a_rest.glb")), &[]).unwrap();
+    write_glb(&demo_avatar, &mesh(&engine_tiny().join("a_rest.glb")), &[]).unwrap();
     let e = failed(&faceret(
         &[
             &base[..],

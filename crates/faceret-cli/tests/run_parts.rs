@@ -4,51 +4,16 @@
 //! the bundle's B: metres, tilted, at head height, skinned, with teeth, eyes and a body).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use faceret::io::gltf::load_gltf;
 use faceret::output::similarity::Similarity;
-use faceret::{AnimationData, Mesh};
+use faceret::AnimationData;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn bundle() -> PathBuf {
-    repo().join("tests/fixtures/engine_tiny")
-}
+mod common;
+use common::{engine_tiny, faceret, failed, mesh, ok, repo};
 
 fn avatar() -> PathBuf {
     repo().join("tests/fixtures/avatar_tiny/avatar.glb")
-}
-
-fn faceret(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_faceret"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("run faceret")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "faceret failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn failed(out: &Output) -> String {
-    assert!(
-        !out.status.success(),
-        "faceret succeeded but should not have"
-    );
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn mesh(path: &Path) -> Mesh {
-    load_gltf(path, 30.0).unwrap().mesh.unwrap()
 }
 
 /// A Live Link Face take moving B's two shapes (the avatar names them eyeBlinkLeft, the bundle
@@ -97,7 +62,7 @@ fn an_avatar_as_input_is_its_character_mesh_carried_into_the_bundles_space() {
     let dir = tempfile::tempdir().unwrap();
     let csv = take(dir.path());
     let (plain, from_avatar) = (dir.path().join("plain.glb"), dir.path().join("avatar.glb"));
-    let model = bundle();
+    let model = engine_tiny();
     let run = |rig: &Path, out: &Path| {
         faceret(&[
             "run",
@@ -112,7 +77,7 @@ fn an_avatar_as_input_is_its_character_mesh_carried_into_the_bundles_space() {
             out.to_str().unwrap(),
         ])
     };
-    ok(&run(&bundle().join("b_rest.glb"), &plain));
+    ok(&run(&engine_tiny().join("b_rest.glb"), &plain));
     let text = ok(&run(&avatar(), &from_avatar));
     assert!(
         text.contains(
@@ -171,8 +136,8 @@ fn an_avatar_as_input_is_its_character_mesh_carried_into_the_bundles_space() {
 fn a_target_rig_avatar_gets_every_form_in_its_own_space() {
     let dir = tempfile::tempdir().unwrap();
     let csv = take(dir.path());
-    let model = bundle();
-    let a_rig = bundle().join("a_rest.glb");
+    let model = engine_tiny();
+    let a_rig = engine_tiny().join("a_rest.glb");
     let run = |extra: &[&str], out: &Path| {
         let mut args = vec![
             "run",
@@ -190,7 +155,7 @@ fn a_target_rig_avatar_gets_every_form_in_its_own_space() {
     let avatar_path = avatar();
     let rig = ["--target-rig", avatar_path.to_str().unwrap()];
     // Where the avatar holds B: its head as placed (metres, tilted, at head height).
-    let b_rest = mesh(&bundle().join("b_rest.glb"));
+    let b_rest = mesh(&engine_tiny().join("b_rest.glb"));
     let placed = faceret::output::into::Avatar::load(&avatar_path)
         .unwrap()
         .find_face(&b_rest.positions, None)
