@@ -1,6 +1,7 @@
 """Regression tests of the hardening findings (issue 11) on the Python side: checkpoints that
-would run code are refused, a run stopped by SIGTERM resumes bit for bit, the OBJ reader's fast
-paths read exactly what its exact path (and the Rust reader) reads, the neighbour-count limit,
+would run code are refused, a run stopped by SIGTERM resumes from exactly its state, the OBJ
+reader's fast paths read exactly what its exact path (and the Rust reader) reads, the
+neighbour-count limit,
 bundle manifests and landmark files as strict as Rust's (the cases in tests/fixtures/strict/),
 and every `faceret-train` subcommand failing on bad input with one line, never a traceback."""
 
@@ -227,7 +228,9 @@ except KeyboardInterrupt:
 
 
 def _fit_process(out: Path, iterations: int, resume: bool) -> subprocess.Popen[str]:
-    env = {**os.environ, "PYTHONPATH": str(PYTHON), "OMP_NUM_THREADS": "1"}
+    """A training run in its own process, every thread count pinned to one."""
+    env = {**os.environ, "PYTHONPATH": str(PYTHON)}
+    env.update({k: "1" for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
     cmd = [sys.executable, "-c", _FIT_SCRIPT, str(DEMO), str(out), str(iterations)]
     return subprocess.Popen(
         [*cmd, "1" if resume else "0"],
@@ -238,31 +241,47 @@ def _fit_process(out: Path, iterations: int, resume: bool) -> subprocess.Popen[s
     )
 
 
+# float state: the same to rounding (measured 0 between such processes here; a step of
+# Adam at lr 1e-3 moves weights by ~1e-4..1e-3, so one step more or less is far outside)
+_CLOSE = {"rtol": 1e-4, "atol": 1e-5}
+
+
+def _same_net(a: dict[str, Any], b: dict[str, Any]) -> None:
+    for k, v in a["net"].items():
+        if v.is_floating_point():
+            torch.testing.assert_close(v, b["net"][k], **_CLOSE, msg=k)
+        else:
+            assert torch.equal(v, b["net"][k]), k  # batch-norm counters
+
+
 def _same_training_state(a: dict[str, Any], b: dict[str, Any]) -> None:
     assert a["iteration"] == b["iteration"]
-    for k, v in a["net"].items():
-        assert torch.equal(v, b["net"][k]), k
+    _same_net(a, b)
     for opt in ("opt_g", "opt_d"):
         for p, s in a[opt]["state"].items():
             for k, v in s.items():
-                assert torch.equal(v, b[opt]["state"][p][k]), (opt, p, k)
-    assert torch.equal(a["samplers"][0], b["samplers"][0])
+                torch.testing.assert_close(v, b[opt]["state"][p][k], **_CLOSE, msg=f"{opt} {k}")
+    assert torch.equal(a["samplers"][0], b["samplers"][0])  # the same batches were drawn
     keys = ["iteration", "loss_g", "rec", "cyc", "adv_g", "loss_d", "test_rec_a"]
 
     def strip(log: list[dict[str, float]]) -> np.ndarray:
         return np.array([[r.get(k, -1.0) for k in keys] for r in log], np.float64)
 
-    np.testing.assert_array_equal(strip(a["log"]), strip(b["log"]))
+    assert [r["iteration"] for r in a["log"]] == [r["iteration"] for r in b["log"]]
+    np.testing.assert_allclose(strip(a["log"]), strip(b["log"]), rtol=1e-4, atol=1e-6)
 
 
-def test_sigterm_mid_run_then_resume_equals_an_uninterrupted_run(
-    pair: tuple[Character, Character], tmp_path: Path
-) -> None:
+def test_sigterm_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
     """The signal lands inside an iteration (after its batch was drawn): the run finishes that
-    iteration, saves and exits; resuming repeats the uninterrupted run bit for bit."""
+    iteration, saves and exits; resuming continues from exactly that state and ends where the
+    uninterrupted run ends. All three runs are processes with the same pinned thread settings
+    (like with like: numpy's and torch's thread counts change the float rounding of the data
+    preparation and the training steps, measured up to 6e-3 on a weight after 16 iterations);
+    the discrete state is compared exactly, the floats to a tolerance far below one Adam step."""
     total = 16
-    whole = _fit(pair, tmp_path / "whole", replace(TINY, iterations=total))
-    assert whole.iterations == total
+    proc = _fit_process(tmp_path / "whole", total, resume=False)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
     cut = tmp_path / "cut"
     proc = _fit_process(cut, total, resume=False)
     assert proc.stdout is not None
@@ -282,6 +301,20 @@ def test_sigterm_mid_run_then_resume_equals_an_uninterrupted_run(
     a = load_checkpoint(tmp_path / "whole" / CHECKPOINT_NAME)
     b = load_checkpoint(cut / CHECKPOINT_NAME)
     _same_training_state(a, b)
+
+
+def test_a_resumed_run_that_skips_or_repeats_a_step_is_told_apart(tmp_path: Path) -> None:
+    """The tolerance of `_same_training_state` is no blind spot: one generator step more
+    (what a resume repeating its interrupted iteration would do) is far outside it."""
+    runs = {}
+    for n in (8, 9):
+        proc = _fit_process(tmp_path / str(n), n, resume=False)
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+        runs[n] = load_checkpoint(tmp_path / str(n) / CHECKPOINT_NAME)
+    runs[9]["iteration"] = 8  # only the arithmetic differs
+    with pytest.raises(AssertionError):
+        _same_net(runs[8], runs[9])
 
 
 def test_checkpoint_every_sets_the_interval(

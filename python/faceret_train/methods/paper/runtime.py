@@ -76,8 +76,8 @@ def tune_allocator() -> None:
 
 class StopRequest:
     """Ctrl-C (SIGINT) and SIGTERM while training: the first asks the loop to stop after the
-    iteration in flight (it saves a whole state, so a resumed run repeats the uninterrupted
-    one bit for bit); a second one stops at once, keeping the last checkpoint."""
+    iteration in flight (it saves a whole state, so a resumed run continues the uninterrupted
+    one from exactly there); a second one stops at once, keeping the last checkpoint."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 

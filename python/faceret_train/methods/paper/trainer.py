@@ -10,10 +10,11 @@ Per iteration (a generator step): a batch of A frames x_a and of B frames x_b (s
 and every `discriminator_every`-th iteration a discriminator step on the same batch,
 L_C = ½[(C(real) − 1)² + C(fake)²] for each character, fakes detached. Adam for both.
 
-Checkpoints hold everything a run needs to continue bit for bit (networks, optimisers, the
+Checkpoints hold everything a run needs to continue where it stopped (networks, optimisers, the
 batch sampler's and torch's random state, the log), plain data only (faceret_train/checkpoint.py),
 written atomically every `checkpoint_every` iterations and when a run is stopped: Ctrl-C or
-SIGTERM ends the iteration in flight, saves and exits, so `--resume` continues bit for bit.
+SIGTERM ends the iteration in flight, saves and exits, so `--resume` continues from exactly that
+state (bit for bit under the same thread settings: thread counts change float rounding).
 Under `torchrun` each process takes `batch_size / world_size` frames and the generator and
 discriminator gradients are averaged by DistributedDataParallel (gloo on CPU, NCCL on CUDA).
 """
