@@ -1,9 +1,9 @@
 """Regression tests of the hardening findings (issue 11) on the Python side: checkpoints that
 would run code are refused, a run stopped by SIGTERM resumes from exactly its state, the OBJ
 reader's fast paths read exactly what its exact path (and the Rust reader) reads, the
-neighbour-count limit,
-bundle manifests and landmark files as strict as Rust's (the cases in tests/fixtures/strict/),
-and every `faceret-train` subcommand failing on bad input with one line, never a traceback."""
+neighbour-count limit, bundle manifests and landmark files as strict as Rust's (the cases in
+tests/fixtures/strict/), and every `faceret-train` subcommand failing on bad input with one
+line, never a traceback."""
 
 from __future__ import annotations
 
