@@ -32,6 +32,7 @@ from .core.paths import DEFAULT_NPZ, VECTORS_DIR
 from .data import Character, load_character
 from .methods import DEFAULT_METHOD, METHOD_NAMES
 from .methods.align import ALIGNMENTS
+from .methods.rig_match import MATCHES, PAIRINGS
 
 Subparsers = argparse._SubParsersAction  # what `add_subparsers` returns
 
@@ -459,7 +460,20 @@ def _fit_parser(sub: Subparsers) -> None:
     ft.add_argument(
         "--align",
         choices=ALIGNMENTS,
-        help="anchored, gcn: how A's latent codes are mapped to B's (default: moments)",
+        help="anchored, gcn: how A's latent codes are mapped to B's (default: auto: through "
+        "the two rigs' shape pairs when both characters have morph targets, else moments)",
+    )
+    ft.add_argument(
+        "--match",
+        choices=MATCHES,
+        help="--align rig/auto: how the rigs' shapes are paired (default: auto: by name where "
+        "both rigs name a shape and its motion agrees, by motion elsewhere)",
+    )
+    ft.add_argument(
+        "--pairing",
+        choices=PAIRINGS,
+        help="shapes paired by motion: one-to-one (default) or soft (each of A's shapes as a "
+        "non-negative mix of a few of B's)",
     )
     ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")
     ft.add_argument("--frames", type=int, help="frames per character, largest deformation")
@@ -496,6 +510,8 @@ def cmd_fit(args: argparse.Namespace) -> None:
         frames=args.frames,
         seed=args.seed,
         align=args.align,
+        match=args.match,
+        pairing=args.pairing,
         resume=args.resume,
         checkpoint_every=args.checkpoint_every,
         device=args.device,

@@ -25,6 +25,14 @@ matrix product:
   T_BA(T_AB(z)) ≈ z, and a term holding each map near its closed-form start in place of the
   reconstruction loss; weights 1 / 1 / 0.25, Adam 1e-3 / 1e-4 (TTUR), one discriminator step
   per five. Kept selectable; README reports whether it beats `moments`.
+- `rig` (both characters have morph targets): T is fitted on the pairs of shapes the two rigs
+  share (`rig_match.py`: found by motion or by name), each A shape's code mapped onto its
+  partner's, by ridge regression towards a base map (`rig_base`: the similarity, or the
+  `moments` map) — so along every direction A's rig moves the pairs decide, and elsewhere (a
+  direction no pair covers) the base does. Distribution matching only sees how often two
+  takes use each shape; the pairs say which of B's motions *is* A's smile.
+- `auto` (default): `rig` when both characters have rigs with at least `MIN_RIG_PAIRS` pairs,
+  else `moments`; the report says which and why.
 """
 
 from __future__ import annotations
@@ -37,14 +45,16 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from ..core.errors import FaceretError
+from .rig_match import RigMatch
 
 F64 = NDArray[np.float64]
-ALIGNMENTS = ("similarity", "moments", "adversarial")
+ALIGNMENTS = ("auto", "rig", "similarity", "moments", "adversarial")
+MIN_RIG_PAIRS = 4  # fewer shape pairs than this cannot say much: `auto` uses `moments`
 
 
 @dataclass(frozen=True)
 class AlignConfig:
-    method: str = "moments"
+    method: str = "auto"
     span_energy: float = 0.9999  # share of each character's code energy whose span is aligned
     max_scale: float = 2.0  # amplitude ratios are clipped to [1/max_scale, max_scale]
     block: int = 30  # frames per block of the split-half reliability check
@@ -59,6 +69,9 @@ class AlignConfig:
     w_adv: float = 0.25
     hidden: int = 128
     seed: int = 0
+    # rig: ridge towards the base map (per unit of a shape code's power) and the base
+    rig_ridge: float = 1e-3
+    rig_base: str = "similarity"  # similarity | moments
 
 
 @dataclass
@@ -177,7 +190,9 @@ def narrow_take_warnings(report: dict[str, Any], max_scale: float) -> list[str]:
     much as the other's. That is style when both show the same range, but usage when one
     take is narrower (a speech take against a range of motion: measured on the style pair,
     0.359 against the similarity's 0.306), and the fit cannot tell the two apart."""
-    out = []
+    out: list[str] = []
+    if report.get("method") == "rig":  # the pairs, not the takes' amplitudes, set the map
+        return out
     for key, src, dst in (("a_to_b", "A", "B"), ("b_to_a", "B", "A")):
         ratios = report.get(key, {}).get("amplitude_ratio_range")
         if ratios and ratios[0] <= (1.0 + 1e-9) / max_scale:
@@ -191,6 +206,58 @@ def narrow_take_warnings(report: dict[str, Any], max_scale: float) -> list[str]:
     return out
 
 
+def pair_map(x: F64, y: F64, base: F64, pinned: F64, ridge: float) -> F64:
+    """T (D, D) with T x_k ≈ y_k for the pairs (rows of `x`, `y`), T p ≈ base p for the
+    `pinned` codes, and T − base as small as `ridge` asks elsewhere. Each row is scaled to a
+    unit code first, so every shape counts alike and the ridge is one share of any shape."""
+    xs = np.concatenate([x, pinned])
+    es = np.concatenate([y - x @ base.T, np.zeros_like(pinned)])
+    norms = np.maximum(np.linalg.norm(xs, axis=1, keepdims=True), 1e-300)
+    xs, es = xs / norms, es / norms
+    gram = xs.T @ xs + ridge * np.eye(xs.shape[1])
+    return base + np.linalg.solve(gram, xs.T @ es).T
+
+
+def rig_alignment(
+    match: RigMatch, base_ab: F64, base_ba: F64, cfg: AlignConfig
+) -> tuple[F64, F64, dict[str, Any]]:
+    """T_AB, T_BA on the rigs' shape pairs (`align.rig`), shapes without a partner held to
+    the base map."""
+    x, y, _ = match.pair_codes()
+    t_ab = pair_map(x, y, base_ab, match.codes_a[match.unmatched_a], cfg.rig_ridge)
+    t_ba = pair_map(y, x, base_ba, match.codes_b[match.unmatched_b], cfg.rig_ridge)
+
+    def residual(t: F64, u: F64, v: F64) -> float:
+        return float(np.linalg.norm(u @ t.T - v) / max(float(np.linalg.norm(v)), 1e-300))
+
+    report = {
+        "base": cfg.rig_base,
+        "ridge": cfg.rig_ridge,
+        "pair_residual": {"a_to_b": residual(t_ab, x, y), "b_to_a": residual(t_ba, y, x)},
+        "match": match.report,
+    }
+    return t_ab, t_ba, report
+
+
+def resolve_method(cfg: AlignConfig, match: RigMatch | None) -> tuple[str, str]:
+    """(method, why): what `auto` becomes for these characters."""
+    pairs = 0 if match is None else len(match.pairs)
+    if cfg.method == "rig" and pairs < MIN_RIG_PAIRS:
+        why = (
+            "a character has no morph targets"
+            if match is None
+            else f"the rigs share only {pairs} shape pair(s)"
+        )
+        raise FaceretError(f"--align rig: {why} (it needs at least {MIN_RIG_PAIRS})")
+    if cfg.method != "auto":
+        return cfg.method, "asked for"
+    if match is None:
+        return "moments", "a character has no morph targets, so no rig to pair"
+    if pairs < MIN_RIG_PAIRS:
+        return "moments", f"the rigs share only {pairs} shape pair(s) (fewer than {MIN_RIG_PAIRS})"
+    return "rig", f"both characters have rigs: {pairs} shape pairs"
+
+
 def fit_alignment(
     codes_a: F64,
     codes_b: F64,
@@ -198,20 +265,28 @@ def fit_alignment(
     turn_ba: F64,
     cfg: AlignConfig,
     progress: bool = False,
+    match: RigMatch | None = None,
 ) -> Alignment:
-    """T_AB, T_BA from each character's training codes in its own frame, (F, 264) each, and
-    the similarity turns between the frames."""
+    """T_AB, T_BA from each character's training codes in its own frame, (F, 264) each, the
+    similarity turns between the frames and (for `rig`, `auto`) the rigs' shape pairs."""
     if cfg.method not in ALIGNMENTS:
         raise FaceretError(f"--align: '{cfg.method}' is not one of {', '.join(ALIGNMENTS)}")
-    if cfg.method == "similarity":
-        return Alignment(turn_ab, turn_ba, {"method": "similarity"})
-    in_b = codes_a @ turn_ab.T
-    in_a = codes_b @ turn_ba.T
-    m_ab, rep_ab = moments_map(in_b, codes_b, cfg)
-    m_ba, rep_ba = moments_map(in_a, codes_a, cfg)
-    t_ab, t_ba = m_ab @ turn_ab, m_ba @ turn_ba
-    report: dict[str, Any] = {"method": cfg.method, "a_to_b": rep_ab, "b_to_a": rep_ba}
-    if cfg.method == "adversarial":
+    method, why = resolve_method(cfg, match)
+    if method == "similarity":
+        return Alignment(turn_ab, turn_ba, {"method": "similarity", "why": why})
+    report: dict[str, Any] = {"method": method, "why": why}
+    if method == "rig" and cfg.rig_base == "similarity":
+        t_ab, t_ba = turn_ab, turn_ba
+    else:
+        in_b = codes_a @ turn_ab.T
+        in_a = codes_b @ turn_ba.T
+        m_ab, rep_ab = moments_map(in_b, codes_b, cfg)
+        m_ba, rep_ba = moments_map(in_a, codes_a, cfg)
+        t_ab, t_ba = m_ab @ turn_ab, m_ba @ turn_ba
+        report.update({"a_to_b": rep_ab, "b_to_a": rep_ba})
+    if method == "rig" and match is not None:
+        t_ab, t_ba, report["rig"] = rig_alignment(match, t_ab, t_ba, cfg)
+    if method == "adversarial":
         t_ab, t_ba, log = adversarial_refine(codes_a, codes_b, t_ab, t_ba, cfg, progress)
         report["adversarial"] = log
     return Alignment(t_ab, t_ba, report)
@@ -297,10 +372,14 @@ def adversarial_refine(
 
 __all__ = [
     "ALIGNMENTS",
+    "MIN_RIG_PAIRS",
     "AlignConfig",
     "Alignment",
     "fit_alignment",
     "moments_map",
+    "pair_map",
+    "resolve_method",
+    "rig_alignment",
     "principal_rotation",
     "rotate_and_scale",
     "similarity_matrix",

@@ -51,9 +51,10 @@ from ..core.errors import FaceretError, config_from_json
 from ..core.mesh import Mesh
 from ..core.region import vertex_components
 from ..data import Character, CharacterData, prepare_character
-from .align import AlignConfig, fit_alignment, narrow_take_warnings, similarity_matrix
+from .align import AlignConfig, Alignment, fit_alignment, narrow_take_warnings, similarity_matrix
 from .base import Exporter, FitJob, FitOptions, Method, data_overrides
 from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
+from .rig_match import MatchConfig, RigMatch, match_rigs, match_summary
 
 NAME = "anchored"
 NORMALISATION = "none (landmark displacements from the rest pose)"
@@ -63,7 +64,9 @@ F64 = NDArray[np.float64]
 @dataclass(frozen=True)
 class AnchoredConfig:
     name: str = NAME
-    align: str = "moments"  # similarity | moments | adversarial (align.py)
+    align: str = "auto"  # auto | rig | similarity | moments | adversarial (align.py)
+    match: str = "auto"  # how `rig` pairs the rigs' shapes: auto | names | motion (rig_match.py)
+    pairing: str = "one-to-one"  # motion pairs: one-to-one | soft
     ridge: tuple[float, ...] = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)  # relative to feature power
     rank: int = 96  # most singular directions kept of each residual map
     energy_kept: float = 1.0 - 1e-6  # the fewest directions that keep this share of its energy
@@ -514,6 +517,44 @@ def amplification(
     return {"max_motion": worst, "ratio": worst / own}
 
 
+def rig_pairs(
+    a: Character, b: Character, turn_ab: F64, align: str, match: MatchConfig
+) -> RigMatch | None:
+    """The two rigs' shape pairs, or None when a character has no morph targets (or the
+    alignment asked for does not use them)."""
+    if align not in ("auto", "rig"):
+        return None
+    if not a.mesh.morph_names or not b.mesh.morph_names:
+        return None
+    return match_rigs(a, b, turn_ab, match)
+
+
+def align_characters(
+    a: Character,
+    b: Character,
+    data_a: CharacterData,
+    data_b: CharacterData,
+    align: AlignConfig,
+    match: MatchConfig,
+    progress: bool = False,
+) -> tuple[Alignment, float]:
+    """T_AB and T_BA by `align` (`auto`: through the rigs when both characters have them,
+    paired by `match`), and the scale of the similarity from A's frame to B's."""
+    s, r = frame_between(a, b)
+    k = a.landmarks.size
+    turn_ab, turn_ba = similarity_matrix(s, r, k), similarity_matrix(1.0 / s, r.T, k)
+    alignment = fit_alignment(
+        landmark_motion(data_a.train, a),
+        landmark_motion(data_b.train, b),
+        turn_ab,
+        turn_ba,
+        align,
+        progress=progress,
+        match=rig_pairs(a, b, turn_ab, align.method, match),
+    )
+    return alignment, s
+
+
 def fit_anchored(
     *,
     source: Character,
@@ -550,15 +591,14 @@ def fit_anchored(
         bar.update()
     data_a, data_b = datas
     dec_a, dec_b = decoders
-    s, r = frame_between(source, target)
-    k = source.landmarks.size
-    alignment = fit_alignment(
-        landmark_motion(data_a.train, source),
-        landmark_motion(data_b.train, target),
-        similarity_matrix(s, r, k),
-        similarity_matrix(1.0 / s, r.T, k),
+    alignment, scale = align_characters(
+        source,
+        target,
+        data_a,
+        data_b,
         AlignConfig(method=config.align, seed=config.seed),
-        progress=progress,
+        MatchConfig(mode=config.match, pairing=config.pairing),
+        progress,
     )
     bar.update()
     bar.close()
@@ -580,7 +620,7 @@ def fit_anchored(
             )
     summary = {
         "fit_seconds": round(time.perf_counter() - started, 3),
-        "a_to_b_scale": s,
+        "a_to_b_scale": scale,
         "alignment": alignment.report,
         "amplification": amp,
         "a": dec_a.report,
@@ -628,8 +668,9 @@ def configure(options: FitOptions) -> AnchoredConfig:
     if options.world_size > 1:
         raise FaceretError("--config anchored is fitted in closed form: run it without torchrun")
     overrides = data_overrides(options)
-    if options.align:
-        overrides["align"] = options.align
+    for key in ("align", "match", "pairing"):
+        if getattr(options, key):
+            overrides[key] = getattr(options, key)
     return replace(AnchoredConfig(), **overrides)
 
 
@@ -644,8 +685,17 @@ def fit_job(job: FitJob, config: AnchoredConfig) -> list[str]:
             f"{r['prior_only_test_relative']:.3f})"
             + (f", {r['floating_vertices']} floating vertices" if r["floating_vertices"] else "")
         )
-    lines.append(f"alignment: {config.align}")
+    lines += alignment_lines(s["alignment"])
     lines.append(f"{job.out_dir}: fitted in {s['fit_seconds']:.1f} s")
+    return lines
+
+
+def alignment_lines(report: dict[str, Any]) -> list[str]:
+    """What `fit` says of the alignment: which one, why, and the rig match it used."""
+    lines = [f"alignment: {report['method']} ({report.get('why', 'asked for')})"]
+    rig = report.get("rig")
+    if rig:
+        lines.append(match_summary(rig["match"]))
     return lines
 
 

@@ -51,6 +51,8 @@ class FitOptions:
     frames: int | None = None
     seed: int | None = None
     align: str | None = None
+    match: str | None = None
+    pairing: str | None = None
     resume: bool = False
     checkpoint_every: int | None = None
     device: str = "auto"

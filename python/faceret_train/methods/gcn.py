@@ -55,14 +55,14 @@ from ..checkpoint import (
 )
 from ..core.errors import FaceretError, config_from_json
 from ..data import Character, CharacterData, prepare_character
-from .align import AlignConfig, fit_alignment, similarity_matrix
+from .align import AlignConfig
 from .anchored import TENSORS as ANCHORED_TENSORS
 from .anchored import (
     AnchoredConfig,
     AnchoredGraph,
+    align_characters,
     bound_lengths,
     fit_decoder,
-    frame_between,
     landmark_motion,
     soft_clamp,
 )
@@ -78,6 +78,7 @@ from .paper.model import (
     batch_norms,
     set_statistics_tracking,
 )
+from .rig_match import MatchConfig
 
 NAME = "gcn"
 NORMALISATION = "none (landmark codes and displacements in units of their training rms)"
@@ -86,7 +87,9 @@ NORMALISATION = "none (landmark codes and displacements in units of their traini
 @dataclass(frozen=True)
 class GcnConfig:
     name: str = NAME
-    align: str = "moments"
+    align: str = "auto"  # as anchored's (align.py)
+    match: str = "auto"
+    pairing: str = "one-to-one"
     mesh_channels: tuple[int, ...] = (16,)
     pooled_channels: tuple[int, ...] = (64, 64)
     activation: str = "elu"
@@ -414,14 +417,13 @@ def fit_gcn(
         )
         for i, (ch, anims) in enumerate(((source, source_anims), (target, target_anims)))
     ]
-    s, r = frame_between(source, target)
-    k = source.landmarks.size
-    alignment = fit_alignment(
-        landmark_motion(datas[0].train, source),
-        landmark_motion(datas[1].train, target),
-        similarity_matrix(s, r, k),
-        similarity_matrix(1.0 / s, r.T, k),
+    alignment, _ = align_characters(
+        source,
+        target,
+        datas[0],
+        datas[1],
         AlignConfig(method=config.align, seed=config.seed),
+        MatchConfig(mode=config.match, pairing=config.pairing),
     )
     closed = tuple(fit_decoder(d, AnchoredConfig()) for d in datas)
     trainer = GcnTrainer(
@@ -493,8 +495,9 @@ def configure(options: FitOptions) -> GcnConfig:
     if options.world_size > 1:
         raise FaceretError("--config gcn runs in one process: run it without torchrun")
     overrides = data_overrides(options)
-    if options.align:
-        overrides["align"] = options.align
+    for key in ("align", "match", "pairing"):
+        if getattr(options, key):
+            overrides[key] = getattr(options, key)
     if options.iterations is not None:
         overrides["iterations"] = options.iterations
     return replace(GcnConfig(), **overrides)
