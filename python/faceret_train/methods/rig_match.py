@@ -7,9 +7,10 @@ configuration uses). Turned into B's frame by the similarity between the rest la
 A's jaw-open code points the way B's jaw-open code points, A's left smile the way B's left
 smile does, whatever the two characters' shapes and meshes. So the shapes can be paired:
 
-- `motion`: one to one, by the cosine of the codes (the Hungarian assignment on −cosine);
-  a pair needs a cosine of at least `min_cosine`, and shapes that hardly move the landmarks
-  (below `min_motion` of the rig's largest shape) take no part. `soft` first pairs each shape
+- `motion`: one to one, by the cosine of the codes and the ratio of their lengths (the
+  Hungarian assignment, `one_to_one`); a pair needs a cosine of at least `min_cosine`, and
+  shapes that hardly move the landmarks (below `min_motion` of the rig's largest shape) take
+  no part. `soft` first pairs each shape
   of either rig that a non-negative combination of at most `soft_terms` of the other's
   explains clearly better than any single one (by `merge_gain` in cosine) with that
   combination — for rigs whose vocabularies differ: one rig's `mouthSmile` is the other's
@@ -22,7 +23,7 @@ smile does, whatever the two characters' shapes and meshes. So the shapes can be
   motion for the shapes left over.
 
 The names are a check either way: the report says how far motion matching alone agrees with
-them. `align.rig_map` fits T_AB and T_BA on the pairs.
+them. `align.rig_alignment` fits T_AB and T_BA on the pairs.
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ MIX_FLOOR = 0.1  # a soft mix keeps the terms that carry at least this share of 
 class MatchConfig:
     mode: str = "auto"  # auto | names | motion
     pairing: str = "one-to-one"  # how motion pairs shapes: one-to-one | soft
-    min_cosine: float = 0.5  # a motion pair's codes point at least this much the same way
+    min_cosine: float = 0.3  # a motion pair's codes point at least this much the same way
+    magnitude_weight: float = 0.5  # how much the codes' lengths count in the assignment
     name_min_cosine: float = 0.2  # a name pair whose motion points elsewhere is not trusted
     min_motion: float = 0.02  # shapes moving the landmarks less (× the rig's largest) sit out
     soft_terms: int = 3  # most shapes of the other rig in one soft combination
@@ -136,15 +138,22 @@ def _cosines(ca: F64, cb: F64) -> F64:
     return (ca @ cb.T) / np.maximum(na * nb.T, 1e-300)
 
 
-def one_to_one(ca: F64, cb: F64, min_cosine: float) -> list[tuple[int, int, float]]:
+def one_to_one(
+    ca: F64, cb: F64, min_cosine: float, magnitude_weight: float = 0.0
+) -> list[tuple[int, int, float]]:
     """(i, j, cosine): the assignment of A's codes `ca` to B's `cb` (both in B's frame) that
-    maximises the summed cosine, pairs below `min_cosine` dropped."""
+    maximises the summed score cosine × (smaller / larger length)^`magnitude_weight`, pairs
+    below `min_cosine` dropped. The length counts because the similarity has already scaled
+    A to B: an artist's jaw drop and lip press differ in size as much as in direction (a
+    mouthClose points nearly where a mouthShrugLower does, at a sixth of its length)."""
     from scipy.optimize import linear_sum_assignment
 
     if ca.shape[0] == 0 or cb.shape[0] == 0:
         return []
     cos = _cosines(ca, cb)
-    rows, cols = linear_sum_assignment(-cos)
+    na, nb = np.linalg.norm(ca, axis=1), np.linalg.norm(cb, axis=1)
+    ratio = np.minimum.outer(na, nb) / np.maximum(np.maximum.outer(na, nb), 1e-300)
+    rows, cols = linear_sum_assignment(-(cos * ratio**magnitude_weight))
     return [(int(i), int(j), float(cos[i, j])) for i, j in zip(rows, cols, strict=True)
             if cos[i, j] >= min_cosine]  # fmt: skip
 
@@ -224,7 +233,7 @@ def _motion_pairs(
             out.append(ShapePair(_unit(m_a, i), wb, "motion", cos, f"{names_a[i]} ↔ {parts}"))
         free_a = np.setdiff1d(free_a, np.flatnonzero(_used(out, "a", m_a)))
         free_b = np.setdiff1d(free_b, np.flatnonzero(_used(out, "b", m_b)))
-    for i, j, cos in one_to_one(a_in_b[free_a], cb[free_b], cfg.min_cosine):
+    for i, j, cos in one_to_one(a_in_b[free_a], cb[free_b], cfg.min_cosine, cfg.magnitude_weight):
         ia, jb = int(free_a[i]), int(free_b[j])
         label = f"{names_a[ia]} ↔ {names_b[jb]}"
         out.append(ShapePair(_unit(m_a, ia), _unit(m_b, jb), "motion", cos, label))
@@ -238,7 +247,8 @@ def names_agreement(
     names, on the shapes both rigs name as single targets."""
     ma, mb = _moving(a_in_b, cfg.min_motion), _moving(cb, cfg.min_motion)
     ia, ib = np.flatnonzero(ma), np.flatnonzero(mb)
-    by_motion = {int(ia[i]): int(ib[j]) for i, j, _ in one_to_one(a_in_b[ia], cb[ib], -1.0)}
+    found = one_to_one(a_in_b[ia], cb[ib], -1.0, cfg.magnitude_weight)
+    by_motion = {int(ia[i]): int(ib[j]) for i, j, _ in found}
     truth = {}
     for wa, wb, _ in name_pairs(names_a, names_b):
         if wa.sum() == 1 and wb.sum() == 1:
