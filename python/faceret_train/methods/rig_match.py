@@ -199,19 +199,24 @@ def _merges(
 ) -> list[tuple[int, F64, float]]:  # fmt: skip
     """(shape of `src`, weights over `dst`, cosine): the shapes of `src` that a mix of a few
     of `dst`'s shapes explains clearly better (by `merge_gain` in cosine) than any one of
-    them does — one rig's `mouthSmile` is the other's left plus right."""
+    them does, each part of the mix pointing the shape's way (cosine ≥ `min_cosine`) and
+    having it as its own closest shape — one rig's `mouthSmile` is the other's left plus
+    right, not a smile plus the cheek squint that is some other shape's partner."""
     out = []
-    if free_dst.size == 0:
+    if free_dst.size == 0 or free_src.size == 0:
         return out
-    single = _cosines(src[free_src], dst[free_dst]).max(axis=1)
+    cos = _cosines(src[free_src], dst[free_dst])
+    closest = np.argmax(cos, axis=0)  # each of dst's shapes: its closest shape of src
     for k, i in enumerate(free_src):
-        beta, cos = soft_combination(src[i], dst[free_dst], cfg.soft_terms)
-        if np.count_nonzero(beta) < 2 or cos < cfg.min_cosine:
+        alike = np.flatnonzero((cos[k] >= cfg.min_cosine) & (closest == k))
+        if alike.size < 2:
             continue
-        if cos - single[k] >= cfg.merge_gain:
-            w = np.zeros(dst.shape[0])
-            w[free_dst] = beta
-            out.append((int(i), w, cos))
+        beta, mixed = soft_combination(src[i], dst[free_dst[alike]], cfg.soft_terms)
+        if np.count_nonzero(beta) < 2 or mixed - cos[k].max() < cfg.merge_gain:
+            continue
+        w = np.zeros(dst.shape[0])
+        w[free_dst[alike]] = beta
+        out.append((int(i), w, mixed))
     return out
 
 
@@ -224,10 +229,12 @@ def _motion_pairs(
     any single shape (`_merges`), then one to one among the rest."""
     m_a, m_b = a_in_b.shape[0], cb.shape[0]
     out = []
-    if cfg.pairing == "soft":
+    if cfg.pairing == "soft":  # B's shapes that are mixes of A's, then A's of B's, apart
         for j, wa, cos in _merges(cb, a_in_b, free_b, free_a, cfg):
             parts = " + ".join(f"{wa[i]:.2f} {names_a[i]}" for i in np.flatnonzero(wa))
             out.append(ShapePair(wa, _unit(m_b, j), "motion", cos, f"{parts} ↔ {names_b[j]}"))
+        free_a = np.setdiff1d(free_a, np.flatnonzero(_used(out, "a", m_a)))
+        free_b = np.setdiff1d(free_b, np.flatnonzero(_used(out, "b", m_b)))
         for i, wb, cos in _merges(a_in_b, cb, free_a, free_b, cfg):
             parts = " + ".join(f"{wb[j]:.2f} {names_b[j]}" for j in np.flatnonzero(wb))
             out.append(ShapePair(_unit(m_a, i), wb, "motion", cos, f"{names_a[i]} ↔ {parts}"))
