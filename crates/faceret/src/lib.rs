@@ -7,7 +7,8 @@
 //! The modules are layers, each importing only its own and lower ones: [`error`], [`backend`]
 //! and [`locate`] at the bottom, then [`mesh`] / [`animation`] / [`names`], [`io`],
 //! [`landmarks`] / [`tables`], [`bundle`], [`runtime`], [`retarget`]; [`output`] stands on
-//! `io` and the meshes alone. ARCHITECTURE.md draws them; `tests/layers.rs` checks them.
+//! `io` and the meshes alone; [`live`] (a face-tracking stream retargeted in real time) on
+//! top of them all. ARCHITECTURE.md draws them; `tests/layers.rs` checks them.
 
 pub mod animation;
 pub mod backend;
@@ -15,6 +16,7 @@ pub mod bundle;
 pub mod error;
 pub mod io;
 pub mod landmarks;
+pub mod live;
 pub mod locate;
 pub mod mesh;
 pub mod names;

@@ -43,13 +43,21 @@ pub struct CurveBinding {
 impl CurveBinding {
     /// Rig weights (one per morph target) from one frame of curve values.
     pub fn rig_weights(&self, curve_values: &[f32]) -> Vec<f32> {
-        let mut weights = vec![0.0; self.target_count];
+        let mut weights = Vec::new();
+        self.rig_weights_into(curve_values, &mut weights);
+        weights
+    }
+
+    /// [`CurveBinding::rig_weights`] into a buffer the caller keeps (no allocation once it
+    /// has grown to the rig's target count).
+    pub fn rig_weights_into(&self, curve_values: &[f32], weights: &mut Vec<f32>) {
+        weights.clear();
+        weights.resize(self.target_count, 0.0);
         for &(c, t) in &self.pairs {
             if let Some(&v) = curve_values.get(c) {
                 weights[t] = v;
             }
         }
-        weights
     }
 }
 

@@ -35,6 +35,20 @@ const LAYERS: &[(&str, &[&str], &[&str])] = &[
     // The output forms take frames from a `FrameSource`: they never know a bundle or a
     // backend, so they write any producer's frames.
     ("output", &["output"], &["foundation", "model", "io"]),
+    // A stream retargeted in real time: the retargeter and the rig fit together.
+    (
+        "live",
+        &["live"],
+        &[
+            "foundation",
+            "model",
+            "io",
+            "bundle",
+            "runtime",
+            "retarget",
+            "output",
+        ],
+    ),
 ];
 
 /// The inference backends inside `runtime`: none may import another.

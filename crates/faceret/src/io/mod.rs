@@ -5,6 +5,7 @@ pub mod gltf;
 mod gltf_data;
 pub mod gltf_write;
 pub mod livelink;
+pub mod livelink_udp;
 pub mod obj;
 pub mod objseq;
 pub mod region;

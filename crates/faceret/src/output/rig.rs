@@ -142,8 +142,20 @@ impl RigSolver {
         &self.names
     }
 
-    /// Solves the next frame (`frame` is its index, for the statistics).
+    /// Solves the next frame (`frame` is its index, for the statistics) and keeps its weights
+    /// for [`RigSolver::finish`].
     pub fn push(&mut self, frame: usize, positions: &[[f32; 3]]) -> Result<()> {
+        self.solve(frame, positions)?;
+        self.fit
+            .weights
+            .extend(self.previous.iter().map(|&x| x as f32));
+        Ok(())
+    }
+
+    /// Solves the next frame without keeping its weights (a live stream, whose memory must
+    /// not grow): they are [`RigSolver::last_weights`] until the next frame. The same
+    /// arithmetic as [`RigSolver::push`].
+    pub fn solve(&mut self, frame: usize, positions: &[[f32; 3]]) -> Result<()> {
         if positions.len() != self.rest.len() {
             return Err(Error::vertex_count(
                 "rig fit",
@@ -197,10 +209,19 @@ impl RigSolver {
             let e = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
             self.fit.residual.add(frame, v, e as f32);
         }
-        self.fit.weights.extend(w.iter().map(|&x| x as f32));
         self.previous = w;
         self.started = true;
         Ok(())
+    }
+
+    /// The weights of the last frame solved (zeros before the first).
+    pub fn last_weights(&self) -> &[f64] {
+        &self.previous
+    }
+
+    /// The fit's residual over the frames solved so far.
+    pub fn residual(&self) -> &ErrorStats {
+        &self.fit.residual
     }
 
     /// The weights and residual of every frame pushed.
