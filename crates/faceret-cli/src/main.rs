@@ -2,6 +2,7 @@
 
 mod bench;
 mod inspect;
+mod live;
 mod locate;
 mod run;
 mod tables;
@@ -31,6 +32,8 @@ enum Command {
     Tables(tables::TablesArgs),
     /// Retarget an animation of a bundle's source character onto its target character.
     Run(run::RunArgs),
+    /// Retarget a face-tracking stream (Live Link Face, Face Cap) in real time; or replay a take.
+    Live(live::LiveArgs),
     /// Time a model bundle: latency at batch 1, throughput at batch 64, 1 and 2 threads.
     Bench(bench::BenchArgs),
     /// Open the previewer: the source animation and its retargeted target side by side.
@@ -55,6 +58,7 @@ fn main() -> ExitCode {
         Command::Tables(args) => tables::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Live(args) => live::run(&args),
         #[cfg(feature = "viewer")]
         Command::View(args) => view::run(args),
     };

@@ -13,8 +13,8 @@
 //! the library.
 
 mod frames;
-mod part;
-mod source;
+pub(crate) mod part;
+pub(crate) mod source;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

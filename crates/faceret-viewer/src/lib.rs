@@ -12,6 +12,7 @@ pub mod args;
 pub mod camera;
 pub mod editor;
 pub mod engine;
+pub mod live;
 pub mod picking;
 pub mod reference;
 pub mod render;
@@ -105,7 +106,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
     let startup = startup(&args, session, messages, outcome.clone());
     eframe::run_native(
         "faceret viewer",
-        native_options(&args, title),
+        native_options(args.window_size, args.bench_frames.is_none(), title),
         Box::new(move |cc| Ok(Box::new(ViewerApp::new(cc, startup)))),
     )
     .map_err(|e| anyhow!("{e}"))
@@ -166,10 +167,60 @@ fn startup(
     }
 }
 
+/// A live stream to show (`faceret live --view`): the feed the live loop pushes to, A's and
+/// B's rest meshes (what the feed's frames pose) with their labels, and screenshots to take
+/// once their frames have come.
+pub struct LiveView {
+    pub feed: Arc<live::LiveFeed>,
+    pub source: (String, faceret::Mesh),
+    pub target: (String, faceret::Mesh),
+    pub screenshots: Vec<(usize, std::path::PathBuf)>,
+    pub window_size: (f32, f32),
+}
+
+/// Opens the viewer on a live feed and runs until the window is closed, the feed is closed,
+/// or the screenshots are written.
+pub fn run_live(view: LiveView) -> anyhow::Result<()> {
+    let session = Session::live(view.feed, view.source, view.target)?;
+    let automated = !view.screenshots.is_empty();
+    let outcome: app::Outcome = Arc::new(Mutex::new(None));
+    let startup = Startup {
+        session,
+        frame: 0,
+        play: true,
+        wireframe: false,
+        landmarks: false,
+        regions: false,
+        heatmap: false,
+        edit: None,
+        orbit: (0.0, 0.0),
+        screenshots: view.screenshots,
+        bench_frames: None,
+        messages: vec!["live: waiting for frames".into()],
+        outcome: outcome.clone(),
+    };
+    eframe::run_native(
+        "faceret viewer",
+        native_options(view.window_size, true, "faceret live".into()),
+        Box::new(move |cc| Ok(Box::new(ViewerApp::new(cc, startup)))),
+    )
+    .map_err(|e| anyhow!("{e}"))
+    .context(
+        "cannot open the viewer window (no display? on a headless machine run it under \
+         `xvfb-run -a`; see the README's Viewer section for the packages)",
+    )?;
+    let result = outcome.lock().map(|o| o.clone()).unwrap_or(None);
+    match result {
+        Some(Err(e)) if automated => Err(anyhow!(e)),
+        None if automated => Err(anyhow!("the viewer closed before it finished")),
+        _ => Ok(()),
+    }
+}
+
 /// The window: its title and size, OpenGL (glow) with a depth buffer, no vsync while
 /// benchmarking.
-fn native_options(args: &ViewArgs, title: String) -> eframe::NativeOptions {
-    let (w, h) = args.window_size;
+fn native_options(window_size: (f32, f32), vsync: bool, title: String) -> eframe::NativeOptions {
+    let (w, h) = window_size;
     // Multisampling doubles the frame time of Mesa's software rasteriser; opt in on a GPU.
     let msaa = std::env::var("FACERET_VIEWER_MSAA")
         .ok()
@@ -185,7 +236,7 @@ fn native_options(args: &ViewArgs, title: String) -> eframe::NativeOptions {
         depth_buffer: 24,
         multisampling: msaa,
         glow_options: eframe::egui_glow::GlowConfiguration {
-            vsync: args.bench_frames.is_none(),
+            vsync,
             ..Default::default()
         },
         persist_window: false,

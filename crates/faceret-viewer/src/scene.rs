@@ -10,6 +10,8 @@ use faceret::landmarks::LandmarkFile;
 use faceret::tables::PoolingTables;
 use faceret::{Animation, Mesh, RigSampler};
 
+use crate::live::LiveFeed;
+
 /// A unique id for a mesh topology (so the renderer knows when to re-upload indices).
 pub fn next_id() -> u64 {
     static NEXT: AtomicU64 = AtomicU64::new(1);
@@ -53,6 +55,15 @@ pub struct Track {
     sampler: RigSampler,
     /// Scratch for the rig weights of a frame.
     weights: Vec<f32>,
+    /// Frames from a live stream instead of the sampler's (`faceret live --view`).
+    live: Option<LiveSide>,
+}
+
+/// One side of a live feed: the source's frames or the target's.
+#[derive(Debug, Clone)]
+pub struct LiveSide {
+    pub feed: Arc<LiveFeed>,
+    pub target: bool,
 }
 
 impl Track {
@@ -105,7 +116,15 @@ impl Track {
             topology,
             sampler,
             weights: Vec::new(),
+            live: None,
         })
+    }
+
+    /// A track playing one side of a live feed on `rig` (its rest pose until frames come).
+    pub fn live(label: String, rig: Mesh, side: LiveSide) -> anyhow::Result<Track> {
+        let mut track = Track::new(None, label, rig, None)?;
+        track.live = Some(side);
+        Ok(track)
     }
 
     /// The mesh at rest.
@@ -119,18 +138,34 @@ impl Track {
 
     /// Frames to play (1 for a still mesh).
     pub fn frame_count(&self) -> usize {
-        self.sampler.frame_count().max(1)
+        match &self.live {
+            Some(l) => l.feed.len().max(1),
+            None => self.sampler.frame_count().max(1),
+        }
     }
 
     pub fn fps(&self) -> f32 {
-        self.sampler
-            .animation()
-            .map_or(faceret::io::DEFAULT_FPS, |a| a.fps)
+        match &self.live {
+            Some(l) => l.feed.fps(),
+            None => self
+                .sampler
+                .animation()
+                .map_or(faceret::io::DEFAULT_FPS, |a| a.fps),
+        }
     }
 
     /// The positions of `frame` (clamped to the last frame) into `out`.
     pub fn fill(&mut self, frame: usize, out: &mut Vec<[f32; 3]>) {
-        self.sampler.frame_into(frame, &mut self.weights, out);
+        match &self.live {
+            Some(l) => {
+                let last = l.feed.len().saturating_sub(1);
+                if !l.feed.copy(frame.min(last), l.target, out) {
+                    out.clear();
+                    out.extend_from_slice(&self.sampler.rig().positions);
+                }
+            }
+            None => self.sampler.frame_into(frame, &mut self.weights, out),
+        }
     }
 }
 

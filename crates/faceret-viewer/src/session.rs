@@ -7,10 +7,12 @@ use std::sync::Arc;
 
 use anyhow::{anyhow, bail, Context as _};
 use faceret::bundle::Bundle;
+use faceret::Mesh;
 
 use crate::engine::EngineTarget;
+use crate::live::LiveFeed;
 use crate::render::ViewBuffers;
-use crate::scene::{sibling_landmarks, FileRole, Landmarks, Topology, Track};
+use crate::scene::{sibling_landmarks, FileRole, Landmarks, LiveSide, Topology, Track};
 use crate::shading::{
     heat_color, region_color, smooth_normals, to_linear, vertex_errors, Rgb, SOURCE_COLOR,
     TARGET_COLOR,
@@ -103,7 +105,9 @@ pub struct Session {
     /// Files read in this session (never written over).
     pub inputs: Vec<PathBuf>,
     pub mm_per_unit: f32,
-    /// Bumped on every change of what is loaded.
+    /// The live stream both views play (`faceret live --view`).
+    pub live: Option<Arc<LiveFeed>>,
+    /// Bumped on every change of what is loaded (and every live frame).
     pub version: u64,
     scratch: Vec<[f32; 3]>,
     errors: Vec<f32>,
@@ -129,10 +133,31 @@ impl Session {
             } else {
                 10.0
             },
+            live: None,
             version: 0,
             scratch: Vec::new(),
             errors: Vec::new(),
         }
+    }
+
+    /// A session playing a live feed: A's frames on `source` on the left, B's retargeted
+    /// frames on `target` on the right.
+    pub fn live(
+        feed: Arc<LiveFeed>,
+        source: (String, Mesh),
+        target: (String, Mesh),
+    ) -> anyhow::Result<Session> {
+        let mut s = Session::new(10.0, true);
+        let side = |target| LiveSide {
+            feed: feed.clone(),
+            target,
+        };
+        s.source = Some(Track::live(source.0, source.1, side(false))?);
+        s.target_file = Some(Track::live(target.0, target.1, side(true))?);
+        s.right_choice = Some(RightKind::Retargeted);
+        s.live = Some(feed);
+        s.version += 1;
+        Ok(s)
     }
 
     fn touch(&mut self, path: &Path) {

@@ -114,7 +114,7 @@ pub fn load_source(args: &RunArgs, wanted: &Wanted) -> Result<Source> {
 }
 
 /// The character's rig out of a file's mesh, in the bundle's space; notes say what was done.
-fn character_rig(
+pub(crate) fn character_rig(
     input: &Path,
     mesh: Mesh,
     part: Option<&str>,

@@ -12,6 +12,7 @@ mod dialogs;
 mod editor_panel;
 mod input;
 mod landmarks;
+mod live;
 mod picture;
 mod screenshots;
 mod views;
@@ -97,6 +98,8 @@ pub struct ViewerApp {
     bench: Option<Bench>,
     shots: Option<Shots>,
     outcome: Outcome,
+    /// Live frames already taken in (`faceret live --view`).
+    live_seen: u64,
 }
 
 impl ViewerApp {
@@ -132,6 +135,7 @@ impl ViewerApp {
             bench: start.bench_frames.map(Bench::new),
             shots: Shots::new(start.screenshots),
             outcome: start.outcome,
+            live_seen: 0,
         };
         if let Some(side) = start.edit {
             app.start_editor(side == EditSide::Target);
@@ -284,6 +288,7 @@ impl eframe::App for ViewerApp {
             // A long gap (idle while paused) counts little.
             self.timeline.advance(dt.min(0.25));
         }
+        self.follow_live(&ctx);
         self.drive_screenshots(&ctx);
         let update_ms = self.timed_view_update();
 

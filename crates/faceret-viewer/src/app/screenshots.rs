@@ -105,6 +105,10 @@ impl ViewerApp {
             self.finish(Ok(format!("{n} screenshot(s) written")), ctx);
             return;
         };
+        if self.session.live.as_ref().is_some_and(|f| f.len() <= frame) {
+            // A live stream: wait for the frame to come.
+            return;
+        }
         if self.timeline.frame() != frame.min(self.timeline.last_frame()) || self.timeline.playing {
             self.timeline.playing = false;
             self.timeline.set_frame(frame);
