@@ -99,6 +99,17 @@ def livelink_csv(rows: int, loss_at: int | None) -> str:
     return "\n".join(out) + "\n"
 
 
+def livelink_packet(subject: str, frame: int, face: bool) -> bytes:
+    """A Live Link Face UDP packet (version 6, big-endian), with or without the 61 values."""
+    device = b"0E2A5B5C-11D3-4B8E-9F0A-6C1D2E3F4A5B"
+    name = subject.encode()
+    out = bytes([6]) + struct.pack(">i", len(device)) + device
+    out += struct.pack(">i", len(name)) + name + struct.pack(">ifii", frame, 0.25, 60, 1)
+    if face:
+        out += bytes([61]) + struct.pack(">61f", *[i / 64 for i in range(61)])
+    return out
+
+
 def gltf_json(glb: bytes) -> bytes:
     """The same asset as a .gltf with the buffer embedded as a data URI."""
     json_len = struct.unpack_from("<I", glb, 12)[0]
@@ -114,6 +125,12 @@ def write(target: str, name: str, data: str | bytes) -> None:
     d = SEEDS / target
     d.mkdir(parents=True, exist_ok=True)
     (d / name).write_bytes(data.encode() if isinstance(data, str) else data)
+
+
+def write_livelink_udp() -> None:
+    write("livelink_udp", "face.bin", livelink_packet("Ahmeds_iPhone", 2890123, True))
+    write("livelink_udp", "no_face.bin", livelink_packet("Ahmeds_iPhone", 2890124, False))
+    write("livelink_udp", "empty_names.bin", livelink_packet("", 0, True))
 
 
 def main() -> None:
@@ -147,6 +164,7 @@ def main() -> None:
 
     write("livelink_csv", "take.csv", livelink_csv(8, loss_at=3))
     write("livelink_csv", "one_row.csv", livelink_csv(1, loss_at=None))
+    write_livelink_udp()
 
     for name in ("source_landmarks.json", "a_landmarks.json"):
         src = DEMO / name

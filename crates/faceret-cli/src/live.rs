@@ -236,7 +236,7 @@ pub struct Session {
     first_failure: Option<String>,
     last_malformed: Option<String>,
     /// Called with every frame retargeted (the viewer's feed).
-    observer: Option<Box<dyn FnMut(&LiveRetargeter) + Send>>,
+    observer: Option<Box<dyn FnMut(&LiveRetargeter, &Frame) + Send>>,
     /// Called with every line a second.
     status: Option<Box<dyn FnMut(&str) + Send>>,
 }
@@ -452,7 +452,7 @@ impl Session {
             r.push(self.live.target_weights(), frame, arrived);
         }
         if let Some(observe) = &mut self.observer {
-            observe(&self.live);
+            observe(&self.live, frame);
         }
     }
 

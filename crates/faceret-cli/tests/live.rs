@@ -468,3 +468,102 @@ fn bad_arguments_are_one_line_errors() {
     let err = common::failed(&faceret(&["live", "--replay", "nope.csv"]));
     assert!(err.contains("nope.csv"), "{err}");
 }
+
+/// `--view` for real, when `xvfb-run` is here: the viewer opens on the stream, takes a
+/// screenshot once frame 30 has arrived and closes; the session stops with it. Both views
+/// hold a shaded mesh (many colours against the background).
+#[cfg(unix)]
+#[test]
+fn the_viewer_shows_the_stream_and_its_screenshot_closes_the_session() {
+    let Ok(xvfb) = which("xvfb-run") else {
+        if std::env::var("FACERET_REQUIRE_XVFB").as_deref() == Ok("1") {
+            panic!("xvfb-run is not installed but FACERET_REQUIRE_XVFB=1");
+        }
+        eprintln!("SKIPPED: xvfb-run not found");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let take = write_take(dir.path());
+    let shot = dir.path().join("live.png");
+    let shot_arg = format!("30:{}", shot.display());
+    let mut child = Command::new(xvfb)
+        .args([
+            "-a",
+            "-s",
+            "-screen 0 1600x1000x24",
+            env!("CARGO_BIN_EXE_faceret"),
+            "live",
+        ])
+        .args([
+            "--listen",
+            "127.0.0.1:0",
+            "--quiet",
+            "--view",
+            "--screenshot-at",
+            &shot_arg,
+        ])
+        .current_dir(repo())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut lines = stdout.lines().map_while(Result::ok);
+    let listening = lines
+        .find(|l| l.contains("listening on "))
+        .expect("a listening line");
+    let port = listening
+        .split_whitespace()
+        .nth(2)
+        .unwrap()
+        .rsplit(':')
+        .next()
+        .unwrap()
+        .to_string();
+    let to = format!("127.0.0.1:{port}");
+    ok(&faceret(&[
+        "live",
+        "--replay",
+        take.to_str().unwrap(),
+        "--to",
+        &to,
+        "--fps",
+        "30",
+    ]));
+    let rest: Vec<String> = lines.collect();
+    let status = child.wait().unwrap();
+    let text = rest.join("\n");
+    assert!(status.success(), "{text}");
+    assert!(
+        text.contains("live: stopped (the viewer was closed)") || text.contains("live: stopped"),
+        "{text}"
+    );
+    let decoder = png::Decoder::new(BufReader::new(std::fs::File::open(&shot).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut rgba = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut rgba).unwrap();
+    let (w, h) = (info.width as usize, info.height as usize);
+    for (x0, x1) in [(0, w / 2), (w / 2, w)] {
+        let mut colours = std::collections::HashSet::new();
+        for y in h / 4..3 * h / 4 {
+            for x in x0 + 8..x1 - 8 {
+                let i = 4 * (y * w + x);
+                colours.insert([rgba[i], rgba[i + 1], rgba[i + 2]]);
+            }
+        }
+        assert!(
+            colours.len() > 50,
+            "half {x0}..{x1}: {} colours",
+            colours.len()
+        );
+    }
+}
+
+fn which(name: &str) -> Result<PathBuf, ()> {
+    std::env::var_os("PATH")
+        .and_then(|paths| {
+            std::env::split_paths(&paths)
+                .map(|d| d.join(name))
+                .find(|p| p.is_file())
+        })
+        .ok_or(())
+}

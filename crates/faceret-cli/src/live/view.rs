@@ -42,7 +42,10 @@ pub fn serve_with_viewer(
         window_size: (1440.0, 860.0),
     };
     let pushing = feed.clone();
-    session.observer = Some(Box::new(move |live| {
+    session.observer = Some(Box::new(move |live, frame| {
+        if let Some(rate) = frame.time.and_then(|t| t.rate()) {
+            pushing.set_fps(rate as f32);
+        }
         pushing.push(live.source_pose(), live.target_frame());
     }));
     let reporting = feed.clone();
