@@ -100,6 +100,11 @@ pub struct LiveArgs {
     /// No line a second while running (the closing report is printed).
     #[arg(long)]
     quiet: bool,
+    /// Retarget every frame that comes in order, even when behind the stream (a complete
+    /// recording; the latency grows while behind). Default: when frames wait, only the newest
+    /// is retargeted and the others are counted as skipped.
+    #[arg(long)]
+    every_frame: bool,
     /// Instead of listening: send this recorded Live Link Face CSV as the app would.
     #[arg(long, value_name = "TAKE.csv", conflicts_with_all = ["view", "send", "record", "curves_out", "rig"])]
     replay: Option<PathBuf>,
@@ -142,6 +147,8 @@ struct Limits {
     duration: Option<Duration>,
     idle: Option<Duration>,
     quiet: bool,
+    /// Retarget only the newest of the frames waiting (else every frame, in order).
+    keep_up: bool,
 }
 
 pub fn run(args: &LiveArgs) -> Result<()> {
@@ -191,6 +198,7 @@ fn limits(args: &LiveArgs) -> Result<Limits> {
         duration: seconds(args.duration, "--duration")?,
         idle: seconds(args.exit_idle, "--exit-idle")?,
         quiet: args.quiet,
+        keep_up: !args.every_frame,
     })
 }
 
@@ -411,18 +419,24 @@ fn guard_outputs(args: &LiveArgs, mut guard: OutputGuard, mesh: Mesh) -> Result<
 }
 
 impl Session {
-    /// One datagram that arrived at `arrived`.
-    fn handle(&mut self, bytes: &[u8], arrived: Instant) {
+    /// One datagram: the frame to retarget, if it is one in order (everything else counted).
+    fn classify(&mut self, bytes: &[u8]) -> Option<Frame> {
         self.counters.datagrams += 1;
         let frame = match self.decoder.read(bytes) {
             Datagram::Frame(f) => f,
-            Datagram::NoFace => return self.counters.no_face += 1,
-            Datagram::Partial => return,
-            Datagram::OtherSubject => return self.counters.other_subject += 1,
+            Datagram::NoFace => {
+                self.counters.no_face += 1;
+                return None;
+            }
+            Datagram::Partial => return None,
+            Datagram::OtherSubject => {
+                self.counters.other_subject += 1;
+                return None;
+            }
             Datagram::Malformed(why) => {
                 self.counters.malformed += 1;
                 self.last_malformed = Some(why);
-                return;
+                return None;
             }
         };
         self.counters.frames += 1;
@@ -430,11 +444,16 @@ impl Session {
             self.announce_stream();
         }
         match frame.seconds.map(|s| self.order.check_seconds(s)) {
-            Some(Verdict::Late) => return self.counters.late += 1,
-            Some(Verdict::Restart) => self.counters.restarts += 1,
-            Some(Verdict::Next) | None => {}
+            Some(Verdict::Late) => {
+                self.counters.late += 1;
+                None
+            }
+            Some(Verdict::Restart) => {
+                self.counters.restarts += 1;
+                Some(frame)
+            }
+            Some(Verdict::Next) | None => Some(frame),
         }
-        self.retarget(&frame, arrived);
     }
 
     fn retarget(&mut self, frame: &Frame, arrived: Instant) {
@@ -511,9 +530,22 @@ fn serve(
         }
         match socket.recv_from(&mut buf) {
             Ok((n, _)) => {
-                let arrived = Instant::now();
+                let mut arrived = Instant::now();
                 last_datagram = Some(arrived);
-                session.handle(&buf[..n], arrived);
+                let mut newest = session.classify(&buf[..n]);
+                if limits.keep_up {
+                    // Behind the stream (a stall, a model slower than the frame rate): only
+                    // the newest of the frames waiting is retargeted.
+                    for (frame, at) in drain(session, socket, &mut buf)? {
+                        if newest.is_some() {
+                            session.counters.behind += 1;
+                        }
+                        (newest, arrived) = (Some(frame), at);
+                    }
+                }
+                if let Some(frame) = newest {
+                    session.retarget(&frame, arrived);
+                }
             }
             Err(e)
                 if matches!(
@@ -528,6 +560,28 @@ fn serve(
         }
         session.tick(limits.quiet);
     }
+}
+
+/// The datagrams waiting on the socket, read without blocking: the frames among them, with
+/// when each was read.
+fn drain(
+    session: &mut Session,
+    socket: &UdpSocket,
+    buf: &mut [u8],
+) -> Result<Vec<(Frame, Instant)>> {
+    socket
+        .set_nonblocking(true)
+        .context("cannot read the socket without blocking")?;
+    let mut frames = Vec::new();
+    while let Ok((n, _)) = socket.recv_from(buf) {
+        if let Some(frame) = session.classify(&buf[..n]) {
+            frames.push((frame, Instant::now()));
+        }
+    }
+    socket
+        .set_nonblocking(false)
+        .context("cannot set the socket back to blocking")?;
+    Ok(frames)
 }
 
 /// The closing report and the recording.

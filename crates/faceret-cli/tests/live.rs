@@ -184,6 +184,7 @@ fn live_sends_and_records_what_run_writes_frame_for_frame() {
     let send_to = receiver.local_addr().unwrap().to_string();
     let live_csv = dir.path().join("live.csv");
     let mut live = Live::start(&[
+        "--every-frame",
         "--rig",
         "models/demo/source_rig.glb",
         "--threads",
@@ -272,6 +273,7 @@ fn face_cap_osc_gives_the_same_weights() {
     let expected = run_curves(&take, &dir.path().join("run.csv"), "0");
     let live_csv = dir.path().join("live.csv");
     let mut live = Live::start(&[
+        "--every-frame",
         "--rig",
         "models/demo/source_rig.glb",
         "--threads",
@@ -323,7 +325,13 @@ fn packet(subject: &str, frame: i32, value: f32, face: bool) -> Vec<u8> {
 fn late_malformed_and_foreign_packets_are_dropped_and_the_stream_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("out.csv");
-    let live = Live::start(&["--curves-out", csv.to_str().unwrap(), "--exit-idle", "2"]);
+    let live = Live::start(&[
+        "--every-frame",
+        "--curves-out",
+        csv.to_str().unwrap(),
+        "--exit-idle",
+        "2",
+    ]);
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     let to = live.to();
     let send = |bytes: &[u8]| {
@@ -397,6 +405,42 @@ fn late_malformed_and_foreign_packets_are_dropped_and_the_stream_goes_on() {
     assert_eq!(rows, 5);
 }
 
+/// Behind the stream (here: a burst of 50 frames at once), only the newest waiting frame is
+/// retargeted; every frame is either retargeted or counted as skipped, and the last one sent
+/// is always retargeted.
+#[test]
+fn behind_the_stream_only_the_newest_frame_is_retargeted() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("out.csv");
+    let live = Live::start(&["--curves-out", csv.to_str().unwrap(), "--exit-idle", "2"]);
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    for f in 0..50 {
+        let jaw = if f == 49 { 1.0 } else { 0.0 };
+        socket
+            .send_to(&packet("phone", f, jaw, true), live.to())
+            .unwrap();
+    }
+    let report = live.finish();
+    let count = |what: &str| -> u64 {
+        report
+            .split([';', ','])
+            .map(str::trim)
+            .find(|s| s.ends_with(what))
+            .and_then(|s| s.split_whitespace().next()?.parse().ok())
+            .unwrap_or_else(|| panic!("no '{what}' in:\n{report}"))
+    };
+    let (done, skipped) = (count(" retargeted"), count(" skipped behind newer ones"));
+    assert_eq!(done + skipped, 50, "{report}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let (columns, rows) = csv_rows(&text);
+    assert_eq!(rows.len() as u64, done);
+    let jaw = columns.iter().position(|c| c == "JawOpen").unwrap();
+    assert!(
+        rows.last().unwrap()[jaw] > 0.5,
+        "the last frame (jaw open) is retargeted"
+    );
+}
+
 #[cfg(unix)]
 #[test]
 fn sigint_stops_it_and_the_recording_is_written() {
@@ -405,6 +449,7 @@ fn sigint_stops_it_and_the_recording_is_written() {
     let glb = dir.path().join("session.glb");
     let csv = dir.path().join("session.csv");
     let mut live = Live::start(&[
+        "--every-frame",
         "--record",
         glb.to_str().unwrap(),
         "--curves-out",

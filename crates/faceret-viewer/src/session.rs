@@ -988,4 +988,43 @@ mod tests {
         assert!(s.source.is_some());
         assert_eq!(s.right(), None);
     }
+
+    #[test]
+    fn a_live_session_plays_the_feed_as_it_grows() {
+        let bundle = Bundle::load(&demo("")).unwrap();
+        let (a, b) = (bundle.a.rest.clone(), bundle.b.rest.clone());
+        let feed = crate::live::LiveFeed::new(a.vertex_count(), b.vertex_count(), 1 << 24);
+        let mut s = Session::live(
+            feed.clone(),
+            ("a (live)".into(), a.clone()),
+            ("b (live)".into(), b.clone()),
+        )
+        .unwrap();
+        assert_eq!(s.right(), Some(RightKind::Retargeted));
+        // No frame yet: both at rest.
+        let (mut left, mut right) = (ViewBuffers::default(), ViewBuffers::default());
+        let plain = coloring(false, false);
+        s.compute_left(0, false, &plain, &mut left);
+        assert_eq!(left.positions, a.positions);
+        for k in 0..3 {
+            let moved = |m: &Mesh| -> Vec<[f32; 3]> {
+                m.positions
+                    .iter()
+                    .map(|p| [p[0], p[1] + k as f32, p[2]])
+                    .collect()
+            };
+            feed.push(&moved(&a), &moved(&b));
+        }
+        feed.set_fps(30.0);
+        assert_eq!(s.timing(), (3, 30.0));
+        s.compute_left(2, false, &plain, &mut left);
+        s.compute_right(2, false, &left.positions, &plain, &mut right)
+            .unwrap();
+        assert_eq!(left.positions[0][1], a.positions[0][1] + 2.0);
+        assert_eq!(right.positions[5][1], b.positions[5][1] + 2.0);
+        assert_eq!(right.normals.len(), b.vertex_count());
+        // Past the newest frame: the newest.
+        s.compute_left(99, false, &plain, &mut left);
+        assert_eq!(left.positions[0][1], a.positions[0][1] + 2.0);
+    }
 }

@@ -14,6 +14,8 @@ pub struct Counters {
     pub frames: u64,
     pub retargeted: u64,
     pub late: u64,
+    /// Frames skipped because newer ones were waiting (behind the stream).
+    pub behind: u64,
     pub restarts: u64,
     pub malformed: u64,
     pub no_face: u64,
@@ -25,9 +27,9 @@ pub struct Counters {
 impl Counters {
     pub fn dropped(&self) -> String {
         format!(
-            "dropped {} late or out of order, {} malformed, {} without a face, {} of other \
-             subjects, {} failed",
-            self.late, self.malformed, self.no_face, self.other_subject, self.failed
+            "dropped {} late or out of order, {} skipped behind newer ones, {} malformed, {} \
+             without a face, {} of other subjects, {} failed",
+            self.late, self.behind, self.malformed, self.no_face, self.other_subject, self.failed
         )
     }
 }
@@ -129,11 +131,13 @@ impl Meter {
         };
         let rss = memory_mib("VmRSS:").map_or(String::new(), |m| format!("; RSS {m:.1} MiB"));
         let line = format!(
-            "live: {:.1} frames/s in, {:.1} out; latency {}; {} late, {} malformed so far{share}{rss}",
+            "live: {:.1} frames/s in, {:.1} out; latency {}; {} late, {} skipped, {} malformed so \
+             far{share}{rss}",
             (counts.frames - w.frames) as f64 / secs,
             (counts.retargeted - w.retargeted) as f64 / secs,
             self.window.describe(),
             counts.late,
+            counts.behind,
             counts.malformed,
         );
         self.window = Latency::default();
