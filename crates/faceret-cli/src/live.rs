@@ -232,6 +232,11 @@ struct Outputs {
     mesh: Mesh,
 }
 
+/// What sees every frame retargeted (the viewer's feed).
+type FrameObserver = Box<dyn FnMut(&LiveRetargeter, &Frame) + Send>;
+/// What gets the line a second (the viewer's status line).
+type StatusSink = Box<dyn FnMut(&str) + Send>;
+
 /// Everything the loop works with.
 pub struct Session {
     live: LiveRetargeter,
@@ -244,9 +249,9 @@ pub struct Session {
     first_failure: Option<String>,
     last_malformed: Option<String>,
     /// Called with every frame retargeted (the viewer's feed).
-    observer: Option<Box<dyn FnMut(&LiveRetargeter, &Frame) + Send>>,
+    observer: Option<FrameObserver>,
     /// Called with every line a second.
-    status: Option<Box<dyn FnMut(&str) + Send>>,
+    status: Option<StatusSink>,
 }
 
 /// Loads the bundle and the rig, checks the outputs, binds the port; says what it did.

@@ -149,7 +149,8 @@ fn smoothing_delays_a_ramp_by_lambda_frames() {
             .collect(),
     };
     for smooth in [0.5, 1.0, 3.0] {
-        let mut s = RigSolver::new(&rest, &[target.clone()], RigOptions { smooth }).unwrap();
+        let mut s =
+            RigSolver::new(&rest, std::slice::from_ref(&target), RigOptions { smooth }).unwrap();
         let ramp = |f: usize| (f as f32 / 400.0).min(1.0);
         let mut lag = 0.0;
         for f in 0..300 {

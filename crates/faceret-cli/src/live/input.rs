@@ -24,6 +24,8 @@ impl Frame {
 }
 
 /// What a datagram was.
+// A frame moves by value once per datagram: boxing it would allocate for every frame.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Datagram {
     Frame(Frame),

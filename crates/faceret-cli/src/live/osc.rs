@@ -363,8 +363,8 @@ mod tests {
                 seconds: Some(12.5)
             }
         );
-        for i in 0..61 {
-            assert!((state.curves[i] - curves[i]).abs() < 1e-6, "{i}");
+        for (i, (got, sent)) in state.curves.iter().zip(&curves).enumerate() {
+            assert!((got - sent).abs() < 1e-6, "{i}");
         }
         // Bare messages: the last blendshape ends a frame.
         let one = |i: i32| {
