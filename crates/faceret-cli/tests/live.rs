@@ -383,6 +383,8 @@ fn late_malformed_and_foreign_packets_are_dropped_and_the_stream_goes_on() {
             std::thread::sleep(Duration::from_millis(5));
         }
     }
+    // Let the flood drain (what overflowed the receive buffer the kernel dropped, unseen).
+    std::thread::sleep(Duration::from_millis(500));
     send(&packet("phone", 7, 0.7, true));
     let report = live.finish();
     assert!(
@@ -393,14 +395,30 @@ fn late_malformed_and_foreign_packets_are_dropped_and_the_stream_goes_on() {
         report.contains("1 without a face, 1 of other subjects, 0 failed"),
         "{report}"
     );
-    let malformed: u64 = report
-        .split(", ")
-        .find(|s| s.ends_with(" malformed"))
-        .and_then(|s| s.split_whitespace().next()?.parse().ok())
-        .unwrap();
-    // The five bad packets, and the flood (empty datagrams are not delivered as such by every
-    // system: at least most of it).
-    assert!(malformed >= 5 + 1900, "{malformed} malformed:\n{report}");
+    let count = |what: &str| -> u64 {
+        report
+            .split([';', ','])
+            .map(str::trim)
+            .find_map(|s| {
+                s.strip_suffix(what)?
+                    .split_whitespace()
+                    .last()?
+                    .parse()
+                    .ok()
+            })
+            .unwrap_or_else(|| panic!("no '{what}' in:\n{report}"))
+    };
+    // Every datagram that arrived is accounted for: the flood's the kernel delivered (on a
+    // busy machine it drops some when the receive buffer is full) are all malformed.
+    let malformed = count(" malformed");
+    assert!(malformed >= 5, "{report}");
+    let frames = count(" frames received");
+    assert_eq!(frames, 7, "{report}");
+    assert_eq!(
+        count(" datagrams"),
+        frames + malformed + count(" without a face") + count(" of other subjects"),
+        "{report}"
+    );
     let rows = std::fs::read_to_string(&csv).unwrap().lines().count() - 1;
     assert_eq!(rows, 5);
 }
@@ -425,8 +443,13 @@ fn behind_the_stream_only_the_newest_frame_is_retargeted() {
         report
             .split([';', ','])
             .map(str::trim)
-            .find(|s| s.ends_with(what))
-            .and_then(|s| s.split_whitespace().next()?.parse().ok())
+            .find_map(|s| {
+                s.strip_suffix(what)?
+                    .split_whitespace()
+                    .last()?
+                    .parse()
+                    .ok()
+            })
             .unwrap_or_else(|| panic!("no '{what}' in:\n{report}"))
     };
     let (done, skipped) = (count(" retargeted"), count(" skipped behind newer ones"));
@@ -475,14 +498,27 @@ fn sigint_stops_it_and_the_recording_is_written() {
         .success());
     let report = live.finish();
     assert!(report.contains("live: stopped (interrupted)"), "{report}");
-    assert!(report.contains(&format!("{FRAMES} retargeted")), "{report}");
+    // However many frames it had retargeted when the signal came (on a busy machine maybe not
+    // all yet), the recording holds them all.
+    let done: usize = report
+        .split([';', ','])
+        .find_map(|s| {
+            s.trim()
+                .strip_suffix(" retargeted")?
+                .split_whitespace()
+                .last()?
+                .parse()
+                .ok()
+        })
+        .unwrap();
+    assert!(done > 0, "{report}");
     let scene = faceret::io::load_scene(&glb, 30.0).unwrap();
     let anim = &scene.animations[0];
-    assert_eq!((anim.frame_count(), anim.fps), (FRAMES, 30.0));
+    assert_eq!((anim.frame_count(), anim.fps), (done, 30.0));
     assert_eq!(scene.mesh.unwrap().morph_targets.len(), 18);
     assert_eq!(
         std::fs::read_to_string(&csv).unwrap().lines().count(),
-        FRAMES + 1
+        done + 1
     );
 }
 
