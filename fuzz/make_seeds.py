@@ -104,7 +104,9 @@ def livelink_packet(subject: str, frame: int, face: bool) -> bytes:
     device = b"0E2A5B5C-11D3-4B8E-9F0A-6C1D2E3F4A5B"
     name = subject.encode()
     out = bytes([6]) + struct.pack(">i", len(device)) + device
-    out += struct.pack(">i", len(name)) + name + struct.pack(">ifii", frame, 0.25, 60, 1)
+    out += (
+        struct.pack(">i", len(name)) + name + struct.pack(">ifii", frame, 0.25, 60, 1)
+    )
     if face:
         out += bytes([61]) + struct.pack(">61f", *[i / 64 for i in range(61)])
     return out
@@ -129,7 +131,9 @@ def write(target: str, name: str, data: str | bytes) -> None:
 
 def write_livelink_udp() -> None:
     write("livelink_udp", "face.bin", livelink_packet("Ahmeds_iPhone", 2890123, True))
-    write("livelink_udp", "no_face.bin", livelink_packet("Ahmeds_iPhone", 2890124, False))
+    write(
+        "livelink_udp", "no_face.bin", livelink_packet("Ahmeds_iPhone", 2890124, False)
+    )
     write("livelink_udp", "empty_names.bin", livelink_packet("", 0, True))
 
 
