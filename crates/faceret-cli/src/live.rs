@@ -294,22 +294,7 @@ fn open(args: &LiveArgs) -> Result<(Session, UdpSocket, Outputs)> {
             model.display()
         );
     }
-    if !names.is_empty() {
-        lines.push(format!(
-            "B's rig: {} morph targets solved per frame (bounded least squares){}",
-            names.len(),
-            if args.smooth > 0.0 {
-                format!(
-                    ", smoothing {}: the weights lag about {} frames ({:.1} ms at 60 fps)",
-                    args.smooth,
-                    args.smooth,
-                    args.smooth * 1e3 / 60.0
-                )
-            } else {
-                String::new()
-            }
-        ));
-    }
+    lines.extend(rig_line(names.len(), args.smooth));
     let outputs = guard_outputs(args, guard_inputs, b_mesh)?;
     let sender = match &args.send {
         Some(to) => {
@@ -320,20 +305,8 @@ fn open(args: &LiveArgs) -> Result<(Session, UdpSocket, Outputs)> {
         }
         None => None,
     };
-    let socket = UdpSocket::bind(&args.listen)
-        .with_context(|| format!("--listen {}: cannot listen there", args.listen))?;
-    socket
-        .set_read_timeout(Some(Duration::from_millis(50)))
-        .context("cannot set the socket's timeout")?;
-    let local = socket.local_addr().context("the socket has no address")?;
-    lines.push(format!(
-        "listening on {local} for Live Link Face packets and Face Cap OSC (Ctrl-C stops{})",
-        if args.record.is_some() || args.curves_out.is_some() {
-            " and writes the recording"
-        } else {
-            ""
-        }
-    ));
+    let (socket, line) = listen(args)?;
+    lines.push(line);
     crate::emit(&(lines.join("\n") + "\n"))?;
     let recording =
         (args.record.is_some() || args.curves_out.is_some()).then(|| Recording::new(&names));
@@ -351,6 +324,42 @@ fn open(args: &LiveArgs) -> Result<(Session, UdpSocket, Outputs)> {
         status: None,
     };
     Ok((session, socket, outputs))
+}
+
+/// What B's rig fit does each frame, and what its smoothing costs (none without targets).
+fn rig_line(targets: usize, smooth: f64) -> Option<String> {
+    let smoothing = if smooth > 0.0 {
+        format!(
+            ", smoothing {smooth}: the weights lag about {smooth} frames ({:.1} ms at 60 fps)",
+            smooth * 1e3 / 60.0
+        )
+    } else {
+        String::new()
+    };
+    (targets > 0).then(|| {
+        format!(
+            "B's rig: {targets} morph targets solved per frame (bounded least squares){smoothing}"
+        )
+    })
+}
+
+/// The socket of `--listen` (reads time out so that a stop is seen), and the line saying where.
+fn listen(args: &LiveArgs) -> Result<(UdpSocket, String)> {
+    let socket = UdpSocket::bind(&args.listen)
+        .with_context(|| format!("--listen {}: cannot listen there", args.listen))?;
+    socket
+        .set_read_timeout(Some(Duration::from_millis(50)))
+        .context("cannot set the socket's timeout")?;
+    let local = socket.local_addr().context("the socket has no address")?;
+    let line = format!(
+        "listening on {local} for Live Link Face packets and Face Cap OSC (Ctrl-C stops{})",
+        if args.record.is_some() || args.curves_out.is_some() {
+            " and writes the recording"
+        } else {
+            ""
+        }
+    );
+    Ok((socket, line))
 }
 
 /// A's rig: `--rig` (its mesh that is the bundle's source, carried into its space, as `run
