@@ -7,10 +7,12 @@ use std::sync::Arc;
 
 use anyhow::{anyhow, bail, Context as _};
 use faceret::bundle::Bundle;
+use faceret::Mesh;
 
 use crate::engine::EngineTarget;
+use crate::live::LiveFeed;
 use crate::render::ViewBuffers;
-use crate::scene::{sibling_landmarks, FileRole, Landmarks, Topology, Track};
+use crate::scene::{sibling_landmarks, FileRole, Landmarks, LiveSide, Topology, Track};
 use crate::shading::{
     heat_color, region_color, smooth_normals, to_linear, vertex_errors, Rgb, SOURCE_COLOR,
     TARGET_COLOR,
@@ -103,7 +105,9 @@ pub struct Session {
     /// Files read in this session (never written over).
     pub inputs: Vec<PathBuf>,
     pub mm_per_unit: f32,
-    /// Bumped on every change of what is loaded.
+    /// The live stream both views play (`faceret live --view`).
+    pub live: Option<Arc<LiveFeed>>,
+    /// Bumped on every change of what is loaded (and every live frame).
     pub version: u64,
     scratch: Vec<[f32; 3]>,
     errors: Vec<f32>,
@@ -129,10 +133,31 @@ impl Session {
             } else {
                 10.0
             },
+            live: None,
             version: 0,
             scratch: Vec::new(),
             errors: Vec::new(),
         }
+    }
+
+    /// A session playing a live feed: A's frames on `source` on the left, B's retargeted
+    /// frames on `target` on the right.
+    pub fn live(
+        feed: Arc<LiveFeed>,
+        source: (String, Mesh),
+        target: (String, Mesh),
+    ) -> anyhow::Result<Session> {
+        let mut s = Session::new(10.0, true);
+        let side = |target| LiveSide {
+            feed: feed.clone(),
+            target,
+        };
+        s.source = Some(Track::live(source.0, source.1, side(false))?);
+        s.target_file = Some(Track::live(target.0, target.1, side(true))?);
+        s.right_choice = Some(RightKind::Retargeted);
+        s.live = Some(feed);
+        s.version += 1;
+        Ok(s)
     }
 
     fn touch(&mut self, path: &Path) {
@@ -962,5 +987,44 @@ mod tests {
         assert!(err.unwrap_err().to_string().contains("source mesh"));
         assert!(s.source.is_some());
         assert_eq!(s.right(), None);
+    }
+
+    #[test]
+    fn a_live_session_plays_the_feed_as_it_grows() {
+        let bundle = Bundle::load(&demo("")).unwrap();
+        let (a, b) = (bundle.a.rest.clone(), bundle.b.rest.clone());
+        let feed = crate::live::LiveFeed::new(a.vertex_count(), b.vertex_count(), 1 << 24);
+        let mut s = Session::live(
+            feed.clone(),
+            ("a (live)".into(), a.clone()),
+            ("b (live)".into(), b.clone()),
+        )
+        .unwrap();
+        assert_eq!(s.right(), Some(RightKind::Retargeted));
+        // No frame yet: both at rest.
+        let (mut left, mut right) = (ViewBuffers::default(), ViewBuffers::default());
+        let plain = coloring(false, false);
+        s.compute_left(0, false, &plain, &mut left);
+        assert_eq!(left.positions, a.positions);
+        for k in 0..3 {
+            let moved = |m: &Mesh| -> Vec<[f32; 3]> {
+                m.positions
+                    .iter()
+                    .map(|p| [p[0], p[1] + k as f32, p[2]])
+                    .collect()
+            };
+            feed.push(&moved(&a), &moved(&b));
+        }
+        feed.set_fps(30.0);
+        assert_eq!(s.timing(), (3, 30.0));
+        s.compute_left(2, false, &plain, &mut left);
+        s.compute_right(2, false, &left.positions, &plain, &mut right)
+            .unwrap();
+        assert_eq!(left.positions[0][1], a.positions[0][1] + 2.0);
+        assert_eq!(right.positions[5][1], b.positions[5][1] + 2.0);
+        assert_eq!(right.normals.len(), b.vertex_count());
+        // Past the newest frame: the newest.
+        s.compute_left(99, false, &plain, &mut left);
+        assert_eq!(left.positions[0][1], a.positions[0][1] + 2.0);
     }
 }
