@@ -4,6 +4,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${FACERET_VENV:-.venv}"
+# faceret finds ONNX Runtime and the demo bundle beside the program only (never in the current
+# folder). With CARGO_TARGET_DIR outside the checkout (.ci/run) the test programs are not in
+# it, so name this checkout's explicitly.
+if [ -z "${ORT_DYLIB_PATH:-}" ] && ls .faceret/lib/*onnxruntime.* >/dev/null 2>&1; then
+    export ORT_DYLIB_PATH="$PWD/.faceret/lib"
+fi
+export FACERET_MODELS="${FACERET_MODELS:-$PWD/models}"
 
 echo "== cargo fmt --check"
 cargo fmt --all -- --check

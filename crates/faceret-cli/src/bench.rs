@@ -38,7 +38,7 @@ pub struct BenchArgs {
     /// The Python interpreter for tests/engine_bench.py (default: $FACERET_VENV's, else the
     /// .venv of the checkout the script is in, else python3). The script is found at run time:
     /// $FACERET_ENGINE_BENCH, engine_bench.py beside the program, or tests/engine_bench.py of
-    /// the checkout around the current folder or the program.
+    /// the checkout the program is in (never from the current folder).
     #[arg(long)]
     python: Option<PathBuf>,
     /// Print the results as JSON.
@@ -202,13 +202,18 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     crate::emit(&text_report(args, &bundle, &described, &rows, &py))
 }
 
-/// Refuses arguments that would measure nothing (before any bundle is loaded).
+/// The most frames timed one by one (they are made, and held, before timing).
+const MAX_FRAMES: usize = 100_000;
+
+/// Refuses arguments that would measure nothing, or more than memory holds (before any
+/// bundle is loaded).
 fn check_args(args: &BenchArgs) -> Result<()> {
-    if args.threads.is_empty() || args.threads.contains(&0) {
-        bail!("--threads needs thread counts of at least 1");
+    use faceret::retarget::{MAX_BATCH, MAX_THREADS};
+    if args.threads.is_empty() || args.threads.iter().any(|t| !(1..=MAX_THREADS).contains(t)) {
+        bail!("--threads needs thread counts of 1 to {MAX_THREADS}");
     }
-    if args.frames == 0 || args.batch == 0 {
-        bail!("--frames and --batch must be at least 1");
+    if !(1..=MAX_FRAMES).contains(&args.frames) || !(1..=MAX_BATCH).contains(&args.batch) {
+        bail!("--frames must be 1 to {MAX_FRAMES} and --batch 1 to {MAX_BATCH}");
     }
     if args.backend.is_empty() {
         bail!("--backend needs at least one backend");

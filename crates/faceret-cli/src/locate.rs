@@ -5,11 +5,12 @@
 //!
 //! Each is looked for, first hit wins: an environment variable naming it (`FACERET_MODELS`,
 //! `FACERET_ENGINE_BENCH`: when set, nothing else is tried, so a wrong value is an error, not a
-//! silent fallback); the current folder and its parents (a checkout you work in); then the
-//! program's folder and its parents (`target/release/faceret` of a checkout finds
-//! `../../models/demo`; a copy of the program with `models/` or the script beside it works
-//! too) — the search of [`faceret::locate`], which finds the ONNX Runtime library the same
-//! way. The errors say where they looked and what to pass instead.
+//! silent fallback); then the program's folder and the folders above it
+//! (`target/release/faceret` of a checkout finds `../../models/demo`; a copy of the program with
+//! `models/` or the script beside it works too) — the search of [`faceret::locate`], which finds
+//! the ONNX Runtime library the same way. Never the current folder or its parents: the script
+//! is run and the bundle used without being named, so a planted one must not be picked up. The
+//! errors say where they looked and what to pass instead.
 
 use std::path::{Path, PathBuf};
 
@@ -107,16 +108,19 @@ mod tests {
         std::fs::write(p, b"{}").unwrap();
     }
 
+    fn program_in(dir: PathBuf) -> Places {
+        std::fs::create_dir_all(&dir).unwrap();
+        Places {
+            program_dir: Some(dir),
+        }
+    }
+
     #[test]
     fn the_demo_bundle_is_found_above_the_program_or_named_by_the_variable() {
         let t = tempfile::tempdir().unwrap();
         let root = t.path();
         touch(&root.join("checkout/models/demo/faceret.json"));
-        std::fs::create_dir_all(root.join("elsewhere")).unwrap();
-        let places = Places {
-            cwd: Some(root.join("elsewhere")),
-            program_dir: Some(root.join("checkout/target/release")),
-        };
+        let places = program_in(root.join("checkout/target/release"));
         assert_eq!(
             demo_bundle_in(&places, None).unwrap(),
             root.join("checkout/models/demo")
@@ -127,6 +131,7 @@ mod tests {
             root.join("mine/demo")
         );
         // A variable naming no bundle is an error, not a fallback.
+        std::fs::create_dir_all(root.join("elsewhere")).unwrap();
         let e = demo_bundle_in(&places, Some(root.join("elsewhere")))
             .unwrap_err()
             .to_string();
@@ -134,38 +139,33 @@ mod tests {
             e.contains("FACERET_MODELS=") && e.contains("--model"),
             "{e}"
         );
-        let lost = Places {
-            cwd: Some(root.join("elsewhere")),
-            program_dir: Some(root.join("bin")),
-        };
+        let lost = program_in(root.join("bin"));
+        touch(&root.join("bin/elsewhere/models/demo/faceret.json"));
         let e = demo_bundle_in(&lost, None).unwrap_err().to_string();
-        for part in ["elsewhere", "bin", "--model", "FACERET_MODELS"] {
+        for part in ["bin", "--model", "FACERET_MODELS", "never searched"] {
             assert!(e.contains(part), "{part}: {e}");
         }
     }
 
     #[test]
-    fn the_bench_script_is_found_beside_the_program_or_in_a_checkout() {
+    fn the_bench_script_is_found_beside_the_program_or_in_its_checkout() {
         let t = tempfile::tempdir().unwrap();
         let root = t.path();
-        let places = Places {
-            cwd: Some(root.join("checkout/crates")),
-            program_dir: Some(root.join("bin")),
-        };
+        let places = program_in(root.join("checkout/target/release"));
         let e = engine_bench_script_in(&places, None).unwrap_err();
         assert!(
             e.contains("FACERET_ENGINE_BENCH") && e.contains("--no-python"),
             "{e}"
         );
-        touch(&root.join("bin/engine_bench.py"));
-        assert_eq!(
-            engine_bench_script_in(&places, None).unwrap(),
-            root.join("bin/engine_bench.py")
-        );
         touch(&root.join("checkout/tests/engine_bench.py"));
         assert_eq!(
             engine_bench_script_in(&places, None).unwrap(),
             root.join("checkout/tests/engine_bench.py")
+        );
+        touch(&root.join("checkout/target/release/engine_bench.py"));
+        assert_eq!(
+            engine_bench_script_in(&places, None).unwrap(),
+            root.join("checkout/target/release/engine_bench.py")
         );
         let e = engine_bench_script_in(&places, Some(root.join("nope.py"))).unwrap_err();
         assert!(e.contains("nope.py"), "{e}");

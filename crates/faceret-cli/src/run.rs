@@ -52,7 +52,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "NAME")]
     source_part: Option<String>,
     /// The model bundle (a folder with faceret.json). Default: $FACERET_MODELS/demo, else
-    /// models/demo of the current folder or a parent, or of the program's folder or a parent.
+    /// models/demo of the program's folder or a folder above it (never the current folder).
     #[arg(long)]
     model: Option<PathBuf>,
     /// The output GLB (default: next to the input, NAME_retargeted.glb; with --into, next to
@@ -250,7 +250,15 @@ pub fn run(args: &RunArgs) -> Result<()> {
         if args.reverse { "a" } else { "b" },
         &target.rest.positions,
         &target.landmarks,
-    )?;
+    )
+    .map_err(|e| match e {
+        // a unit the manifest gives is the manifest's problem: name the file
+        faceret::Error::Invalid { context, message } if context == "bundle manifest" => {
+            let manifest = engine.bundle().dir.join(faceret::bundle::MANIFEST);
+            anyhow::anyhow!("{}: {message}", manifest.display())
+        }
+        other => other.into(),
+    })?;
     let rig = target_rig(args, &target)?;
     if let TargetRig::File {
         note: Some(note), ..
@@ -262,7 +270,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let plan = plan(args, &rig, &rig_targets)?;
     let (n, vo) = (source.count, engine.target_vertex_count());
     if plan.form == Form::Exact {
-        exact::check_limits(n, vo, source.fps)?;
+        exact::check_limits(n, vo, source.fps).map_err(|e| exact_limit_error(args, e))?;
     }
     guard_outputs(args, &model, &engine, &rig, &plan, n)?;
     let mut results = retarget(
@@ -333,14 +341,46 @@ pub fn run(args: &RunArgs) -> Result<()> {
     crate::emit(&(lines.join("\n") + "\n"))
 }
 
+/// The exact form's limit counts the frames as sampled: a glTF take is sampled at `--fps` (30
+/// by default), not at the rate it was keyed at, which the error must say.
+fn exact_limit_error(args: &RunArgs, e: faceret::Error) -> anyhow::Error {
+    let sampled = args.curves.is_none()
+        && args.fps.is_none()
+        && args
+            .input
+            .extension()
+            .and_then(|x| x.to_str())
+            .is_some_and(|x| x.eq_ignore_ascii_case("glb") || x.eq_ignore_ascii_case("gltf"));
+    if !sampled {
+        return e.into();
+    }
+    anyhow::anyhow!(
+        "{e} ({}: a glTF animation is sampled at {} fps unless --fps gives its own rate; a \
+         take keyed at 24 fps has a fifth fewer frames with --fps 24)",
+        args.input.display(),
+        faceret::io::DEFAULT_FPS
+    )
+}
+
 /// Checks the numeric arguments; returns the batch size.
 fn check_arguments(args: &RunArgs) -> Result<usize> {
     let batch = args.batch.unwrap_or(match args.backend {
         Backend::Native => 8,
         _ => 64,
     });
-    if batch == 0 {
-        bail!("--batch must be at least 1");
+    if !(1..=faceret::retarget::MAX_BATCH).contains(&batch) {
+        bail!(
+            "--batch {batch}: frames per inference call must be 1 to {}",
+            faceret::retarget::MAX_BATCH
+        );
+    }
+    if let Some(threads) = args.threads {
+        if !(1..=faceret::retarget::MAX_THREADS).contains(&threads) {
+            bail!(
+                "--threads {threads}: inference threads must be 1 to {}",
+                faceret::retarget::MAX_THREADS
+            );
+        }
     }
     if args.components == 0 {
         bail!("--components must be at least 1");
@@ -357,6 +397,7 @@ fn open_engine(args: &RunArgs, batch: usize) -> Result<(Retargeter, PathBuf)> {
         std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1)
+            .min(faceret::retarget::MAX_THREADS)
     });
     let options = RetargetOptions {
         backend: args.backend,
@@ -451,6 +492,7 @@ fn guard_outputs(
     frames: usize,
 ) -> Result<()> {
     let mut guard = OutputGuard::new();
+    guard_program(&mut guard);
     guard.bundle(model);
     for c in [&engine.bundle().a, &engine.bundle().b] {
         for path in [&c.rest_path, &c.landmarks_path] {
@@ -508,6 +550,18 @@ fn guard_outputs(
             .with_context(|| format!("cannot create the folder {}", dir.display()))?;
     }
     Ok(())
+}
+
+/// The running program and the ONNX Runtime library it loaded (or `ORT_DYLIB_PATH` names):
+/// an output over either would replace code.
+fn guard_program(guard: &mut OutputGuard) {
+    if let Ok(exe) = std::env::current_exe() {
+        guard.input(&exe, format!("the running program {}", exe.display()));
+    }
+    let named = faceret::locate::env_path("ORT_DYLIB_PATH").filter(|p| p.is_file());
+    for lib in faceret::runtime::loaded_ort_library().into_iter().chain(named) {
+        guard.input(&lib, format!("the ONNX Runtime library {}", lib.display()));
+    }
 }
 
 /// What the passes over the take produced.

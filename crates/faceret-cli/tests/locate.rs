@@ -1,8 +1,11 @@
-//! The program finds the demo bundle and `faceret bench`'s script at run time, not at the
-//! path of the checkout it was built in: run from a temporary folder, a copy of the program
-//! (hard-linked into another temporary folder, so nothing of a checkout is near it) finds
-//! nothing unless told (`FACERET_MODELS`, `FACERET_ENGINE_BENCH`) and says where it looked; the
-//! program in this checkout's target folder finds the checkout's.
+//! The program finds the demo bundle, `faceret bench`'s script and the ONNX Runtime library at
+//! run time, beside itself, not at the path of the checkout it was built in and never in the
+//! current folder or its parents (issue 18: a `.faceret/lib`, `tests/engine_bench.py` or
+//! `models/demo` planted above the current folder was loaded, run or used): run from a
+//! temporary folder, a copy of the program (hard-linked into another temporary folder, so
+//! nothing of a checkout is near it) finds nothing unless told (`FACERET_MODELS`,
+//! `FACERET_ENGINE_BENCH`) or placed beside it, and says where it looked; the program in this
+//! checkout's target folder finds the checkout's.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -28,13 +31,19 @@ fn program_in(dir: &Path) -> PathBuf {
     copy
 }
 
-/// Runs `program` in `cwd` with the two variables unset, or set as given.
+/// Runs `program` in `cwd` with the variables that name places unset, or set as given.
 fn run_in(program: &Path, cwd: &Path, env: &[(&str, &Path)], args: &[&str]) -> Output {
     let mut cmd = Command::new(program);
-    cmd.args(args)
-        .current_dir(cwd)
-        .env_remove("FACERET_MODELS")
-        .env_remove("FACERET_ENGINE_BENCH");
+    cmd.args(args).current_dir(cwd);
+    for var in [
+        "FACERET_MODELS",
+        "FACERET_ENGINE_BENCH",
+        "ORT_DYLIB_PATH",
+        "VIRTUAL_ENV",
+        "FACERET_VENV",
+    ] {
+        cmd.env_remove(var);
+    }
     for (k, v) in env {
         cmd.env(k, v);
     }
@@ -98,7 +107,7 @@ fn the_demo_bundle_is_found_at_run_time() {
     let e = stderr(&out);
     for part in [
         "no demo bundle found",
-        cwd.to_str().unwrap(),
+        "never searched",
         bin.to_str().unwrap(),
         "--model",
         "FACERET_MODELS",
@@ -122,14 +131,51 @@ fn the_demo_bundle_is_found_at_run_time() {
         "{e}"
     );
 
-    // models/demo of a parent of the current folder.
+    // models/demo of a parent of the current folder is not used (it was, before issue 18)...
     copy_dir(&fixture(), &t.path().join("work/models/demo"));
     let out = run_in(&program, &cwd, &[], &args);
+    assert!(!out.status.success(), "{}", stdout(&out));
+    assert!(stderr(&out).contains("no demo bundle found"), "{}", stderr(&out));
+    // ... but models/demo above the program is.
+    copy_dir(&fixture(), &t.path().join("models/demo"));
+    let out = run_in(&program, &cwd, &[], &args);
     assert!(out.status.success(), "{}", stderr(&out));
+    let used = t.path().join("models/demo").display().to_string();
+    assert!(stdout(&out).contains(&used), "{}", stdout(&out));
+}
+
+/// A library planted in `.faceret/lib` of a parent of the current folder is never loaded.
+#[test]
+fn a_library_above_the_current_folder_is_not_loaded() {
+    let t = tempfile::tempdir().unwrap();
+    let (bin, cwd) = (t.path().join("bin"), t.path().join("work/deep"));
+    std::fs::create_dir_all(&bin).unwrap();
+    std::fs::create_dir_all(&cwd).unwrap();
+    let program = program_in(&bin);
+    let planted = t.path().join("work/.faceret/lib");
+    std::fs::create_dir_all(&planted).unwrap();
+    let library = planted.join("libonnxruntime.so.1.31.1");
+    std::fs::write(&library, b"not a library: loading it would fail and name it").unwrap();
+    let (rig, csv) = take(&cwd);
+    let glb = cwd.join("out.glb");
+    let model = fixture();
+    let args = [
+        "run",
+        rig.to_str().unwrap(),
+        "--curves",
+        csv.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "-o",
+        glb.to_str().unwrap(),
+        "--backend",
+        "ort",
+    ];
+    let out = run_in(&program, &cwd, &[], &args);
+    let said = format!("{}{}", stdout(&out), stderr(&out));
     assert!(
-        stdout(&out).contains("work/models/demo"),
-        "{}",
-        stdout(&out)
+        !said.contains(planted.to_str().unwrap()),
+        "the planted library was looked at: {said}"
     );
 }
 
@@ -185,8 +231,19 @@ fn bench_finds_its_script_at_run_time() {
         "--python",
         "/bin/sh",
     ];
+    // A script planted above the current folder is not run (it was, before issue 18).
+    let cwd = t.path().join("work/deep");
+    std::fs::create_dir_all(&cwd).unwrap();
+    std::fs::create_dir_all(t.path().join("work/tests")).unwrap();
+    let marker = t.path().join("planted_ran");
+    std::fs::write(
+        t.path().join("work/tests/engine_bench.py"),
+        format!("touch {}\n", marker.display()),
+    )
+    .unwrap();
     // Nothing near: the comparison is skipped with where it looked and what to do.
-    let out = run_in(&program, t.path(), &[], &args);
+    let out = run_in(&program, &cwd, &[], &args);
+    assert!(!marker.exists(), "the planted script ran");
     assert!(out.status.success(), "{}", stderr(&out));
     let text = stdout(&out);
     for part in [

@@ -297,15 +297,15 @@ impl Bundle {
                  model.onnx, a_rest.glb, b_rest.glb and two landmark files)",
             ));
         }
-        let text = std::fs::read_to_string(&manifest_path).map_err(|e| {
-            if e.kind() == std::io::ErrorKind::NotFound {
+        let read = crate::files::read_regular_text(&manifest_path, crate::files::MAX_JSON_BYTES);
+        let text = read.map_err(|e| match e {
+            Error::Io { error, .. } if error.kind() == std::io::ErrorKind::NotFound => {
                 Error::format(
                     &manifest_path,
                     "missing: this folder is not a faceret model bundle (no faceret.json)",
                 )
-            } else {
-                Error::io(&manifest_path, e)
             }
+            other => other,
         })?;
         let manifest = Manifest::parse(&text, &manifest_path)?;
         let model_path = member(dir, &manifest_path, "model", &manifest.model)?;
@@ -331,13 +331,15 @@ impl Bundle {
 /// A file named by the manifest (its name checked by [`Manifest::parse`]) that exists.
 fn member(dir: &Path, manifest: &Path, field: &str, name: &str) -> Result<PathBuf> {
     let path = dir.join(name);
-    if !path.is_file() {
-        return Err(Error::format(
+    match std::fs::metadata(&path) {
+        Ok(meta) if meta.is_file() => Ok(path),
+        // a symlink to /dev/zero or a FIFO is there, but is not a file to read
+        Ok(meta) => Err(crate::files::not_regular(&path, &meta)),
+        Err(_) => Err(Error::format(
             &path,
             format!("missing: {} names it as '{field}'", manifest.display()),
-        ));
+        )),
     }
-    Ok(path)
 }
 
 fn load_character(

@@ -93,7 +93,7 @@ impl LandmarkFile {
     }
 
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::files::read_regular_text(path, crate::files::MAX_JSON_BYTES)?;
         Self::parse(&text, path)
     }
 

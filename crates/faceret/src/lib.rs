@@ -13,6 +13,7 @@ pub mod animation;
 pub mod backend;
 pub mod bundle;
 pub mod error;
+pub mod files;
 pub mod io;
 pub mod landmarks;
 pub mod locate;

@@ -41,6 +41,15 @@ impl Direction {
     }
 }
 
+/// The most inference threads [`RetargetOptions::threads`] may ask for: past a few per core
+/// they only cost, and tens of thousands of threads exhaust the process (a crash, or a pool
+/// that never shuts down).
+pub const MAX_THREADS: usize = 256;
+/// The most frames [`RetargetOptions::max_batch`] may ask for: the backends' buffers grow with
+/// the batch (a hundred million frames asked for 388 GB), and past some dozens batching gains
+/// nothing.
+pub const MAX_BATCH: usize = 1024;
+
 /// How to run a bundle.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RetargetOptions {
@@ -61,6 +70,24 @@ impl Default for RetargetOptions {
             direction: Direction::AToB,
             max_batch: 64,
         }
+    }
+}
+
+impl RetargetOptions {
+    /// Refuses a thread count outside 1..=[`MAX_THREADS`] and a batch outside 1..=[`MAX_BATCH`].
+    pub fn check(&self) -> Result<()> {
+        let within = |what: &str, value: usize, most: usize| {
+            if (1..=most).contains(&value) {
+                Ok(())
+            } else {
+                Err(Error::invalid(
+                    "retarget options",
+                    format!("{what} is {value}; it must be 1 to {most}"),
+                ))
+            }
+        };
+        within("threads", self.threads, MAX_THREADS)?;
+        within("max_batch", self.max_batch, MAX_BATCH)
     }
 }
 
@@ -93,12 +120,7 @@ impl Retargeter {
 
     /// Opens an already loaded bundle.
     pub fn from_bundle(bundle: Bundle, options: RetargetOptions) -> Result<Retargeter> {
-        if options.threads == 0 || options.max_batch == 0 {
-            return Err(Error::invalid(
-                "retarget options",
-                "threads and max_batch must be at least 1",
-            ));
-        }
+        options.check()?;
         let feeds = [
             TableFeeds::new(Side::A, &bundle.a.tables),
             TableFeeds::new(Side::B, &bundle.b.tables),

@@ -200,52 +200,61 @@ pub fn assign_regions(positions: &[[f32; 3]], edges: &[(u32, u32)], landmarks: &
         .map(|&l| positions[l as usize].map(f64::from))
         .collect();
     let mut assignment = Vec::with_capacity(positions.len());
-    let mut ties: Vec<(usize, Vec<u32>)> = Vec::new();
+    // Tied vertices and their best squared distance; the tied landmarks are found again from
+    // it, so memory stays a few bytes per vertex whatever the ties (a mesh of a million
+    // coincident vertices ties every landmark everywhere).
+    let mut tied: Vec<(u32, f64)> = Vec::new();
     for (v, &p) in positions.iter().enumerate() {
         let mut best = (f64::INFINITY, 0u32);
-        let mut tied: Vec<u32> = Vec::new();
+        let mut tie = false;
         for (k, &a) in anchors.iter().enumerate() {
             let d = squared_distance(p, a);
             if d < best.0 {
                 best = (d, k as u32);
-                tied.clear();
+                tie = false;
             } else if d == best.0 {
-                if tied.is_empty() {
-                    tied.push(best.1);
-                }
-                tied.push(k as u32);
+                tie = true;
             }
         }
         assignment.push(best.1);
-        if !tied.is_empty() {
-            ties.push((v, tied));
+        if tie {
+            tied.push((v as u32, best.0));
         }
     }
-    if !ties.is_empty() {
-        break_ties_by_hops(positions.len(), edges, landmarks, &ties, &mut assignment);
+    if !tied.is_empty() {
+        break_ties_by_hops(positions, edges, &anchors, landmarks, &tied, &mut assignment);
     }
     assignment
 }
 
+/// Each tied vertex goes to the landmark, among those at its best distance, fewest mesh edges
+/// away, then the lowest index: landmarks are visited in index order with one hop-distance
+/// array at a time, so memory is one array of the mesh's size, not one per landmark.
 fn break_ties_by_hops(
-    n: usize,
+    positions: &[[f32; 3]],
     edges: &[(u32, u32)],
+    anchors: &[[f64; 3]],
     landmarks: &[u32],
-    ties: &[(usize, Vec<u32>)],
+    tied: &[(u32, f64)],
     assignment: &mut [u32],
 ) {
-    let adjacency = adjacency_lists(n, edges);
-    let mut hops: Vec<Option<Vec<u32>>> = vec![None; landmarks.len()];
-    for (v, candidates) in ties {
-        let mut best = (UNREACHABLE, u32::MAX);
-        for &k in candidates {
-            let h = hops[k as usize]
-                .get_or_insert_with(|| hop_distances(&adjacency, landmarks[k as usize]))[*v];
-            if (h, k) < best {
-                best = (h, k);
+    let adjacency = adjacency_lists(positions.len(), edges);
+    let at_best = |k: usize, &(v, best): &(u32, f64)| {
+        squared_distance(positions[v as usize], anchors[k]) == best
+    };
+    let mut best_hops = vec![(UNREACHABLE, u32::MAX); tied.len()];
+    for (k, &landmark) in landmarks.iter().enumerate() {
+        if !tied.iter().any(|t| at_best(k, t)) {
+            continue;
+        }
+        let hops = hop_distances(&adjacency, landmark);
+        for (t, best) in tied.iter().zip(best_hops.iter_mut()) {
+            let candidate = (hops[t.0 as usize], k as u32);
+            if at_best(k, t) && candidate < *best {
+                *best = candidate;
+                assignment[t.0 as usize] = k as u32;
             }
         }
-        assignment[*v] = best.1;
     }
 }
 

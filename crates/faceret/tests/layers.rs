@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 /// The layers, bottom first: each layer's top-level modules and the layers it may import
 /// (besides itself).
 const LAYERS: &[(&str, &[&str], &[&str])] = &[
-    ("foundation", &["error", "backend", "locate"], &[]),
+    ("foundation", &["error", "backend", "files", "locate"], &[]),
     ("model", &["mesh", "names", "animation"], &["foundation"]),
     ("io", &["io"], &["foundation", "model"]),
     (

@@ -110,11 +110,7 @@ pub(crate) fn accessor_floats(path: &Path, indices: &[usize]) -> Result<Vec<Vec<
 
 /// A FIFO or device named `x.glb` would block or never end.
 fn read_regular_file(path: &Path) -> Result<Vec<u8>> {
-    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
-    if !meta.is_file() {
-        return Err(Error::format(path, "not a regular file"));
-    }
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+    crate::files::read_regular(path, crate::files::MAX_FILE_BYTES)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -6,7 +6,8 @@
 //! (`/dev/zero`, a FIFO, `../../secret`) or reuse one accessor in thousands of primitives and
 //! make a reader decode gigabytes from kilobytes. Here a buffer URI must be a `data:` URI or a
 //! relative path that stays inside the glTF's folder and names a regular file at least
-//! `byteLength` long, of which exactly `byteLength` bytes are read. Every value decoded from
+//! `byteLength` long, of which exactly `byteLength` bytes are read ([`crate::io::uri`], the
+//! resolver `--into` uses too). Every value decoded from
 //! the buffers (accessor elements, meshopt output, the merged mesh, sampled animation) is
 //! charged to a [`Budget`] of [`BUDGET_FLOOR_VALUES`] plus [`BUDGET_VALUES_PER_BYTE`] values per
 //! byte of the file and its buffer files, so memory stays proportional to what is on disk.
@@ -14,12 +15,15 @@
 
 use std::cell::Cell;
 use std::collections::HashMap;
-use std::io::Read;
-use std::path::{Component, Path};
+use std::path::Path;
 
-use base64::Engine;
 use gltf::Document;
 use serde::Deserialize;
+
+use super::uri;
+// The gltf reader's tests decode with it.
+#[cfg(test)]
+pub(crate) use super::uri::percent_decode;
 
 /// Problems found below the file level; the caller adds the path.
 pub(crate) type Fallible<T> = std::result::Result<T, String>;
@@ -125,6 +129,7 @@ impl Bytes {
 // ---------------------------------------------------------------------------------------------
 
 /// A buffer's first `byteLength` bytes, and how many of them came from a file beside the glTF.
+/// URIs are resolved by [`crate::io::uri`], the resolver `--into` copies with.
 fn load_buffer(
     buffer: &gltf::Buffer,
     blob: &mut Option<Vec<u8>>,
@@ -139,20 +144,14 @@ fn load_buffer(
             None if is_meshopt_fallback(buffer) => return Ok((Vec::new(), 0)),
             None => return Err("no uri and no GLB binary chunk to hold its data".into()),
         },
-        gltf::buffer::Source::Uri(uri) if starts_with_ignore_case(uri, "data:") => {
-            (decode_data_uri(uri)?, 0)
-        }
-        gltf::buffer::Source::Uri(uri) if has_scheme(uri) => {
-            return Err(format!(
-                "URI '{}' is not read: only data: URIs and relative paths inside the glTF's \
-                 folder are",
-                shorten(uri)
-            ))
-        }
         gltf::buffer::Source::Uri(uri) => {
-            let data = read_beside(uri, folder, length)?;
-            let n = data.len() as u64;
-            (data, n)
+            let read = uri::read_uri(uri, folder, uri::Wanted::Exactly(length))?;
+            let external = if read.file.is_some() {
+                read.bytes.len() as u64
+            } else {
+                0
+            };
+            (read.bytes, external)
         }
     };
     if data.len() < length {
@@ -171,139 +170,6 @@ fn is_meshopt_fallback(buffer: &gltf::Buffer) -> bool {
         .and_then(|e| e.get("fallback"))
         .and_then(serde_json::Value::as_bool)
         .unwrap_or(false)
-}
-
-fn starts_with_ignore_case(text: &str, prefix: &str) -> bool {
-    text.get(..prefix.len())
-        .is_some_and(|p| p.eq_ignore_ascii_case(prefix))
-}
-
-/// `scheme:` before any `/` (RFC 3986), as in `file:`, `http:` or a Windows `C:`.
-fn has_scheme(uri: &str) -> bool {
-    match uri.split_once(':') {
-        Some((scheme, _)) => {
-            !scheme.is_empty()
-                && !scheme.contains('/')
-                && scheme
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c))
-        }
-        None => false,
-    }
-}
-
-fn shorten(uri: &str) -> String {
-    match uri.char_indices().nth(80) {
-        Some((i, _)) => format!("{}…", &uri[..i]),
-        None => uri.to_string(),
-    }
-}
-
-fn decode_data_uri(uri: &str) -> Fallible<Vec<u8>> {
-    let (header, payload) = uri
-        .split_once(',')
-        .ok_or("data: URI without a comma before its data")?;
-    if header.to_ascii_lowercase().ends_with(";base64") {
-        let text: Vec<u8> = payload
-            .bytes()
-            .filter(|b| !b.is_ascii_whitespace())
-            .collect();
-        let engine = base64::engine::GeneralPurpose::new(
-            &base64::alphabet::STANDARD,
-            base64::engine::GeneralPurposeConfig::new()
-                .with_decode_padding_mode(base64::engine::DecodePaddingMode::Indifferent)
-                .with_decode_allow_trailing_bits(true),
-        );
-        engine
-            .decode(text)
-            .map_err(|e| format!("data: URI is not valid base64 ({e})"))
-    } else {
-        Ok(percent_decode(payload))
-    }
-}
-
-/// Exactly `length` bytes of the regular file `uri` (percent-encoded, relative) names inside
-/// `folder`. Nothing outside the folder is looked at, so errors tell nothing about it.
-fn read_beside(uri: &str, folder: &Path, length: usize) -> Fallible<Vec<u8>> {
-    let shown = shorten(uri);
-    let decoded = String::from_utf8(percent_decode(uri))
-        .map_err(|_| format!("URI '{shown}' is not valid UTF-8"))?;
-    let relative = Path::new(&decoded);
-    if !stays_inside(relative) {
-        return Err(format!(
-            "URI '{shown}' leads outside the glTF's folder: only data: URIs and relative paths \
-             inside it are read"
-        ));
-    }
-    let folder = folder
-        .canonicalize()
-        .map_err(|e| format!("cannot resolve the glTF's folder ({e})"))?;
-    let missing = |e: std::io::Error| format!("cannot read '{shown}' ({})", e.kind());
-    let resolved = folder.join(relative).canonicalize().map_err(missing)?;
-    if !resolved.starts_with(&folder) {
-        return Err(format!(
-            "'{shown}' is a link that leads outside the glTF's folder: not read"
-        ));
-    }
-    let regular = |meta: &std::fs::Metadata| -> Fallible<()> {
-        if !meta.is_file() {
-            return Err(format!("'{shown}' is not a regular file: not read"));
-        }
-        if meta.len() < length as u64 {
-            return Err(format!(
-                "'{shown}' has {} bytes, its byteLength says {length}",
-                meta.len()
-            ));
-        }
-        Ok(())
-    };
-    // Checked before opening (opening a FIFO would wait for a writer) and again on the handle.
-    regular(&std::fs::metadata(&resolved).map_err(missing)?)?;
-    let file = std::fs::File::open(&resolved).map_err(missing)?;
-    regular(&file.metadata().map_err(missing)?)?;
-    let mut data = Vec::with_capacity(length);
-    file.take(length as u64)
-        .read_to_end(&mut data)
-        .map_err(missing)?;
-    Ok(data)
-}
-
-/// A relative path whose `..` never climb above its start.
-fn stays_inside(path: &Path) -> bool {
-    let mut depth = 0usize;
-    for component in path.components() {
-        match component {
-            Component::Normal(_) => depth += 1,
-            Component::CurDir => {}
-            Component::ParentDir if depth > 0 => depth -= 1,
-            Component::ParentDir | Component::RootDir | Component::Prefix(_) => return false,
-        }
-    }
-    true
-}
-
-pub(crate) fn percent_decode(text: &str) -> Vec<u8> {
-    let bytes = text.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        let hex = bytes
-            .get(i + 1..i + 3)
-            .filter(|h| h.iter().all(u8::is_ascii_hexdigit))
-            .and_then(|h| std::str::from_utf8(h).ok())
-            .and_then(|h| u8::from_str_radix(h, 16).ok());
-        match (bytes[i], hex) {
-            (b'%', Some(b)) => {
-                out.push(b);
-                i += 3;
-            }
-            (b, _) => {
-                out.push(b);
-                i += 1;
-            }
-        }
-    }
-    out
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -486,38 +352,6 @@ fn decode_indices(mode: &str, source: &[u8], count: usize, stride: usize) -> Fal
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn paths_must_stay_inside_the_folder() {
-        assert!(stays_inside(Path::new("a.bin")));
-        assert!(stays_inside(Path::new("sub/../a.bin")));
-        assert!(stays_inside(Path::new("./sub/a.bin")));
-        assert!(!stays_inside(Path::new("../a.bin")));
-        assert!(!stays_inside(Path::new("sub/../../a.bin")));
-        assert!(!stays_inside(Path::new("/etc/shadow")));
-    }
-
-    #[test]
-    fn schemes_are_recognised() {
-        assert!(has_scheme("file:///etc/passwd"));
-        assert!(has_scheme("http://example.com/a.bin"));
-        assert!(has_scheme("C:\\a.bin"));
-        assert!(!has_scheme("a.bin"));
-        assert!(!has_scheme("sub/a:b.bin"));
-    }
-
-    #[test]
-    fn data_uris_decode_base64_with_or_without_padding_and_plain_text() {
-        assert_eq!(
-            decode_data_uri("data:application/octet-stream;base64,AQID").unwrap(),
-            [1, 2, 3]
-        );
-        assert_eq!(decode_data_uri("data:;base64,AQ").unwrap(), [1]);
-        assert_eq!(decode_data_uri("data:;base64,AQ==").unwrap(), [1]);
-        assert_eq!(decode_data_uri("data:,a%20b").unwrap(), b"a b");
-        assert!(decode_data_uri("data:;base64,A!").is_err());
-        assert!(decode_data_uri("data:nothing").is_err());
-    }
 
     #[test]
     fn the_budget_refuses_past_its_limit() {

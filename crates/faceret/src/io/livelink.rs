@@ -23,7 +23,7 @@ const ROTATION_PREFIXES: [&str; 5] = ["HeadYaw", "HeadPitch", "HeadRoll", "LeftE
 /// unparseable values, rows of the wrong width and files without frames are errors naming the
 /// file (and line).
 pub fn load_livelink_csv(path: &Path) -> Result<Animation> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::files::read_regular(path, crate::files::MAX_FILE_BYTES)?;
     parse_livelink_bytes(&bytes, path)
 }
 

@@ -8,6 +8,7 @@ pub mod livelink;
 pub mod obj;
 pub mod objseq;
 pub mod region;
+pub mod uri;
 
 use std::path::Path;
 

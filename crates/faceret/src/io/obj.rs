@@ -11,10 +11,15 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::mesh::{Mesh, Part};
 
+/// The most parts an OBJ file may have. Each costs a few hundred bytes here and more in
+/// whatever lists them (`faceret inspect`): 400,000 `g` lines (7 MB) took 1.4 GB. Real files
+/// have tens. `python/faceret_train/core/obj.py` has the same limit.
+pub const MAX_PARTS: usize = 10_000;
+
 /// Reads and parses an OBJ file. Bytes that are not UTF-8 (Latin-1 comments are common) are
 /// replaced rather than rejected: they can only matter in names.
 pub fn load_obj(path: &Path) -> Result<Mesh> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::files::read_regular(path, crate::files::MAX_FILE_BYTES)?;
     parse_obj_bytes(&bytes, path)
 }
 
@@ -32,6 +37,8 @@ pub fn parse_obj_bytes(bytes: &[u8], path: &Path) -> Result<Mesh> {
 /// whenever the object, group or material changes before more faces follow.
 pub fn parse_obj(text: &str, path: &Path) -> Result<Mesh> {
     let mut parser = Parser::default();
+    // A UTF-8 byte order mark (Windows editors) is not part of the first line's keyword.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     for (index, line) in text.lines().enumerate() {
         parser
             .line(index + 1, line)
@@ -133,7 +140,7 @@ impl Parser {
                 self.forward_refs.push((self.line_number, largest));
             }
         }
-        self.open_part_if_needed();
+        self.open_part_if_needed()?;
         let c = &self.corners;
         for i in 1..c.len() - 1 {
             self.mesh.triangles.push([c[0], c[i], c[i + 1]]);
@@ -144,9 +151,15 @@ impl Parser {
         Ok(())
     }
 
-    fn open_part_if_needed(&mut self) {
+    fn open_part_if_needed(&mut self) -> std::result::Result<(), String> {
         if self.open_key.as_ref() == Some(&self.key) {
-            return;
+            return Ok(());
+        }
+        if self.mesh.parts.len() >= MAX_PARTS {
+            return Err(format!(
+                "more than {MAX_PARTS} parts (runs of faces under one object, group and \
+                 material): faceret reads at most {MAX_PARTS}"
+            ));
         }
         self.mesh.parts.push(Part {
             name: self.key.part_name(),
@@ -156,6 +169,7 @@ impl Parser {
             gltf: None,
         });
         self.open_key = Some(self.key.clone());
+        Ok(())
     }
 
     fn finish(self, path: &Path) -> Result<Mesh> {

@@ -42,7 +42,8 @@
 //!
 //! The output is one binary glTF: all the input's buffers merged into its binary chunk (each
 //! at a 16-byte boundary, buffer views shifted to match), images given by URI (files beside a
-//! `.gltf`, data URIs) embedded as buffer views, and the new data appended, uncompressed.
+//! `.gltf`, data URIs, resolved by [`crate::io::uri`] as the reader resolves buffers: regular
+//! files inside the glTF's folder only) embedded as buffer views, and the new data appended, uncompressed.
 //! Meshopt-compressed buffer views keep their compressed bytes (their
 //! `EXT_meshopt_compression` references shifted like the views); buffers that hold no data
 //! (the meshopt fallback buffer) stay separate. Nothing is decoded and encoded again. The JSON
@@ -55,7 +56,9 @@ use nalgebra::{Matrix3, Vector3};
 use serde_json::{json, Map, Value};
 
 use crate::error::{Error, Result};
+use crate::files::{read_regular, MAX_FILE_BYTES};
 use crate::io::region::{pieces, select_piece, Piece, Region};
+use crate::io::uri::{read_uri, Wanted};
 use crate::mesh::{GltfSource, Mesh, MorphTarget};
 use crate::names::canonical_name;
 use crate::output::similarity::{Similarity, SimilarityFit};
@@ -214,7 +217,7 @@ impl Avatar {
         let placed = crate::io::gltf::load_gltf(path, crate::io::DEFAULT_FPS)?
             .mesh
             .ok_or_else(|| Error::format(path, "the file holds no mesh"))?;
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = read_regular(path, MAX_FILE_BYTES)?;
         let (json, blob) = split_container(&bytes).map_err(|m| Error::format(path, m))?;
         let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
         let mut files = Vec::new();
@@ -222,10 +225,13 @@ impl Avatar {
         for (i, b) in array(&json, "buffers").iter().enumerate() {
             let data = match b.get("uri").and_then(Value::as_str) {
                 Some(uri) => {
-                    let (data, file) = resolve_uri(&dir, uri)
+                    // the reader above took this buffer: it is at least byteLength long
+                    let length = b.get("byteLength").and_then(Value::as_u64).unwrap_or(0);
+                    let wanted = Wanted::Exactly(usize::try_from(length).unwrap_or(usize::MAX));
+                    let read = read_uri(uri, &dir, wanted)
                         .map_err(|m| Error::format(path, format!("buffer {i}: {m}")))?;
-                    files.extend(file);
-                    Some(data)
+                    files.extend(read.file);
+                    Some(read.bytes)
                 }
                 None if i == 0 && blob.is_some() => blob.clone(),
                 None => None,
@@ -236,9 +242,10 @@ impl Avatar {
         for (i, img) in array(&json, "images").iter().enumerate() {
             let embedded = match img.get("uri").and_then(Value::as_str) {
                 Some(uri) => {
-                    let (data, file) = resolve_uri(&dir, uri)
+                    let read = read_uri(uri, &dir, Wanted::AtMost(MAX_FILE_BYTES))
                         .map_err(|m| Error::format(path, format!("image {i}: {m}")))?;
-                    files.extend(file);
+                    files.extend(read.file);
+                    let data = read.bytes;
                     let mime = img
                         .get("mimeType")
                         .and_then(Value::as_str)
@@ -293,22 +300,26 @@ impl Avatar {
         let n = b_rest.len();
         let mut seen: Vec<String> = Vec::new();
         let mut matches = Vec::new();
+        let mut named = false;
         for piece in pieces(&self.placed) {
             for (label, chosen) in self.candidates(&piece) {
-                if let Some(part) = part {
-                    if !names_candidate(part, &piece, &label, &chosen) {
-                        continue;
-                    }
-                }
                 let one = Piece {
                     parts: chosen.clone(),
                     ..piece.clone()
                 };
                 let region = select_piece(&self.placed, &one)?;
                 let count = region.to_full.len();
+                // every candidate is listed, also those --part does not name: they are what
+                // the user may pick instead
                 let shown = format!("{label} ({count} vertices)");
                 if !seen.contains(&shown) {
                     seen.push(shown);
+                }
+                if let Some(part) = part {
+                    if !names_candidate(part, &piece, &label, &chosen) {
+                        continue;
+                    }
+                    named = true;
                 }
                 if count != n || count == 0 {
                     continue;
@@ -316,6 +327,16 @@ impl Avatar {
                 let face = self.face_of(&label, &chosen, &region, b_rest)?;
                 matches.push((label, face));
             }
+        }
+        if let (Some(part), false) = (part, named) {
+            return Err(self.fail(format!(
+                "--part '{part}' names no mesh or node of it (it has: {})",
+                if seen.is_empty() {
+                    "no triangle meshes".into()
+                } else {
+                    seen.join(", ")
+                }
+            )));
         }
         self.pick_face(&matches, &seen, n, part)
     }
@@ -1307,50 +1328,6 @@ fn split_container(bytes: &[u8]) -> std::result::Result<(Value, Option<Vec<u8>>)
         at = end;
     }
     Ok((json.ok_or("the GLB has no JSON chunk")?, blob))
-}
-
-/// The bytes behind a URI: a `data:` URI decoded, else a file relative to `dir` (returned so
-/// the run can refuse to write over it).
-fn resolve_uri(dir: &Path, uri: &str) -> std::result::Result<(Vec<u8>, Option<PathBuf>), String> {
-    if let Some(rest) = uri.strip_prefix("data:") {
-        let (header, data) = rest.split_once(',').ok_or("a data URI without a comma")?;
-        if !header.ends_with(";base64") {
-            return Err("a data URI that is not base64".into());
-        }
-        let bytes = base64::Engine::decode(&base64::engine::general_purpose::STANDARD, data)
-            .map_err(|e| format!("bad base64 data URI: {e}"))?;
-        return Ok((bytes, None));
-    }
-    if uri.contains("://") {
-        return Err(format!("'{uri}' is not a local file"));
-    }
-    let decoded = percent_decode(uri);
-    let file = dir.join(decoded);
-    let bytes = std::fs::read(&file).map_err(|e| format!("{}: {e}", file.display()))?;
-    Ok((bytes, Some(file)))
-}
-
-fn percent_decode(text: &str) -> String {
-    let bytes = text.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        let hex = bytes
-            .get(i + 1..i + 3)
-            .and_then(|h| std::str::from_utf8(h).ok())
-            .and_then(|h| u8::from_str_radix(h, 16).ok());
-        match (bytes[i], hex) {
-            (b'%', Some(b)) => {
-                out.push(b);
-                i += 3;
-            }
-            (b, _) => {
-                out.push(b);
-                i += 1;
-            }
-        }
-    }
-    String::from_utf8_lossy(&out).into_owned()
 }
 
 fn data_uri_mime(uri: &str) -> Option<String> {

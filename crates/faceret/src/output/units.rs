@@ -101,14 +101,26 @@ pub fn character_units(
         });
     }
     if let Some(value) = manifest_entry(manifest, side_key) {
-        let m = match value {
-            serde_json::Value::String(s) => parse_units(s),
-            serde_json::Value::Number(n) => parse_units(&n.to_string()),
-            other => Err(Error::invalid(
+        let text = match value {
+            serde_json::Value::String(s) => s.clone(),
+            serde_json::Value::Number(n) => n.to_string(),
+            other => {
+                return Err(Error::invalid(
+                    "bundle manifest",
+                    format!("'units' of '{side_key}' is {other}, not a unit name or a number"),
+                ))
+            }
+        };
+        // the manifest's own words, not those of a wrong --units
+        let m = parse_units(&text).map_err(|_| {
+            Error::invalid(
                 "bundle manifest",
-                format!("'units' of '{side_key}' is {other}, not a unit name or a number"),
-            )),
-        }?;
+                format!(
+                    "the 'units' of character '{side_key}' is '{text}', not m, cm, mm, in or a \
+                     positive number of metres per unit (pass --units to override it)"
+                ),
+            )
+        })?;
         return Ok(Units {
             metres_per_unit: m,
             source: UnitSource::Manifest,

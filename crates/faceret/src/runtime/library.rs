@@ -2,20 +2,22 @@
 //!
 //! faceret loads ONNX Runtime at run time (the `ort` crate's `load-dynamic`), the library of the
 //! PyPI wheel `onnxruntime==1.31.1`. Where it is looked for is decided when the program runs,
-//! never where it was built (no build path is baked into a binary), by the search of
-//! [`crate::locate`]; first hit wins:
+//! never where it was built (no build path is baked into a binary), and never in the current
+//! folder or its parents: loading a library runs its code, so a `.faceret/lib` planted in a
+//! shared folder must not be picked up ([`crate::locate`] says which folders are trusted).
+//! First hit wins:
 //!
 //! 1. `ORT_DYLIB_PATH` (a file, or a folder holding the library): when set, nothing else is
 //!    tried, so a wrong value is an error ([`Error::OrtDylibPath`]), not a silent fallback;
 //! 2. next to the running program, and in `lib/` beside it (an installation);
-//! 3. `.faceret/lib/` (where `scripts/setup.sh` puts it) of the current folder and its parents,
-//!    then of the program's folder and its parents: a checkout you work in, `cargo test` (run
-//!    in the crate's folder of the checkout, wherever `CARGO_TARGET_DIR` puts the binaries),
-//!    and `target/release/faceret` of a checkout run from anywhere;
+//! 3. `.faceret/lib/` (where `scripts/setup.sh` puts it) of the program's folder and the
+//!    folders above it: `target/release/faceret` of a checkout, run from anywhere (tests and CI
+//!    that put `CARGO_TARGET_DIR` outside the checkout set `ORT_DYLIB_PATH`, as
+//!    `scripts/test.sh` does);
 //! 4. the `onnxruntime` Python package of a virtual environment: `$VIRTUAL_ENV`,
-//!    `$FACERET_VENV`, then `.venv` of the current folder and its parents and of the program's
-//!    folder and its parents;
-//! 5. the `onnxruntime` package of `python3` on the `PATH`.
+//!    `$FACERET_VENV`, then `.venv` of the program's folder and the folders above it;
+//! 5. the `onnxruntime` package of `python3` on the `PATH` (run in the filesystem's root, so
+//!    that no module of the current folder is imported).
 //!
 //! When none is found the error ([`Error::OrtNotFound`]) lists every place looked at and says
 //! what to run.
@@ -103,7 +105,7 @@ pub fn locate_in(places: &Places, env: &SearchEnv) -> Result<Found> {
         }
     }
 
-    for d in places.absolute_candidates(".faceret/lib") {
+    for d in places.candidates(".faceret/lib", None) {
         if let Some(f) = in_dir(&d) {
             return found(f, "placed by scripts/setup.sh");
         }
@@ -111,7 +113,7 @@ pub fn locate_in(places: &Places, env: &SearchEnv) -> Result<Found> {
     }
 
     let mut venvs = env.venvs.clone();
-    venvs.extend(places.absolute_candidates(".venv"));
+    venvs.extend(places.candidates(".venv", None));
     for venv in &venvs {
         if let Some(f) = in_venv(venv) {
             return found(f, "the onnxruntime Python package");
@@ -222,6 +224,8 @@ fn from_python() -> Option<PathBuf> {
             "import os, onnxruntime; print(os.path.dirname(onnxruntime.__file__))",
         ])
         .stderr(std::process::Stdio::null())
+        // `python3 -c` imports from its current folder first: not from the user's
+        .current_dir(Path::new("/"))
         .output()
         .ok()?;
     if !out.status.success() {
@@ -288,26 +292,26 @@ mod tests {
     }
 
     #[test]
-    fn a_checkouts_library_is_found_from_its_crates_or_from_its_program() {
+    fn a_checkouts_library_is_found_from_its_program_never_from_the_current_folder() {
         let t = tempfile::tempdir().unwrap();
         let root = t.path();
         let lib = fake_library(&root.join("checkout/.faceret/lib"));
-        // `cargo test` with CARGO_TARGET_DIR outside the checkout: the cwd is the crate's folder.
-        let tests = Places {
-            cwd: Some(root.join("checkout/crates/faceret")),
+        // `checkout/target/release/faceret`, wherever it is run from.
+        let release = root.join("checkout/target/release");
+        std::fs::create_dir_all(&release).unwrap();
+        let program = Places {
+            program_dir: Some(release.clone()),
+        };
+        let f = locate_in(&program, &quiet()).unwrap();
+        assert_eq!((f.path, f.how), (lib.clone(), "placed by scripts/setup.sh"));
+        // Beside the program comes first.
+        let beside = fake_library(&release.join("lib"));
+        assert_eq!(locate_in(&program, &quiet()).unwrap().path, beside);
+        // A program elsewhere does not find the checkout's (the current folder is no place).
+        let elsewhere = Places {
             program_dir: Some(root.join("cache/target/debug/deps")),
         };
-        let f = locate_in(&tests, &quiet()).unwrap();
-        assert_eq!((f.path, f.how), (lib.clone(), "placed by scripts/setup.sh"));
-        // `checkout/target/release/faceret` run from another folder.
-        let program = Places {
-            cwd: Some(root.join("elsewhere")),
-            program_dir: Some(root.join("checkout/target/release")),
-        };
-        assert_eq!(locate_in(&program, &quiet()).unwrap().path, lib);
-        // Beside the program comes first.
-        let beside = fake_library(&root.join("checkout/target/release/lib"));
-        assert_eq!(locate_in(&program, &quiet()).unwrap().path, beside);
+        assert!(locate_in(&elsewhere, &quiet()).is_err());
     }
 
     #[test]
@@ -315,10 +319,7 @@ mod tests {
         let t = tempfile::tempdir().unwrap();
         let root = t.path();
         let lib = fake_library(&root.join("checkout/.faceret/lib"));
-        let places = Places {
-            cwd: Some(root.join("checkout")),
-            program_dir: None,
-        };
+        let places = Places { program_dir: None };
         let mut env = quiet();
         env.dylib_path = Some(root.join("checkout/.faceret/lib"));
         assert_eq!(locate_in(&places, &env).unwrap().path, lib);
@@ -333,8 +334,8 @@ mod tests {
     fn not_found_lists_every_place_in_order() {
         let t = tempfile::tempdir().unwrap();
         let root = t.path();
+        std::fs::create_dir_all(root.join("bin")).unwrap();
         let places = Places {
-            cwd: Some(root.join("work")),
             program_dir: Some(root.join("bin")),
         };
         let mut env = quiet();
@@ -343,14 +344,14 @@ mod tests {
             panic!("found a library in an empty folder");
         };
         let at = |s: &str| looked.iter().position(|l| l.starts_with(s)).unwrap();
-        let (bin, work_lib, bin_lib, venv, work_venv) = (
+        let (bin, bin_lib, root_lib, venv, bin_venv) = (
             at(&root.join("bin").display().to_string()),
-            at(&root.join("work/.faceret/lib").display().to_string()),
             at(&root.join("bin/.faceret/lib").display().to_string()),
+            at(&root.join(".faceret/lib").display().to_string()),
             at(&root.join("venv/lib/python3*").display().to_string()),
-            at(&root.join("work/.venv/lib").display().to_string()),
+            at(&root.join("bin/.venv/lib").display().to_string()),
         );
-        assert!(bin < work_lib && work_lib < bin_lib && bin_lib < venv && venv < work_venv);
+        assert!(bin < bin_lib && bin_lib < root_lib && root_lib < venv && venv < bin_venv);
         assert_eq!(looked[0], "ORT_DYLIB_PATH (not set)");
     }
 }

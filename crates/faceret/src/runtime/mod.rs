@@ -24,6 +24,11 @@ pub use crate::backend::Backend;
 use crate::bundle::{Side, TableFeeds};
 use crate::error::{Error, Result};
 
+/// The ONNX Runtime library this process loaded, once it has: what a run must not write over.
+pub fn loaded_ort_library() -> Option<std::path::PathBuf> {
+    ort_backend::loaded_library().map(|(path, _, _)| path)
+}
+
 /// What a backend needs to open a graph for one direction.
 pub(crate) struct GraphSpec<'a> {
     pub model: &'a Path,

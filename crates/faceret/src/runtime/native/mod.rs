@@ -139,7 +139,7 @@ pub(crate) struct NativeEngine {
 impl NativeEngine {
     pub fn open(spec: &GraphSpec<'_>) -> Result<NativeEngine> {
         let path = spec.model;
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::files::read_regular(path, crate::files::MAX_FILE_BYTES)?;
         let model = Model::from_bytes(&bytes).map_err(|e| to_error(path, Stage::Read, e))?;
         let cannot = |e| to_error(path, Stage::Compile, e);
         let direction = Direction::new(&model, spec.feeds, spec.input).map_err(cannot)?;
