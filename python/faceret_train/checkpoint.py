@@ -18,6 +18,7 @@ does both, so a file that is a checkpoint in name only gives a one-line error.
 from __future__ import annotations
 
 import io
+import math
 import pickle
 import re
 import warnings
@@ -31,6 +32,8 @@ import torch
 
 from .core.atomic import write_bytes_atomic
 from .core.errors import file_error
+from .core.files import read_regular
+from .core.jsonfile import MAX_VALUES, count_values
 from .core.landmarks import LANDMARK_COUNT
 from .core.mesh import Mesh
 from .data import Character, CharacterData
@@ -89,13 +92,9 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     if p.is_dir():
         raise file_error(p, "is a folder, not a checkpoint file")
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise file_error(p, "no such checkpoint") from None
-    except OSError as e:
-        raise file_error(p, f"cannot read the checkpoint ({e.strerror or e})") from None
-    state = _unpickle(p, data)
+    if not p.exists():
+        raise file_error(p, "no such checkpoint")
+    state = _unpickle(p, read_regular(p))  # a FIFO or /dev/zero would block or never end
     check_header(state, p)
     return state
 
@@ -151,10 +150,19 @@ def check_header(state: Any, p: Path) -> None:
             p, f"checkpoint version {version!r} is not supported (this faceret reads 1)"
         )
     checks = Checks(p)
-    checks.of_type(state, "config", dict)
-    checks.of_type(state, "iteration", int)
+    config = checks.of_type(state, "config", dict)
+    checks.of_type(config, "name", str, "config.")
+    iteration = checks.of_type(state, "iteration", int)
+    if not 0 <= iteration < 2**63:
+        checks.fail(f"'iteration' is {iteration}, not a count of steps")
     for key in ("a", "b"):
         checks.character(state, key)
+    for key in ("config", "summary"):  # written into the bundle's manifest by export
+        if key in state and count_values(state[key]) > MAX_VALUES:
+            checks.fail(
+                f"'{key}' holds more than {MAX_VALUES} values (lists that refer to each other "
+                "over and over?)"
+            )
 
 
 def check_method_tensors(state: dict[str, Any], checks: Checks, tensors: dict[str, int]) -> None:
@@ -171,6 +179,34 @@ def check_method_tensors(state: dict[str, Any], checks: Checks, tensors: dict[st
         bound = state.get(f"{c}_bound")
         if type(bound) not in (int, float):
             checks.fail(f"'{c}_bound' is {type(bound).__name__}, not a number")
+        if not (math.isfinite(bound) and bound > 0):
+            checks.fail(f"'{c}_bound' is {bound}, not a positive number")
+        _check_latent_shapes(state, checks, c, tensors)
+    k3 = 3 * LANDMARK_COUNT
+    for key in ("a_to_b", "b_to_a"):
+        checks.shape(state[key], key, (k3, k3))
+
+
+def _check_latent_shapes(
+    state: dict[str, Any], checks: Checks, c: str, tensors: dict[str, int]
+) -> None:
+    """The shapes the graph multiplies together agree: the landmarks and rest mesh with the
+    character's, the decoder's basis (3·88 × r), clamps (r), factors (r × q, q × 3V)."""
+    v = int(state[c]["positions"].shape[0])
+    checks.shape(state[f"{c}_landmarks"], f"{c}_landmarks", (LANDMARK_COUNT,))
+    checks.shape(state[f"{c}_rest"], f"{c}_rest", (v, 3))
+    got = {name: state[f"{c}_{name}"] for name in tensors}
+    if "rbf" in got:
+        checks.shape(got["rbf"], f"{c}_rbf", (v, LANDMARK_COUNT))
+    if {"basis", "u", "vt"} <= got.keys():
+        r = int(got["basis"].shape[1])
+        checks.shape(got["basis"], f"{c}_basis", (3 * LANDMARK_COUNT, r))
+        q = int(got["vt"].shape[0])
+        checks.shape(got["vt"], f"{c}_vt", (q, 3 * v))
+        checks.shape(got["u"], f"{c}_u", (r, q))
+        for name in ("lo", "hi", "soft"):
+            if name in got:
+                checks.shape(got[name], f"{c}_{name}", (r,))
 
 
 class Checks:
@@ -195,6 +231,10 @@ class Checks:
         if t.ndim != ndim:
             self.fail(f"'{where}{key}' has {t.ndim} dimensions, expected {ndim}")
         return t
+
+    def shape(self, t: torch.Tensor, key: str, expected: tuple[int, ...]) -> None:
+        if tuple(t.shape) != expected:
+            self.fail(f"'{key}' has shape {tuple(t.shape)}, expected {expected}")
 
     def character(self, state: dict[str, Any], key: str) -> None:
         c = self.of_type(state, key, dict)

@@ -15,6 +15,7 @@ import json
 import os
 import sys
 import time
+import urllib.parse
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NoReturn
@@ -27,6 +28,7 @@ from .characters.landmarks_auto import DEFAULT_TEMPLATE, TEMPLATE_VERTICES
 from .characters.landmarks_eval import Face
 from .core.atomic import check_writable_folder, write_text_atomic
 from .core.errors import FaceretError
+from .core.guard import OutputGuard
 from .core.load import load_mesh
 from .core.paths import DEFAULT_NPZ, VECTORS_DIR
 from .data import Character, load_character
@@ -34,6 +36,20 @@ from .methods import DEFAULT_METHOD, METHOD_NAMES
 from .methods.align import ALIGNMENTS
 
 Subparsers = argparse._SubParsersAction  # what `add_subparsers` returns
+
+Named = tuple["str | Path | None", str]  # a path (None: not given) and what it is, for errors
+
+
+def _guard(inputs: list[Named], outputs: list[Named]) -> None:
+    """Every command that writes checks first, as `faceret run` does (core/guard.py): no
+    output over an input, over another output, or over anything but a regular file."""
+    guard = OutputGuard()
+    for path, what in inputs:
+        guard.input(path, what)
+    for path, what in outputs:
+        if path is not None:
+            guard.output(path, what)
+
 
 # --------------------------------------------------------------------------- tables, vectors
 
@@ -142,6 +158,7 @@ def cmd_ict_import(args: argparse.Namespace) -> None:
     src_folder = facexmodel_folder(Path(args.facexmodel))
     if out.suffix.lower() != ".npz":
         raise FaceretError(f"{out}: the output must be an .npz file")
+    _guard([(src_folder, f"the ICT-FaceKit folder {src_folder}")], [(out, "packed .npz")])
     arrays = import_facekit(src_folder)
     save_packed(out, arrays)
     print(
@@ -165,6 +182,7 @@ def cmd_landmark_figure(args: argparse.Namespace) -> None:
     from .pictures.figures import landmark_figure
 
     npz = Path(args.npz)
+    _guard([(npz, f"the input {npz}")], [(args.out, "figure")])
     ict = load_packed(npz)
     positions = ict["neutral"].astype(np.float32)
     lm = LandmarkFile(indices=ict["landmarks68"].tolist()).landmarks88(positions, str(npz))
@@ -213,9 +231,7 @@ def cmd_make_ict(args: argparse.Namespace) -> None:
     jobs = _ict_jobs(args)
     for name, spec, out in jobs:
         glb, lm = output_paths(out)
-        for written in (glb, lm):
-            if written.resolve() == npz.resolve():
-                raise FaceretError(f"{written}: refusing to write over the input {npz}")
+        _guard([(npz, f"the input {npz}")], [(glb, "character GLB"), (lm, "landmark file")])
         character = build_character(arrays, spec, source=str(npz), progress=progress)
         write_character(character, out)
         print(describe(name, character))
@@ -280,15 +296,27 @@ def cmd_landmarks(args: argparse.Namespace) -> None:
     out = Path(args.out)
     picture = Path(args.picture) if args.picture is not None else None
     inputs = [mesh_path] + ([Path(args.template)] if args.template else [])
-    for written in (out, picture):
-        if written is not None and written.resolve() in {p.resolve() for p in inputs}:
-            raise FaceretError(f"{written}: refusing to write over an input")
+    _guard(
+        [(p, f"the input {p}") for p in inputs],
+        [(out, "landmark file"), (picture, "--picture PNG")],
+    )
     mesh = load_mesh(mesh_path)
     template = Template.load(args.template) if args.template else None
     t0 = time.perf_counter()
-    placement = place_landmarks(
-        mesh, part=args.part, up=args.up, forward=args.forward, template=template
-    )
+    try:
+        placement = place_landmarks(
+            mesh, part=args.part, up=args.up, forward=args.forward, template=template
+        )
+    except FaceretError as e:
+        if str(e).startswith(f"{mesh_path}:"):
+            raise
+        raise FaceretError(f"{mesh_path}: {e}") from None
+    except (np.linalg.LinAlgError, RuntimeError, ValueError, IndexError) as e:
+        if template is None:
+            raise
+        # a template that loads but cannot be registered (degenerate, inconsistent)
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise FaceretError(f"{args.template}: the template cannot be fitted ({first})") from None
     seconds = time.perf_counter() - t0
     if placement.orientation_note:
         print(placement.orientation_note)
@@ -321,8 +349,7 @@ def cmd_make_template(args: argparse.Namespace) -> None:
     from .characters.landmarks_auto import make_template
 
     out = Path(args.out)
-    if out.resolve() == Path(args.npz).resolve():
-        raise FaceretError(f"{out}: refusing to write over the input")
+    _guard([(args.npz, f"the input {args.npz}")], [(out, "template")])
     template, kept = make_template(args.npz, args.vertices)
     template.save(out, kept)
     print(
@@ -345,6 +372,7 @@ def cmd_landmarks_eval(args: argparse.Namespace) -> None:
 
     sources: list[Callable[[], Iterator[Face]]] = [demo_faces]
     npz = Path(args.npz) if args.npz is not None else DEFAULT_NPZ
+    _guard([(npz, f"the input {npz}")], [(args.json, "--json table")])
     if npz.is_file():
         sources.append(lambda: ict_faces(npz))
     elif args.npz is not None:
@@ -407,11 +435,33 @@ def _make_avatar_parser(sub: Subparsers) -> None:
     av.set_defaults(run=cmd_make_avatar)
 
 
+def _gltf_files(path: Path | None) -> list[Path]:
+    """A glTF file and the files beside it its buffers and images name (what reading it
+    reads); none for None."""
+    from .core.jsonfile import read_json
+
+    if path is None:
+        return []
+    files = [Path(path)]
+    if Path(path).suffix.lower() == ".gltf" and Path(path).is_file():
+        doc = read_json(path, "a glTF file")
+        named = [*doc.get("buffers", []), *doc.get("images", [])] if isinstance(doc, dict) else []
+        for entry in named:
+            uri = entry.get("uri") if isinstance(entry, dict) else None
+            if isinstance(uri, str) and not uri.lower().startswith("data:"):
+                files.append(Path(path).parent / urllib.parse.unquote(uri))
+    return files
+
+
 def cmd_make_avatar(args: argparse.Namespace) -> None:
-    from .characters.avatar import make_avatar
+    from .characters.avatar import AVATAR_FILES, make_avatar
     from .core.gltf import load_gltf
 
     out = Path(args.out)
+    _guard(
+        [(p, f"the face {p}") for p in _gltf_files(args.face)],
+        [(out / name, "avatar file") for name in AVATAR_FILES],
+    )
     face = load_gltf(args.face)[0] if args.face is not None else None
     summary = make_avatar(out, face, args.face_scale)
     for name, size in summary["files"].items():
@@ -573,10 +623,25 @@ def _export_parser(sub: Subparsers) -> None:
 
 def cmd_export(args: argparse.Namespace) -> None:
     from .bundle.export import export_bundle  # torch, as fit
+    from .bundle.format import bundle_file_names
     from .methods.registry import load_checkpoint
 
+    _guard(
+        [(args.checkpoint, f"the checkpoint {args.checkpoint}")],
+        [(Path(args.out) / name, "bundle file") for name in bundle_file_names()],
+    )
     state = load_checkpoint(args.checkpoint)
-    path = export_bundle(state, args.out)
+    try:
+        path = export_bundle(state, args.out)
+    except FaceretError:
+        raise
+    except (RuntimeError, KeyError, ValueError, TypeError, OverflowError, IndexError) as e:
+        # what the checks did not catch fails while the graph is built from the checkpoint's
+        # tensors (a mis-shaped one): the checkpoint's problem, in one line
+        raise FaceretError(
+            f"{args.checkpoint}: not a usable faceret checkpoint ({type(e).__name__}: "
+            f"{_first_line(e)})"
+        ) from None
     print(f"wrote the bundle {path} (iteration {state['iteration']})")
 
 
@@ -607,16 +672,21 @@ def cmd_eval(args: argparse.Namespace) -> None:
     """The bundle against ground truth: a JSON and a picture beside it, the metrics into its
     manifest (unless --no-manifest), the table printed."""
     from .bundle.evaluate import evaluate, format_table
-    from .bundle.read import read_manifest
+    from .bundle.read import bundle_members, read_manifest
     from .bundle.write import update_metrics
 
     stem = args.source_anim.stem if not args.source_anim.is_dir() else args.source_anim.name
     out_json = args.json or args.bundle / f"eval_{stem}.json"
     out_png = args.figure or args.bundle / f"eval_{stem}.png"
-    inputs = [args.source_anim, args.source_rig, args.target_rig, args.target_gt]
-    for p in inputs:
-        if p is not None and Path(p).resolve() in (out_json.resolve(), out_png.resolve()):
-            raise FaceretError(f"{p}: an input cannot be an output of the evaluation")
+    inputs: list[Named] = [(p, f"the bundle's {p.name}") for p in bundle_members(args.bundle)]
+    for p, what in [
+        (args.source_anim, "--source-anim"),
+        (args.source_rig, "--source-rig"),
+        (args.target_rig, "--target-rig"),
+        (args.target_gt, "--target-gt"),
+    ]:
+        inputs.append((p, f"the {what} {p}"))
+    _guard(inputs, [(out_json, "evaluation JSON"), (out_png, "evaluation figure")])
     result = evaluate(
         args.bundle,
         args.source_anim,
@@ -664,6 +734,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _first_line(e: BaseException) -> str:
+    """An exception's message cut to its first line (torch's run to dozens)."""
+    lines = str(e).strip().splitlines()
+    return lines[0] + (" …" if len(lines) > 1 else "") if lines else type(e).__name__
+
+
 def _fail(message: str, code: int) -> NoReturn:
     print(f"error: {message}", file=sys.stderr)
     sys.exit(code)
@@ -691,7 +767,7 @@ def main(argv: list[str] | None = None) -> None:
         if os.environ.get("FACERET_DEBUG"):
             raise
         _fail(
-            f"unexpected {type(e).__name__}: {e} (a bug in faceret-train; "
+            f"unexpected {type(e).__name__}: {_first_line(e)} (a bug in faceret-train; "
             "FACERET_DEBUG=1 shows where)",
             2,
         )

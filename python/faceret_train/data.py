@@ -399,9 +399,13 @@ def prepare_character(
         part_of = (character.to_full, character.file_vertex_count)
     chunks = [animation_frames(p, character.mesh, part_of) for p in anim_paths]
     frames = np.concatenate(chunks)
-    picked = pick_frames(frames, character.mesh.positions, frame_count)
-    train, test = split_frames(picked, test_fraction, seed)
-    norm = Standardisation.fit(frames[train], std_floor_rel)
+    try:
+        picked = pick_frames(frames, character.mesh.positions, frame_count)
+        train, test = split_frames(picked, test_fraction, seed)
+        norm = Standardisation.fit(frames[train], std_floor_rel)
+    except FaceretError as e:  # name the files the frames came from
+        files = ", ".join(str(p) for p in anim_paths)
+        raise FaceretError(f"{files} (character '{character.name}'): {e}") from None
     return CharacterData(
         character=character,
         anim_paths=[str(p) for p in anim_paths],

@@ -49,6 +49,7 @@ from ..core.units import MM_PER_UNIT, check_units, face_height, infer_units
 from ..data import Character, frames_of_part, rig_of
 from ..methods.baselines import BASELINES
 from ..pictures.plots import retarget_figure_png
+from .format import MANIFEST
 from .read import Bundle, OrtRetargeter, load_bundle
 
 UNIT_SCALE = MM_PER_UNIT
@@ -126,6 +127,11 @@ def resolve_units(explicit: str | None, bundle: Bundle) -> tuple[str, str]:
         declared = declared.get("b")
     if isinstance(declared, str) and declared in MM_PER_UNIT:
         return declared, "the bundle"
+    if declared is not None:  # the manifest's own mistake, not a wrong --units
+        raise FaceretError(
+            f"{bundle.path / MANIFEST}: the 'units' of character 'b' is {declared!r}, not one "
+            f"of {', '.join(MM_PER_UNIT)} (pass --units to override it)"
+        )
     b = bundle.b
     height = face_height(b.mesh.positions, b.landmarks)
     return infer_units(b.mesh.positions, b.landmarks), f"the target's face ({height:.3g} tall)"

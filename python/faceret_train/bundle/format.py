@@ -20,6 +20,13 @@ FILES = {
     "a": {"rest": "a_rest.glb", "landmarks": "a_landmarks.json"},
     "b": {"rest": "b_rest.glb", "landmarks": "b_landmarks.json"},
 }
+
+
+def bundle_file_names() -> list[str]:
+    """Every file an export writes into a bundle folder."""
+    return [MANIFEST, MODEL, *(name for f in FILES.values() for name in f.values())]
+
+
 TABLE_INPUTS = [
     "mesh_nbr_idx",
     "mesh_nbr_w",

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import FaceretError, file_error
+from ..core.files import not_regular_error
 from ..core.jsonfile import read_json
 from ..core.landmarks import LANDMARK_COUNT, LandmarkFile
 from ..core.load import load_mesh
@@ -191,8 +192,22 @@ def _read_checked_manifest(root: Path) -> tuple[dict[str, Any], dict[str, Charac
     return m, check_manifest(m, p)
 
 
+def bundle_members(path: str | Path) -> list[Path]:
+    """The files of the bundle folder `path` its manifest names, the manifest first: what
+    reading the bundle reads (a command must not write over them)."""
+    root = Path(path)
+    m, entries = _read_checked_manifest(root)
+    names = [MANIFEST, str(m["model"])]
+    for entry in entries.values():
+        names += [entry.rest, entry.landmarks]
+    return [root / n for n in names]
+
+
 def _member(root: Path, manifest: Path, label: str, name: str) -> Path:
     path = root / name
+    wrong = not_regular_error(path)  # a symlink to /dev/zero or a FIFO is there, not a file
+    if wrong is not None:
+        raise wrong
     if not path.is_file():
         raise file_error(path, f"missing: {manifest} names it as '{label}'")
     return path

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from ..core.atomic import make_output_folder, write_bytes_atomic, write_text_atomic
 from ..core.errors import FaceretError
 from ..core.gltf_write import write_glb
+from ..core.jsonfile import MAX_VALUES, count_values
 from ..core.landmarks import IBUG_COUNT, LANDMARK_COUNT, LandmarkFile
 from ..core.mesh import Mesh
 from .format import BUNDLE_FORMAT, BUNDLE_VERSION, FILES, MANIFEST, MODEL
@@ -39,6 +40,12 @@ def write_bundle(
     `units` each one's length unit ("m", "cm" or "mm"). The manifest is written last, so a
     half-written bundle has none."""
     out = Path(out_dir)
+    for part, value in (("training", training), ("metrics", metrics)):
+        if count_values(value) > MAX_VALUES:  # before any file: no half-written bundle
+            raise FaceretError(
+                f"{out / MANIFEST}: the manifest's '{part}' would hold more than {MAX_VALUES} "
+                "values; not written"
+            )
     make_output_folder(out)
     write_bytes_atomic(out / MODEL, onnx_bytes)
     chars: dict[str, Any] = {}

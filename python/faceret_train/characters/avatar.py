@@ -496,6 +496,9 @@ def glb_of(doc: dict[str, Any], blob: bytes, png: bytes) -> bytes:
     return bytes(out)
 
 
+AVATAR_FILES = ("avatar.glb", "avatar.gltf", "avatar.bin", "avatar_skin.png")
+
+
 def make_avatar(
     out_dir: Path, face: Mesh | None = None, face_scale: float = 0.01
 ) -> dict[str, Any]:
@@ -528,4 +531,10 @@ def make_avatar(
     }
 
 
-__all__ = ["arkit_face_targets", "arkit_target_names", "face_to_avatar", "make_avatar"]
+__all__ = [
+    "AVATAR_FILES",
+    "arkit_face_targets",
+    "arkit_target_names",
+    "face_to_avatar",
+    "make_avatar",
+]

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from ..core.atomic import write_bytes_atomic
 from ..core.errors import FaceretError, file_error
+from ..core.files import read_regular
 from ..core.obj import load_obj_polygons
 
 FACE_VERTICES = 9409
@@ -175,7 +176,7 @@ def load_packed(npz_path: str | Path) -> dict[str, NDArray[Any]]:
     """Read a packed face .npz (such as shared `ict_face.npz`) into a dict of arrays."""
     path = Path(npz_path)
     try:
-        loaded = np.load(path, allow_pickle=False)
+        loaded = np.load(io.BytesIO(read_regular(path)), allow_pickle=False)
     except OSError as e:
         raise file_error(path, f"cannot read the file ({e.strerror or e})") from None
     except Exception as e:  # not a zip/npy file (BadZipFile, ValueError, EOFError)

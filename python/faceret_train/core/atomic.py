@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 
 from .errors import file_error
+from .guard import check_replaceable
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
@@ -29,6 +30,7 @@ def _write(target: Path, data: bytes) -> None:
         raise NotADirectoryError(20, f"{folder} is a file, not a folder") from None
     if target.is_dir():
         raise IsADirectoryError(21, "it is a folder")
+    check_replaceable(target)  # a symlink, device or FIFO would be replaced by the rename
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
     try:
         umask = os.umask(0)

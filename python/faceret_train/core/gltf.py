@@ -35,7 +35,6 @@ import json
 import math
 import os
 import re
-import stat
 import struct
 import urllib.parse
 from dataclasses import dataclass, field
@@ -46,6 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FaceretError, file_error
+from .files import is_regular, open_regular, read_regular
 from .mesh import Animation, GltfSource, Mesh, Part
 
 GLB_MAGIC = 0x46546C67  # "glTF"
@@ -282,19 +282,18 @@ def _read_beside(path: Path, uri: str, length: int, i: int) -> bytes:
             f"buffers[{i}]: '{shown}' is a link that leads outside the glTF's folder: not read"
         )
 
-    def check(st: os.stat_result) -> None:
-        if not stat.S_ISREG(st.st_mode):
-            raise _MalformedError(f"buffers[{i}]: '{shown}' is not a regular file: not read")
-        if st.st_size < length:
-            raise _MalformedError(
-                f"buffers[{i}]: '{shown}' has {st.st_size} bytes, its byteLength says {length}"
-            )
-
+    if not is_regular(resolved):  # a FIFO would block, a device never end
+        raise _MalformedError(f"buffers[{i}]: '{shown}' is not a regular file: not read")
     try:
-        check(os.stat(resolved))  # before opening: opening a FIFO would wait for a writer
-        with open(resolved, "rb") as f:
-            check(os.fstat(f.fileno()))
+        with open_regular(resolved) as f:  # checked again on the handle, opened non-blocking
+            size = os.fstat(f.fileno()).st_size
+            if size < length:
+                raise _MalformedError(
+                    f"buffers[{i}]: '{shown}' has {size} bytes, its byteLength says {length}"
+                )
             return f.read(length)
+    except FaceretError:
+        raise _MalformedError(f"buffers[{i}]: '{shown}' is not a regular file: not read") from None
     except OSError as e:
         why = e.strerror or type(e).__name__
         raise _MalformedError(f"buffers[{i}]: cannot read buffer '{shown}' ({why})") from None
@@ -686,12 +685,7 @@ def _sample(
 
 def _read_regular(path: Path) -> bytes:
     """A FIFO or device named `x.glb` would block or never end."""
-    try:
-        if not stat.S_ISREG(os.stat(path).st_mode):
-            raise file_error(path, "not a regular file")
-        return path.read_bytes()
-    except OSError as e:
-        raise file_error(path, f"cannot read the file ({e.strerror or e})") from None
+    return read_regular(path)
 
 
 def _build(path: Path, fps: float) -> tuple[Mesh, list[Animation]]:

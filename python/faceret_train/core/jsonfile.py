@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .errors import file_error
+from .files import MAX_JSON_BYTES, read_regular
 
 MAX_DEPTH = 127  # serde_json refuses the 128th nested list or object
 _STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
@@ -24,13 +25,7 @@ def read_json(path: str | Path, what: str) -> Any:
     p = Path(path)
     if p.is_dir():
         raise file_error(p, f"is a folder, not {what}")
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise file_error(p, "no such file") from None
-    except OSError as e:
-        raise file_error(p, f"cannot read the file ({e.strerror or e})") from None
-    return parse_json(data, p, what)
+    return parse_json(read_regular(p, MAX_JSON_BYTES), p, what)
 
 
 def parse_json(data: bytes, path: str | Path, what: str) -> Any:
@@ -49,6 +44,26 @@ def parse_json(data: bytes, path: str | Path, what: str) -> Any:
         ) from None
     except ValueError as e:  # a constant or an infinite number
         raise file_error(path, f"not {what}: {e}") from None
+
+
+MAX_VALUES = 1_000_000  # values a document faceret-train writes may hold (manifests: hundreds)
+
+
+def count_values(value: Any, limit: int = MAX_VALUES) -> int:
+    """The values (lists, objects and leaves) of a JSON-like value as `json.dumps` would write
+    them, or `limit + 1` as soon as there are more: a list that refers to itself many times
+    over (20 lists of 20, eight deep: 1.4 MB as a pickle) writes out 20⁸ leaves."""
+    count, stack = 0, [value]
+    while stack:
+        v = stack.pop()
+        count += 1
+        if count > limit:
+            return limit + 1
+        if isinstance(v, dict):
+            stack.extend(v.values())
+        elif isinstance(v, (list, tuple)):
+            stack.extend(v)
+    return count
 
 
 def nesting_depth(data: bytes) -> int:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import file_error
+from .files import read_regular
 from .mesh import Animation
 
 TIMECODE_FRAME_BASE = 60.0
@@ -133,10 +134,7 @@ def parse_livelink_csv(text: str, path: str | Path, name: str | None = None) -> 
 
 def load_livelink_csv(path: str | Path) -> Animation:
     """Load a Live Link Face CSV as a weights animation named after the file."""
-    try:
-        text = Path(path).read_bytes().decode("utf-8", errors="replace")
-    except OSError as e:
-        raise file_error(path, f"cannot read the file ({e.strerror or e})") from None
+    text = read_regular(path).decode("utf-8", errors="replace")
     return parse_livelink_csv(text, path)
 
 

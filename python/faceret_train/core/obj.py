@@ -12,7 +12,7 @@ import os
 import re
 import warnings
 from array import array
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from itertools import islice
 from pathlib import Path
@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .atomic import write_text_atomic
 from .errors import FaceretError, file_error
+from .files import open_regular
 from .mesh import Mesh, Part
 
 
@@ -100,6 +101,11 @@ _WHITESPACE_BYTE = re.compile(rb"[ \t\r\n]")
 # lines whose keyword the reader never uses: they do not end a run of `v` or `f` lines
 _IGNORED_HEADS = frozenset([b"vt", b"vn", b"vp", b"s ", b"l ", b"p ", b"\n", b"\r\n"])
 _MAX_FAST_DIGITS = 9  # longer indices (maybe past u32) take the exact path
+_MIN_FAST_LINES = 8  # shorter runs take the exact path: numpy's fixed cost is ~100 lines' worth
+_BOM = b"\xef\xbb\xbf"
+# the most parts a file may have (mesh.rs's MAX_PARTS in io/obj.rs): each costs a few hundred
+# bytes here and more in whatever lists them; real files have tens
+MAX_PARTS = 10_000
 
 
 def _text(raw: bytes) -> str:
@@ -276,7 +282,7 @@ class _Reader:
         head = raw[:2]
         if head in (b"v ", b"f ") and len(raw) < _CHUNK_BYTES:
             if head == b"f ":
-                self._open_part_if_needed()
+                self._open_part_if_needed(n)
             self.buffer.append(raw)
             self.buffer_lines.append(n)
             self.buffer_kind = head
@@ -284,7 +290,7 @@ class _Reader:
         if head == b"f ":
             corners = _long_face(raw)
             if corners is not None:
-                self._open_part_if_needed()
+                self._open_part_if_needed(n)
                 self._add_face(n, corners)
                 return b"", 0
         if head in _IGNORED_HEADS or raw[:1] == b"#":
@@ -326,7 +332,7 @@ class _Reader:
             corners.append(_corner(m.group(), known, self.path, n))
         if len(corners) < 3:
             raise file_error(self.path, f"face with {len(corners)} vertices (need 3)", n)
-        self._open_part_if_needed()
+        self._open_part_if_needed(n)
         self._add_face(n, np.frombuffer(corners, np.int64).copy())
 
     def _add_face(self, n: int, corners: NDArray[np.int64]) -> None:
@@ -335,10 +341,17 @@ class _Reader:
         self.indices.append(corners)
         self.face_lines.append(n)
 
-    def _open_part_if_needed(self) -> None:
+    def _open_part_if_needed(self, n: int) -> None:
         """A part starts at a face whenever the (object, group, material) in effect differs
         from the part opened last."""
         if self.state != self.open_state:
+            if len(self.part_names) >= MAX_PARTS:
+                raise file_error(
+                    self.path,
+                    f"more than {MAX_PARTS} parts (runs of faces under one object, group and "
+                    f"material): faceret reads at most {MAX_PARTS}",
+                    n,
+                )
             self.part_names.append(part_name(self.state[0], self.state[1]))
             self.part_materials.append(self.state[2])
             self.part_starts.append(self.polygon_count)
@@ -352,7 +365,7 @@ class _Reader:
         lines, numbers, kind = self.buffer, self.buffer_lines, self.buffer_kind
         self.buffer, self.buffer_lines, self.buffer_kind = [], [], b""
         if kind == b"v ":
-            xyz = _vertex_chunk(lines)
+            xyz = _vertex_chunk(lines) if len(lines) >= _MIN_FAST_LINES else None
             if xyz is None:  # the exact path, line by line, for its error or its result
                 pairs = zip(numbers, lines, strict=True)
                 rows = [self._xyz(n, _split_keyword(_text(raw))[1]) for n, raw in pairs]
@@ -360,7 +373,7 @@ class _Reader:
             self._add_positions(xyz.reshape(-1, 3), numbers)
             self.vertex_count += len(lines)
             return
-        parsed = _face_chunk(lines)
+        parsed = _face_chunk(lines) if len(lines) >= _MIN_FAST_LINES else None
         if parsed is not None:
             self.sizes.append(parsed[0])
             self.indices.append(parsed[1])
@@ -421,7 +434,7 @@ def _read_lines(lines: Iterable[bytes], path: str | Path) -> ObjPolygons:
     reader = _Reader(path)
     kind, size = b"", 0
     buffer, numbers = reader.buffer, reader.buffer_lines
-    for n, raw in enumerate(lines, start=1):
+    for n, raw in enumerate(_without_bom(lines), start=1):
         head = raw[:2]
         if head == kind:
             size += len(raw)
@@ -434,6 +447,17 @@ def _read_lines(lines: Iterable[bytes], path: str | Path) -> ObjPolygons:
         kind, size = reader.other(n, raw)
         buffer, numbers = reader.buffer, reader.buffer_lines
     return reader.finish()
+
+
+def _without_bom(lines: Iterable[bytes]) -> Iterator[bytes]:
+    """The lines, the first without a UTF-8 byte order mark (Windows editors write one; it is
+    not part of the first keyword)."""
+    it = iter(lines)
+    first = next(it, None)
+    if first is None:
+        return
+    yield first.removeprefix(_BOM)
+    yield from it
 
 
 def parse_obj_polygons(text: str | bytes, path: str | Path) -> ObjPolygons:
@@ -456,7 +480,7 @@ def load_obj_polygons(path: str | Path) -> ObjPolygons:
     if p.is_dir():
         raise file_error(path, "is a folder, not an OBJ file")
     try:
-        with open(p, "rb") as f:
+        with open_regular(p) as f:  # a FIFO or /dev/zero would block or never end
             return _read_lines(f, path)
     except OSError as e:
         raise file_error(path, f"cannot read the file ({e.strerror or e})") from None

@@ -123,48 +123,56 @@ def assign_regions(
     p = positions.astype(np.float64)
     a = p[landmarks]
     out = np.empty(p.shape[0], np.int64)
+    # tied vertices and their best squared distance: the tied landmarks are found again from
+    # it, so memory stays a few bytes a vertex whatever the ties (a million coincident vertices
+    # tie every landmark everywhere)
     tied_vertices: list[NDArray[np.int64]] = []
-    tied_masks: list[NDArray[np.bool_]] = []
+    tied_best: list[NDArray[np.float64]] = []
     chunk = 4096  # bounds the (chunk, K) distance matrix
     for s in range(0, p.shape[0], chunk):
-        q = p[s : s + chunk]
-        dx = q[:, None, 0] - a[None, :, 0]
-        dy = q[:, None, 1] - a[None, :, 1]
-        dz = q[:, None, 2] - a[None, :, 2]
-        d = dx * dx + dy * dy + dz * dz
+        d = _squared_distances(p[s : s + chunk], a)
         out[s : s + chunk] = np.argmin(d, axis=1)
-        at_best = d == d.min(axis=1, keepdims=True)
-        rows = np.flatnonzero(at_best.sum(axis=1) > 1)
+        best = d.min(axis=1)
+        rows = np.flatnonzero((d == best[:, None]).sum(axis=1) > 1)
         if rows.size:
             tied_vertices.append(rows + s)
-            tied_masks.append(at_best[rows])
+            tied_best.append(best[rows])
     if tied_vertices:
         _break_ties_by_hops(
-            p.shape[0],
-            edges,
-            landmarks,
-            np.concatenate(tied_vertices),
-            np.concatenate(tied_masks),
-            out,
+            p, edges, landmarks, np.concatenate(tied_vertices), np.concatenate(tied_best), out
         )
     return out
 
 
+def _squared_distances(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(len(q), len(a)) squared distances, x, y, z summed in order (as the Rust side)."""
+    dx = q[:, None, 0] - a[None, :, 0]
+    dy = q[:, None, 1] - a[None, :, 1]
+    dz = q[:, None, 2] - a[None, :, 2]
+    return dx * dx + dy * dy + dz * dz
+
+
 def _break_ties_by_hops(
-    n: int,
+    p: NDArray[np.float64],
     edges: NDArray[np.int64],
     landmarks: NDArray[np.int64],
     vertices: NDArray[np.int64],
-    candidates: NDArray[np.bool_],
+    best: NDArray[np.float64],
     out: NDArray[np.int64],
 ) -> None:
-    indptr, neighbors = adjacency_csr(n, edges)
-    involved = np.flatnonzero(candidates.any(axis=0))
-    hops = np.full((vertices.size, landmarks.size), np.iinfo(np.int64).max, np.int64)
-    for k in involved.tolist():
-        hops[:, k] = hop_distances(indptr, neighbors, int(landmarks[k]))[vertices]
-    hops[~candidates] = np.iinfo(np.int64).max
-    out[vertices] = np.argmin(hops, axis=1)  # fewest hops, then the lower landmark index
+    """Each tied vertex goes to the landmark at its best distance fewest hops away, then the
+    lower landmark index: landmarks in index order, one hop-distance array at a time."""
+    indptr, neighbors = adjacency_csr(p.shape[0], edges)
+    best_hops = np.full(vertices.size, np.iinfo(np.int64).max, np.int64)
+    q = p[vertices]
+    for k in range(landmarks.size):
+        at_best = _squared_distances(q, p[landmarks[k : k + 1]])[:, 0] == best
+        if not at_best.any():
+            continue
+        hops = hop_distances(indptr, neighbors, int(landmarks[k]))[vertices]
+        better = at_best & (hops < best_hops)  # strictly: the lower index keeps an equal count
+        best_hops[better] = hops[better]
+        out[vertices[better]] = k
 
 
 def adjacency_csr(n: int, edges: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:

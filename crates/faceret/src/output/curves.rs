@@ -194,14 +194,21 @@ impl BindingReport {
     pub fn new(curves: &[String], binding: &CurveBinding, rig: &Mesh) -> BindingReport {
         let mut bound: Vec<(String, Vec<String>)> = Vec::new();
         let mut driven = vec![false; rig.morph_targets.len()];
-        for (c, name) in curves.iter().enumerate() {
-            let targets: Vec<String> = binding
-                .pairs
-                .iter()
-                .filter(|&&(pc, _)| pc == c)
-                .map(|&(_, t)| {
+        // each curve's targets in one pass over the pairs (not a pass per curve: 10⁵ curves
+        // took quadratic time)
+        let mut per_curve: Vec<Vec<usize>> = vec![Vec::new(); curves.len()];
+        for &(c, t) in &binding.pairs {
+            if let Some(list) = per_curve.get_mut(c) {
+                list.push(t);
+            }
+        }
+        for (name, targets) in curves.iter().zip(per_curve) {
+            let targets: Vec<String> = targets
+                .into_iter()
+                .filter_map(|t| {
+                    let target = rig.morph_targets.get(t)?;
                     driven[t] = true;
-                    rig.morph_targets[t].name.clone()
+                    Some(target.name.clone())
                 })
                 .collect();
             if !targets.is_empty() {

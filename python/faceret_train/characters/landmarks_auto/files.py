@@ -89,7 +89,12 @@ def landmarks_for_fit(
     out = out_dir / f"auto_{side}_landmarks.json"
     picture = picture_path_for(out)
     t0 = time.perf_counter()
-    placement = place_landmarks(mesh, part=part)
+    try:
+        placement = place_landmarks(mesh, part=part)
+    except FaceretError as e:
+        if str(e).startswith(f"{mesh_path}:"):
+            raise
+        raise FaceretError(f"{mesh_path}: {e}") from None
     if placement.orientation_note:
         print(f"{side}: {placement.orientation_note}")
     write_placement(mesh, placement, out, picture, inputs, f"{mesh_path.name}: 68 landmarks")

@@ -13,6 +13,7 @@ import numpy as np
 
 from ...core.atomic import write_bytes_atomic
 from ...core.errors import FaceretError
+from ...core.files import read_regular
 from ...core.landmarks import IBUG_COUNT
 from ..ict_import import load_packed
 from ..remesh import decimate
@@ -21,6 +22,26 @@ from .geometry import F64, I64
 TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "templates"
 DEFAULT_TEMPLATE = TEMPLATE_DIR / "ict_face_template.npz"
 TEMPLATE_VERTICES = 1500
+
+
+def _check_template(p: Path, positions: F64, triangles: I64, landmarks: I64) -> None:
+    """A template the placement can use: finite (V, 3) positions of some extent, (T, 3)
+    triangles and 68 landmarks that are vertices of it; one-line errors naming the file."""
+    if positions.ndim != 2 or positions.shape[1:] != (3,) or len(positions) < IBUG_COUNT:
+        raise FaceretError(f"{p}: 'positions' must be at least {IBUG_COUNT} (x, y, z) rows")
+    if not np.isfinite(positions).all():
+        raise FaceretError(f"{p}: 'positions' holds a NaN or infinite coordinate")
+    if np.ptp(positions, axis=0).min() <= 0:
+        raise FaceretError(f"{p}: the template is flat or a point (no extent along an axis)")
+    n = len(positions)
+    if triangles.ndim != 2 or triangles.shape[1:] != (3,) or len(triangles) == 0:
+        raise FaceretError(f"{p}: 'triangles' must be (T, 3) vertex indices")
+    if triangles.min() < 0 or triangles.max() >= n:
+        raise FaceretError(f"{p}: 'triangles' refers past its {n} vertices")
+    if landmarks.shape != (IBUG_COUNT,) or landmarks.min() < 0 or landmarks.max() >= n:
+        raise FaceretError(f"{p}: 'landmarks68' must be 68 vertex indices")
+    if len(np.unique(landmarks)) != IBUG_COUNT:
+        raise FaceretError(f"{p}: 'landmarks68' names a vertex twice")
 
 
 @dataclass
@@ -35,16 +56,17 @@ class Template:
     @staticmethod
     def load(path: str | Path = DEFAULT_TEMPLATE) -> Template:
         p = Path(path)
+        data = read_regular(p)  # a FIFO or /dev/zero would block or never end
         try:
-            with np.load(p, allow_pickle=False) as z:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 positions = np.asarray(z["positions"], np.float64)
                 triangles = np.asarray(z["triangles"], np.int64)
                 landmarks = np.asarray(z["landmarks68"], np.int64)
                 source = str(z["source"]) if "source" in z.files else ""
-        except (OSError, KeyError, ValueError) as e:
-            raise FaceretError(f"{p}: not a landmark template ({e})") from None
-        if landmarks.shape != (IBUG_COUNT,) or landmarks.max() >= len(positions):
-            raise FaceretError(f"{p}: 'landmarks68' must be 68 vertex indices")
+        except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise FaceretError(f"{p}: not a landmark template ({first})") from None
+        _check_template(p, positions, triangles, landmarks)
         return Template(positions, triangles, landmarks, source)
 
     def save(self, path: str | Path, kept: I64 | None = None) -> None:
