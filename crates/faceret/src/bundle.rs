@@ -27,6 +27,9 @@ pub struct Manifest {
     pub model: String,
     pub a: CharacterEntry,
     pub b: CharacterEntry,
+    /// `checksums`: (file name, SHA-256 in lowercase hex) of each file listed; empty when the
+    /// manifest has none (bundles exported before checksums were written).
+    pub checksums: Vec<(String, String)>,
     /// The whole manifest as written (normalisation, training configuration, metrics, ...).
     pub value: serde_json::Value,
 }
@@ -120,7 +123,14 @@ impl Manifest {
         };
         let a = character_entry(chars, Side::A).map_err(bad)?;
         let b = character_entry(chars, Side::B).map_err(bad)?;
-        Ok(Manifest { model, a, b, value })
+        let checksums = checksums_field(top).map_err(bad)?;
+        Ok(Manifest {
+            model,
+            a,
+            b,
+            checksums,
+            value,
+        })
     }
 
     pub fn character(&self, side: Side) -> &CharacterEntry {
@@ -188,6 +198,12 @@ fn file_name_field(
         }
         None => return Err(format!("no '{label}'{what}")),
     };
+    check_file_name(value, label)?;
+    Ok(value.clone())
+}
+
+/// A plain name of a file inside the bundle folder (no absolute path, no `..`, no NUL).
+fn check_file_name(value: &str, label: &str) -> std::result::Result<(), String> {
     let rel = Path::new(value);
     if value.is_empty()
         || value.contains('\0')
@@ -201,7 +217,97 @@ fn file_name_field(
             value.escape_debug()
         ));
     }
-    Ok(value.clone())
+    Ok(())
+}
+
+/// The prefix of a checksum in the manifest.
+const SHA256: &str = "sha256:";
+
+/// `checksums` (optional): an object of file name → `"sha256:HEX"` (64 hex digits).
+fn checksums_field(top: &Object) -> std::result::Result<Vec<(String, String)>, String> {
+    let map = match field(top, "checksums") {
+        None => return Ok(Vec::new()),
+        Some(serde_json::Value::Object(map)) => map,
+        Some(other) => {
+            return Err(format!(
+                "'checksums' must be an object of file name → \"sha256:HEX\", not {}",
+                kind(other)
+            ))
+        }
+    };
+    let mut out = Vec::with_capacity(map.len());
+    for (name, digest) in map {
+        check_file_name(name, "checksums")?;
+        let hex = digest
+            .as_str()
+            .and_then(|d| d.strip_prefix(SHA256))
+            .filter(|h| h.len() == 64 && h.bytes().all(|b| b.is_ascii_hexdigit()))
+            .ok_or_else(|| {
+                format!(
+                    "'checksums.{}' must be \"sha256:\" and 64 hex digits, not {}",
+                    name.escape_debug(),
+                    quote(digest)
+                )
+            })?;
+        out.push((name.clone(), hex.to_ascii_lowercase()));
+    }
+    Ok(out)
+}
+
+/// The SHA-256 of the file `path`, in lowercase hex.
+pub fn sha256_of(path: &Path) -> Result<String> {
+    use sha2::Digest;
+    let bytes = crate::files::read_regular(path, crate::files::MAX_FILE_BYTES)?;
+    let digest = sha2::Sha256::digest(&bytes);
+    Ok(digest.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// With `checksums` in the manifest: it lists every file the bundle reads (`members`), and
+/// each listed file has its checksum. A bundle without `checksums` (exported before them)
+/// loads unchecked.
+fn verify_checksums(dir: &Path, manifest: &Manifest, manifest_path: &Path) -> Result<()> {
+    if manifest.checksums.is_empty() {
+        return Ok(());
+    }
+    let members = [
+        &manifest.model,
+        &manifest.a.rest,
+        &manifest.a.landmarks,
+        &manifest.b.rest,
+        &manifest.b.landmarks,
+    ];
+    // `./a_rest.glb` and `a_rest.glb` name one file
+    let plain = |name: &str| -> PathBuf {
+        Path::new(name)
+            .components()
+            .filter(|c| !matches!(c, Component::CurDir))
+            .collect()
+    };
+    let listed = |name: &str| {
+        let key = plain(name);
+        manifest.checksums.iter().find(|(n, _)| plain(n) == key)
+    };
+    for name in members {
+        let Some((_, expected)) = listed(name) else {
+            return Err(Error::format(
+                manifest_path,
+                format!("'checksums' lists no '{name}', a file of the bundle"),
+            ));
+        };
+        let path = dir.join(name);
+        let got = sha256_of(&path)?;
+        if got != *expected {
+            return Err(Error::format(
+                &path,
+                format!(
+                    "its SHA-256 is {got}, but {} says {SHA256}{expected}: the file changed \
+                     or was damaged after export",
+                    manifest_path.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// What kind of JSON value this is, for messages.
@@ -311,6 +417,7 @@ impl Bundle {
         let model_path = member(dir, &manifest_path, "model", &manifest.model)?;
         let a = load_character(dir, &manifest_path, Side::A, &manifest.a)?;
         let b = load_character(dir, &manifest_path, Side::B, &manifest.b)?;
+        verify_checksums(dir, &manifest, &manifest_path)?;
         Ok(Bundle {
             dir: dir.to_path_buf(),
             manifest: manifest.value,

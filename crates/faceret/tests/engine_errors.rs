@@ -10,12 +10,17 @@ fn fixture() -> PathBuf {
 }
 
 /// A copy of the fixture bundle in a temporary folder.
+/// A copy of the fixture to damage: without the manifest's checksums, so that each test sees
+/// the check it is about (the checksums' own test is in hardening.rs).
 fn copy() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     for e in std::fs::read_dir(fixture()).unwrap() {
         let p = e.unwrap().path();
         std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
     }
+    edit_manifest(dir.path(), |v| {
+        v.as_object_mut().unwrap().remove("checksums");
+    });
     dir
 }
 

@@ -226,6 +226,22 @@ fn refusal(model: &[u8]) -> Error {
     }
 }
 
+/// A copy of the fixture bundle whose model a test replaces with a crafted one: without the
+/// manifest's checksums, which would refuse the crafted model before the backend sees it.
+fn fixture_copy_to_craft() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for f in std::fs::read_dir(fixture()).unwrap() {
+        let p = f.unwrap().path();
+        std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
+    }
+    let manifest = dir.path().join("faceret.json");
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    m.as_object_mut().unwrap().remove("checksums");
+    std::fs::write(&manifest, m.to_string()).unwrap();
+    dir
+}
+
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/engine_tiny")
 }
@@ -255,11 +271,7 @@ fn the_builder_makes_models_the_backend_accepts() {
 /// range: `faceret run --backend native` exited with a panic (101).
 #[test]
 fn a_huge_initializer_without_data_is_an_error_in_the_bundle_loader() {
-    let dir = tempfile::tempdir().unwrap();
-    for e in std::fs::read_dir(fixture()).unwrap() {
-        let p = e.unwrap().path();
-        std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
-    }
+    let dir = fixture_copy_to_craft();
     let m = bundle_model(
         vec![node(
             "Gather",
@@ -419,11 +431,7 @@ fn operators_it_does_not_run_are_named_with_their_node() {
         "{e}"
     );
     // The same from a bundle: the model file is named, the kind kept.
-    let dir = tempfile::tempdir().unwrap();
-    for f in std::fs::read_dir(fixture()).unwrap() {
-        let p = f.unwrap().path();
-        std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
-    }
+    let dir = fixture_copy_to_craft();
     std::fs::write(dir.path().join("model.onnx"), &tanh).unwrap();
     let native = RetargetOptions {
         backend: Backend::Native,

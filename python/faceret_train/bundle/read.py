@@ -5,7 +5,9 @@ in onnxruntime."""
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -14,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import FaceretError, file_error
-from ..core.files import not_regular_error
+from ..core.files import not_regular_error, read_regular
 from ..core.jsonfile import read_json
 from ..core.landmarks import LANDMARK_COUNT, LandmarkFile
 from ..core.load import load_mesh
@@ -167,9 +169,62 @@ def check_manifest(m: Any, p: Path) -> dict[str, CharacterEntry]:
             raise ValueError("no 'characters'")
         if not isinstance(chars, dict):
             raise ValueError(f"'characters' must be an object, not {_kind(chars)}")
-        return {key: _character_entry(chars, key) for key in ("a", "b")}
+        entries = {key: _character_entry(chars, key) for key in ("a", "b")}
+        manifest_checksums(m)
+        return entries
     except ValueError as e:
         raise bad(str(e)) from None
+
+
+_SHA256 = "sha256:"
+_HEX64 = re.compile(r"[0-9A-Fa-f]{64}")
+
+
+def manifest_checksums(m: dict[str, Any]) -> dict[str, str]:
+    """`checksums` (optional): file name → SHA-256 in lowercase hex; ValueError (with the
+    message bundle.rs gives) when it is not an object of file name → "sha256:HEX"."""
+    c = _field(m, "checksums")
+    if c is None:
+        return {}
+    if not isinstance(c, dict):
+        raise ValueError(
+            f"'checksums' must be an object of file name → \"sha256:HEX\", not {_kind(c)}"
+        )
+    out: dict[str, str] = {}
+    for name, digest in c.items():
+        _file_name({"checksums": name}, "checksums", "checksums")
+        hex_ = digest[len(_SHA256) :] if isinstance(digest, str) else ""
+        if not (isinstance(digest, str) and digest.startswith(_SHA256) and _HEX64.fullmatch(hex_)):
+            raise ValueError(
+                f"'checksums.{_escaped(name)}' must be \"sha256:\" and 64 hex digits, not "
+                f"{_quote(digest)}"
+            )
+        out[name] = hex_.lower()
+    return out
+
+
+def sha256_of(path: Path) -> str:
+    return hashlib.sha256(read_regular(path)).hexdigest()
+
+
+def _verify_checksums(root: Path, m: dict[str, Any], names: list[str]) -> None:
+    """With `checksums` in the manifest: every file of the bundle listed, each matching (as
+    bundle.rs's `verify_checksums`); a bundle without them (older exports) loads unchecked."""
+    sums = {PurePosixPath(k): v for k, v in manifest_checksums(m).items()}
+    if not sums:
+        return
+    p = root / MANIFEST
+    for name in names:
+        expected = sums.get(PurePosixPath(name))
+        if expected is None:
+            raise file_error(p, f"'checksums' lists no '{name}', a file of the bundle")
+        got = sha256_of(root / name)
+        if got != expected:
+            raise file_error(
+                root / name,
+                f"its SHA-256 is {got}, but {p} says {_SHA256}{expected}: the file changed or "
+                "was damaged after export",
+            )
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:
@@ -239,6 +294,8 @@ def load_bundle(path: str | Path) -> Bundle:
             raise FaceretError(f"{rest} with {lmf}: {e}") from None
         ch.rig_path, ch.landmarks_path = str(rest), str(lmf)
         loaded[key] = ch
+    names = [str(m["model"])] + [n for c in entries.values() for n in (c.rest, c.landmarks)]
+    _verify_checksums(root, m, names)
     return Bundle(root, m, loaded["a"], loaded["b"])
 
 

@@ -17,7 +17,7 @@ from ..core.jsonfile import MAX_VALUES, count_values
 from ..core.landmarks import IBUG_COUNT, LANDMARK_COUNT, LandmarkFile
 from ..core.mesh import Mesh
 from .format import BUNDLE_FORMAT, BUNDLE_VERSION, FILES, MANIFEST, MODEL
-from .read import read_manifest
+from .read import read_manifest, sha256_of
 
 
 def landmark_file_88(landmarks: NDArray[np.int64]) -> LandmarkFile:
@@ -37,8 +37,8 @@ def write_bundle(
     units: dict[str, str] | None = None,
 ) -> Path:
     """Write every bundle file; `characters` maps "a"/"b" to (name, rest mesh, 88 landmarks),
-    `units` each one's length unit ("m", "cm" or "mm"). The manifest is written last, so a
-    half-written bundle has none."""
+    `units` each one's length unit ("m", "cm" or "mm"). The manifest is written last, with the
+    SHA-256 of every other file (`checksums`), so a half-written bundle has none."""
     out = Path(out_dir)
     for part, value in (("training", training), ("metrics", metrics)):
         if count_values(value) > MAX_VALUES:  # before any file: no half-written bundle
@@ -69,6 +69,11 @@ def write_bundle(
         "normalisation": normalisation,
         "training": training,
         "metrics": metrics or {},
+        # read back from disk: what the engine will hash (bit flips in a copy are refused)
+        "checksums": {
+            name: f"sha256:{sha256_of(out / name)}"
+            for name in [MODEL, *(chars[k][f] for k in ("a", "b") for f in ("rest", "landmarks"))]
+        },
     }
     write_manifest(out, manifest)
     return out
