@@ -765,3 +765,379 @@ def test_the_installed_entry_point_prints_no_traceback(tmp_path: Path) -> None:
         )
         assert r.returncode == 1, r.stderr
         assert "Traceback" not in r.stderr and r.stderr.startswith(f"error: {bad}"), r.stderr
+
+
+# --------------------------------------------------------------------------- issue 18
+# Hardening, second round: special files and unbounded reads in every reader, outputs over
+# inputs in every writing command, crafted checkpoints and templates as one-line errors,
+# memory on ordinary files, errors that name their files, the bundle's checksums.
+
+
+def _finishes(what: str, f: Any) -> BaseException | None:
+    """Runs `f()` on a daemon thread that must end within a minute (a reader blocked on a
+    FIFO fails the test instead of hanging the suite; not a timing assertion); returns the
+    exception it raised, or None."""
+    import threading
+
+    raised: list[BaseException | None] = [None]
+
+    def run() -> None:
+        try:
+            f()
+        except BaseException as e:  # noqa: BLE001 - handed to the test
+            raised[0] = e
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    t.join(60)
+    assert not t.is_alive(), f"{what}: still reading after a minute (blocked on a FIFO?)"
+    return raised[0]
+
+
+def _readers() -> dict[str, Any]:
+    from faceret_train.characters.landmarks_auto.template import Template
+    from faceret_train.checkpoint import read_checkpoint
+    from faceret_train.core.gltf import load_gltf
+    from faceret_train.core.jsonfile import read_json
+    from faceret_train.core.livelink import load_livelink_csv
+
+    return {
+        "face.obj": io_obj.load_obj,
+        "take.csv": load_livelink_csv,
+        "landmarks.json": LandmarkFile.load,
+        "rig.glb": load_gltf,
+        "checkpoint.pt": read_checkpoint,
+        "template.npz": Template.load,
+        "faceret.json": lambda p: read_json(p, "a faceret bundle manifest"),
+    }
+
+
+@pytest.mark.parametrize("special", ["zero", "fifo"])
+def test_every_reader_refuses_special_files_without_blocking(special: str, tmp_path: Path) -> None:
+    """Issue 18: a symlink to /dev/zero as an OBJ, CSV, landmark file, checkpoint filled
+    memory (8 GB for `landmarks zero.obj`, 5.2 GB for `export zero.pt`); a FIFO hung
+    `landmarks`, `fit --source-anim`, `export`, `eval`."""
+    for name, read in _readers().items():
+        path = tmp_path / f"{special}_{name}"
+        if special == "zero":
+            path.symlink_to("/dev/zero")
+        else:
+            os.mkfifo(path)
+        e = _finishes(name, lambda read=read, path=path: read(path))
+        assert isinstance(e, FaceretError), (name, e)
+        assert str(e).startswith(f"{path}: not a regular file"), (name, str(e))
+
+
+def test_a_bundle_member_that_is_not_a_file_is_not_called_missing(tmp_path: Path) -> None:
+    d = tmp_path / "b"
+    shutil.copytree(
+        DEMO, d, ignore=shutil.ignore_patterns("*.png", "eval_*", "source_*", "target_*")
+    )
+    (d / "a_landmarks.json").unlink()
+    (d / "a_landmarks.json").symlink_to("/dev/zero")
+    with pytest.raises(FaceretError, match=r"a_landmarks\.json: not a regular file") as e:
+        load_bundle(d)
+    assert "missing" not in str(e.value)
+
+
+def _digest(p: Path) -> bytes:
+    return p.read_bytes() if p.is_file() else b""
+
+
+def test_no_command_writes_over_what_it_reads(tmp_path: Path) -> None:
+    """Issue 18: `eval BUNDLE --figure BUNDLE/model.onnx` turned the model into a PNG (and
+    `--json`/`--figure` over every bundle file, `--figure` equal to `--json`), `make-avatar
+    --out D --face D/avatar.glb` overwrote the face it read. Every writing command now applies
+    `run`'s rule (core/guard.py) before any work."""
+    d = tmp_path / "bundle"
+    shutil.copytree(DEMO, d, ignore=shutil.ignore_patterns("*.png", "eval_*", "target_*"))
+    anim = str(d / "source_test_anim.glb") if (d / "source_test_anim.glb").exists() else None
+    anim = anim or str(DEMO / "source_test_anim.glb")
+    members = ["model.onnx", "faceret.json", "a_rest.glb", "b_rest.glb", "a_landmarks.json"]
+    for member in members:
+        target = d / member
+        before = _digest(target)
+        for flag in ("--figure", "--json"):
+            code, err = run_cli(["eval", str(d), "--source-anim", anim, flag, str(target)])
+            assert_one_line_error(code, err, str(target), f"the bundle's {member}")
+            assert _digest(target) == before, member
+    same = tmp_path / "same.out"
+    code, err = run_cli(
+        ["eval", str(d), "--source-anim", anim, "--json", str(same), "--figure", str(same)]
+    )
+    assert_one_line_error(code, err, "give them different paths")
+    code, err = run_cli(["eval", str(d), "--source-anim", anim, "--figure", anim])
+    assert_one_line_error(code, err, "--source-anim")
+
+    me = tmp_path / "me"
+    me.mkdir()
+    face = me / "avatar.glb"
+    shutil.copy(REPO_ROOT / "tests/fixtures/avatar_tiny/avatar.glb", face)
+    before = face.read_bytes()
+    code, err = run_cli(["make-avatar", "--out", str(me), "--face", str(face)])
+    assert_one_line_error(code, err, "the face")
+    assert face.read_bytes() == before
+
+    ckpt = tmp_path / "out" / "model.onnx"  # a checkpoint named like a bundle file
+    ckpt.parent.mkdir()
+    ckpt.write_bytes(b"pretend")
+    code, err = run_cli(["export", str(ckpt), "--out", str(ckpt.parent)])
+    assert_one_line_error(code, err, "the checkpoint")
+    assert ckpt.read_bytes() == b"pretend"
+
+    mesh = tmp_path / "face.obj"
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    code, err = run_cli(["landmarks", str(mesh), "-o", str(mesh)])
+    assert_one_line_error(code, err, "the input")
+    code, err = run_cli(["landmarks", str(mesh), "-o", str(tmp_path / "l.json"), "--picture",
+                         str(tmp_path / "l.json")])  # fmt: skip
+    assert_one_line_error(code, err, "give them different paths")
+
+
+def test_atomic_writes_do_not_replace_links_or_devices(tmp_path: Path) -> None:
+    from faceret_train.core.atomic import write_text_atomic
+
+    real = tmp_path / "real.json"
+    real.write_text("keep")
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    with pytest.raises(FaceretError, match="is a symbolic link, not a regular file"):
+        write_text_atomic(link, "new")
+    assert real.read_text() == "keep" and link.is_symlink()
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    with pytest.raises(FaceretError, match="device, FIFO or socket"):
+        write_text_atomic(fifo, "new")
+
+
+@pytest.fixture(scope="module")
+def anchored_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("anchored")
+    argv = ["fit", "--source", str(DEMO / "source_rig.glb")]
+    argv += ["--source-landmarks", str(DEMO / "source_landmarks.json")]
+    argv += ["--source-anim", str(DEMO / "source_anim.glb")]
+    argv += ["--target", str(DEMO / "target_rig.glb")]
+    argv += ["--target-landmarks", str(DEMO / "target_landmarks.json")]
+    argv += ["--target-anim", str(DEMO / "target_anim.glb"), "--out", str(out), "--quiet"]
+    argv += ["--threads", "1"]
+    code, err = run_cli(argv)
+    assert code == 0, err
+    return out / CHECKPOINT_NAME
+
+
+def _shared_list() -> list[Any]:
+    """20 lists of 20, eight deep, all one object: small as a pickle, 20⁸ leaves as JSON."""
+    leaf: list[Any] = ["x"] * 20
+    for _ in range(7):
+        leaf = [leaf] * 20
+    return leaf
+
+
+def test_crafted_checkpoints_are_one_line_errors(anchored_checkpoint: Path, tmp_path: Path) -> None:
+    """Issue 18: a plain-data checkpoint with one mis-shaped tensor printed a 52-line torch
+    traceback from `export`; others ended in `unexpected KeyError: 'name'`; one whose `summary`
+    is a shared-reference list hung and left a bundle without faceret.json."""
+    from faceret_train.checkpoint import read_checkpoint
+
+    state = read_checkpoint(anchored_checkpoint)
+    config_without_name = {k: v for k, v in state["config"].items() if k != "name"}
+    crafted = {
+        "a_basis (2, 2)": ({**state, "a_basis": torch.zeros(2, 2)}, "'a_basis' has shape (2, 2)"),
+        "a_to_b (3, 3)": ({**state, "a_to_b": torch.zeros(3, 3)}, "'a_to_b' has shape (3, 3)"),
+        "no config name": ({**state, "config": config_without_name}, "no 'config.name'"),
+        "iteration 10**30": ({**state, "iteration": 10**30}, "'iteration' is 1000"),
+        "shared summary": ({**state, "summary": {"deep": _shared_list()}}, "'summary' holds more"),
+        "bound inf": ({**state, "a_bound": float("inf")}, "'a_bound' is inf"),
+    }
+    for case, (bad, words) in crafted.items():
+        p = tmp_path / f"{len(words)}.pt"
+        torch.save(bad, p)
+        out = tmp_path / f"out_{len(words)}"
+        code, err = run_cli(["export", str(p), "--out", str(out)])
+        assert_one_line_error(code, err, str(p), words)
+        assert not out.exists(), case  # refused before any file is written
+    # the export of the real one writes checksums both readers check
+    out = tmp_path / "good"
+    code, err = run_cli(["export", str(anchored_checkpoint), "--out", str(out)])
+    assert code == 0, err
+    sums = json.loads((out / "faceret.json").read_text())["checksums"]
+    assert sorted(sums) == sorted(["model.onnx", "a_rest.glb", "b_rest.glb", "a_landmarks.json",
+                                   "b_landmarks.json"])  # fmt: skip
+    load_bundle(out)
+
+
+def test_a_changed_bundle_file_is_refused_by_its_checksum(tmp_path: Path) -> None:
+    """Issue 18: 87 of 100 bit flips in model.onnx were accepted; with `checksums` (every
+    export, and the committed bundles) the trainer's reader refuses them as the engine does."""
+    d = tmp_path / "b"
+    shutil.copytree(
+        DEMO, d, ignore=shutil.ignore_patterns("*.png", "eval_*", "source_*", "target_*")
+    )
+    load_bundle(d)
+    model = d / "model.onnx"
+    data = bytearray(model.read_bytes())
+    data[len(data) // 2] ^= 0x10
+    model.write_bytes(bytes(data))
+    with pytest.raises(
+        FaceretError, match=r"model\.onnx: its SHA-256 is .* changed or was damaged"
+    ):
+        load_bundle(d)
+    m = json.loads((d / "faceret.json").read_text())
+    del m["checksums"]
+    (d / "faceret.json").write_text(json.dumps(m))
+    load_bundle(d)  # an older bundle, without checksums, still loads
+
+
+def test_a_bad_landmark_template_is_one_line(tmp_path: Path) -> None:
+    """Issue 18: `landmarks --template` on a bad npz ended in `unexpected IndexError` or
+    `Factor is exactly singular`."""
+    from faceret_train.characters.landmarks_auto.template import DEFAULT_TEMPLATE, Template
+
+    good = Template.load(DEFAULT_TEMPLATE)
+    face = tmp_path / "face.glb"
+    shutil.copy(DEMO / "source_rig.glb", face)
+    cases = {
+        "out of range": dict(landmarks68=np.full(68, 10**6)),
+        "negative": dict(landmarks68=-np.arange(68)),
+        "a point": dict(positions=np.zeros_like(good.positions)),
+        "bad triangles": dict(triangles=np.full((4, 3), 10**6)),
+        "flat rows": dict(positions=good.positions[:, :2]),
+    }
+    for case, change in cases.items():
+        arrays = {"positions": good.positions, "triangles": good.triangles,
+                  "landmarks68": good.landmarks, **change}  # fmt: skip
+        p = tmp_path / f"{case.replace(' ', '_')}.npz"
+        np.savez(p, **arrays)
+        code, err = run_cli(["landmarks", str(face), "--template", str(p), "-o",
+                             str(tmp_path / "l.json")])  # fmt: skip
+        assert_one_line_error(code, err, str(p))
+    p = tmp_path / "not.npz"
+    p.write_bytes(b"PK\x03\x04 not really")
+    code, err = run_cli(
+        ["landmarks", str(face), "--template", str(p), "-o", str(tmp_path / "x.json")]
+    )
+    assert_one_line_error(code, err)
+
+
+def test_obj_parts_are_limited_and_a_byte_order_mark_is_skipped() -> None:
+    """Issue 18: 400,000 `g` lines (7 MB) took 1.4 GB in Rust and 50 s here; the readers stop
+    at MAX_PARTS parts. A byte order mark made the first `v` line a keyword of its own."""
+    head = "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
+    body = "".join(f"g g{i}\nf 1 2 3\n" for i in range(io_obj.MAX_PARTS))
+    assert len(parse_obj(head + body, "g.obj").parts) == io_obj.MAX_PARTS
+    line = 3 + 2 * io_obj.MAX_PARTS + 2
+    with pytest.raises(FaceretError, match=rf"^g\.obj:{line}: more than {io_obj.MAX_PARTS} parts"):
+        parse_obj(head + body + "g one_too_many\nf 1 2 3\n", "g.obj")
+    assert parse_obj(b"\xef\xbb\xbf" + head.encode() + b"f 1 2 3\n", "bom.obj").vertex_count == 3
+
+
+def test_wide_takes_are_limited() -> None:
+    from faceret_train.core.livelink import MAX_COLUMNS, parse_livelink_csv
+
+    def wide(n: int) -> str:
+        names = ",".join(f"c{i}" for i in range(n))
+        return f"Timecode,BlendShapeCount,{names}\n00:00:00:00.000,1,{','.join(['0'] * n)}\n"
+
+    assert len(parse_livelink_csv(wide(MAX_COLUMNS - 2), "w.csv").curve_names) == MAX_COLUMNS - 2
+    with pytest.raises(FaceretError, match=rf"^w\.csv:1: the header has {MAX_COLUMNS + 1} columns"):
+        parse_livelink_csv(wide(MAX_COLUMNS - 1), "w.csv")
+
+
+def test_ties_are_broken_by_hops_then_by_index() -> None:
+    """The tie-breaking now runs one landmark at a time (it kept a (vertices × 88) hop table:
+    1.1 GB for a million coincident vertices); the rule written out agrees."""
+    from faceret_train.core.tables import adjacency_csr, assign_regions, hop_distances
+
+    positions = np.zeros((12, 3), np.float32)
+    positions[[3, 8]] = [1, 0, 0]
+    edges = np.array([[i, i + 1] for i in range(11)], np.int64)
+    landmarks = np.array([0, 5, 11, 3, 8], np.int64)
+    got = assign_regions(positions, edges, landmarks)
+    indptr, nbrs = adjacency_csr(12, edges)
+    hops = [hop_distances(indptr, nbrs, int(v)) for v in landmarks]
+    for v in range(12):
+        tied = [k for k in range(5) if (positions[landmarks[k]] == positions[v]).all()]
+        assert got[v] == min(tied, key=lambda k: (hops[k][v], k)), v
+
+
+def _peak_mb(code: str) -> float:
+    """The peak memory (MB) of a fresh Python process running `code` (children included)."""
+    probe = (
+        "import resource, sys\n" + code + "\n"
+        "r = resource.getrusage\n"
+        "print(max(r(resource.RUSAGE_SELF).ru_maxrss, r(resource.RUSAGE_CHILDREN).ru_maxrss))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(PYTHON)}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env,
+                         check=True)  # fmt: skip
+    return int(out.stdout.split()[-1]) / 1024
+
+
+def test_ordinary_inputs_under_10_mb_stay_under_512_mb(tmp_path: Path) -> None:
+    """Issue 18: `tables` on a one-million-vertex OBJ (8 MB) peaked at 1.1 GB here and 936 MB
+    in Rust; an OBJ of 400,000 groups (7 MB) at 1.4 GB in Rust. Peak memory is measured, not
+    timed, in fresh processes; both languages must stay under the issue's 512 MB."""
+    big = tmp_path / "big.obj"
+    big.write_bytes(b"v 0 0 0\n" * 1_000_000 + b"f 1 2 3\n")
+    lm = tmp_path / "lm.json"
+    LandmarkFile(indices=list(range(68))).save(lm)
+    groups = tmp_path / "groups.obj"
+    groups.write_text(
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "".join(f"g g{i}\nf 1 2 3\n" for i in range(400_000))
+    )
+    for path in (big, groups):
+        assert path.stat().st_size < 10_000_000
+    python = _peak_mb(
+        "from faceret_train.cli import main\n"
+        f"try:\n    main(['tables', {str(big)!r}, '--landmarks', {str(lm)!r}])\n"
+        "except SystemExit:\n    pass"
+    )
+    print(f"python tables on a 1M-vertex OBJ: {python:.0f} MB")
+    assert python < 512, python
+    from test_cross_rust import faceret_bin
+
+    exe = str(faceret_bin())
+    for argv in (["tables", str(big), "--landmarks", str(lm)], ["inspect", str(groups)]):
+        rust = _peak_mb(f"import subprocess\nsubprocess.run({[exe, *argv]!r}, capture_output=True)")
+        print(f"rust {argv[0]} {Path(argv[1]).name}: {rust:.0f} MB")
+        assert rust < 512, (argv, rust)
+
+
+def test_trainer_errors_name_their_files(tmp_path: Path) -> None:
+    """Issue 18: `1 frame(s) cannot be split`, `the character never moves` and `the face has
+    3 vertices, fewer than the 68 landmarks` named no file."""
+    from faceret_train.data import prepare_character
+
+    source = load_character("source", DEMO / "source_rig.glb", DEMO / "source_landmarks.json")
+    one = tmp_path / "one.csv"
+    one.write_text("Timecode,BlendShapeCount,JawOpen\n00:00:00:00.000,1,0.5\n")
+    still = tmp_path / "still.csv"
+    still.write_text("Timecode,BlendShapeCount,JawOpen\n" + "".join(
+        f"00:00:00:{2 * f:02}.000,1,0\n" for f in range(6)))  # fmt: skip
+    for take, words in ((one, "cannot be split"), (still, "never moves")):
+        with pytest.raises(FaceretError, match=words) as e:
+            prepare_character(source, [take], frame_count=None, test_fraction=0.2,
+                              std_floor_rel=0.01, seed=0)  # fmt: skip
+        assert str(take) in str(e.value)
+    tri = tmp_path / "tri.obj"
+    tri.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    code, err = run_cli(["landmarks", str(tri), "-o", str(tmp_path / "l.json")])
+    assert_one_line_error(code, err, f"{tri}: the face has 3 vertices")
+
+
+def test_a_unit_the_manifest_gets_wrong_is_the_manifests_error(tmp_path: Path) -> None:
+    """Issue 18: `"units": "furlong"` in faceret.json read as a wrong `--units`."""
+    from faceret_train.bundle.evaluate import resolve_units
+
+    d = tmp_path / "b"
+    shutil.copytree(
+        DEMO, d, ignore=shutil.ignore_patterns("*.png", "eval_*", "source_*", "target_*")
+    )
+    m = json.loads((d / "faceret.json").read_text())
+    m["units"] = "furlong"
+    (d / "faceret.json").write_text(json.dumps(m))
+    with pytest.raises(
+        FaceretError, match=r"faceret\.json: the 'units' of character 'b' is 'furlong'"
+    ):
+        resolve_units(None, load_bundle(d))
+    assert resolve_units("cm", load_bundle(d)) == ("cm", "--units")

@@ -57,11 +57,22 @@ def estimate_fps(times: np.ndarray) -> float:
     return float(min(max(math.floor(1.0 / median + 0.5), 1), 1000))
 
 
+MAX_COLUMNS = 10_000  # io/livelink.rs's: each column costs memory per row and in reports
+
+
 def parse_livelink_csv(text: str, path: str | Path, name: str | None = None) -> Animation:
     """Parse Live Link Face CSV text; `path` names the source in error messages."""
     lines = text.splitlines()
     if not lines or not lines[0].strip():
         raise file_error(path, "empty file (expected a Live Link Face CSV header)", 1)
+    width = lines[0].count(",") + 1
+    if width > MAX_COLUMNS:
+        raise file_error(
+            path,
+            f"the header has {width} columns, more than the {MAX_COLUMNS} faceret reads (a Live "
+            "Link Face take has 61)",
+            1,
+        )
     header = [h.strip() for h in lines[0].lstrip("\ufeff").split(",")]
     width = len(header)
     if "Timecode" not in header or "BlendShapeCount" not in header:

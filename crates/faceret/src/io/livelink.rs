@@ -14,6 +14,9 @@ use crate::animation::{Animation, AnimationData};
 use crate::error::{Error, Result};
 use crate::io::DEFAULT_FPS;
 
+/// The most columns a take may have: every column costs memory per row and in the reports
+/// (a 100 MB header took 1 GB). `python/faceret_train/core/livelink.py` has the same limit.
+pub const MAX_COLUMNS: usize = 10_000;
 /// Frames per second of the timecode's frame field.
 const TIMECODE_BASE: f64 = 60.0;
 /// Column name prefixes of the head and eye rotations, which are not blendshapes.
@@ -88,6 +91,13 @@ struct Layout {
 
 impl Layout {
     fn from_header(header: &str) -> std::result::Result<Self, String> {
+        let width = header.bytes().filter(|&b| b == b',').count() + 1;
+        if width > MAX_COLUMNS {
+            return Err(format!(
+                "the header has {width} columns, more than the {MAX_COLUMNS} faceret reads (a \
+                 Live Link Face take has 61)"
+            ));
+        }
         let fields: Vec<&str> = header
             .trim_start_matches('\u{feff}')
             .split(',')
