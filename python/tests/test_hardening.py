@@ -1061,15 +1061,19 @@ def test_ties_are_broken_by_hops_then_by_index() -> None:
 
 
 def _peak_mb(code: str) -> float:
-    """The peak memory (MB) of a fresh Python process running `code` (children included)."""
+    """The peak memory (MB) of a fresh Python process running `code`, or of the children it
+    ran. Its own is VmHWM, the high-water mark of its memory since it started: `ru_maxrss`
+    would carry over the size of the process that forked it (pytest with torch, 570 MB). The
+    children's `ru_maxrss` carries over only this small process's."""
     probe = (
         "import resource, sys\n" + code + "\n"
-        "r = resource.getrusage\n"
-        "print(max(r(resource.RUSAGE_SELF).ru_maxrss, r(resource.RUSAGE_CHILDREN).ru_maxrss))\n"
+        "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM:')][0].split()[1]\n"
+        "print(max(int(hwm), resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))\n"
     )
     env = {**os.environ, "PYTHONPATH": str(PYTHON)}
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env,
-                         check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, env=env, check=True
+    )
     return int(out.stdout.split()[-1]) / 1024
 
 
@@ -1077,6 +1081,8 @@ def test_ordinary_inputs_under_10_mb_stay_under_512_mb(tmp_path: Path) -> None:
     """Issue 18: `tables` on a one-million-vertex OBJ (8 MB) peaked at 1.1 GB here and 936 MB
     in Rust; an OBJ of 400,000 groups (7 MB) at 1.4 GB in Rust. Peak memory is measured, not
     timed, in fresh processes; both languages must stay under the issue's 512 MB."""
+    if not Path("/proc/self/status").is_file():
+        pytest.skip("peak memory is read from /proc (Linux)")
     big = tmp_path / "big.obj"
     big.write_bytes(b"v 0 0 0\n" * 1_000_000 + b"f 1 2 3\n")
     lm = tmp_path / "lm.json"
