@@ -559,7 +559,10 @@ fn guard_program(guard: &mut OutputGuard) {
         guard.input(&exe, format!("the running program {}", exe.display()));
     }
     let named = faceret::locate::env_path("ORT_DYLIB_PATH").filter(|p| p.is_file());
-    for lib in faceret::runtime::loaded_ort_library().into_iter().chain(named) {
+    for lib in faceret::runtime::loaded_ort_library()
+        .into_iter()
+        .chain(named)
+    {
         guard.input(&lib, format!("the ONNX Runtime library {}", lib.display()));
     }
 }

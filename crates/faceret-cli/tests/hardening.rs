@@ -73,7 +73,12 @@ fn into_copies_nothing_from_outside_the_avatars_folder() {
     // As it is, the avatar is animated.
     ok(&run_take(dir.path(), &args));
     std::fs::remove_file(&out).unwrap();
-    for uri in ["/etc/passwd", "../../../../../../etc/passwd", "..%2Fsecret", "/proc/self/environ"] {
+    for uri in [
+        "/etc/passwd",
+        "../../../../../../etc/passwd",
+        "..%2Fsecret",
+        "/proc/self/environ",
+    ] {
         let text = original.replace(r#""uri": "avatar_skin.png""#, &format!(r#""uri": "{uri}""#));
         assert_ne!(text, original);
         std::fs::write(&gltf, text).unwrap();
@@ -112,11 +117,16 @@ fn outputs_never_replace_the_program_or_its_onnx_runtime() {
     let model = engine_tiny();
     let run = |output: &Path, backend: &str, ort: Option<&Path>| {
         let mut cmd = Command::new(&program);
-        cmd.args(["run", rig.to_str().unwrap(), "--curves", csv.to_str().unwrap()])
-            .args(["--model", model.to_str().unwrap(), "--backend", backend])
-            .arg("-o")
-            .arg(output)
-            .current_dir(dir.path());
+        cmd.args([
+            "run",
+            rig.to_str().unwrap(),
+            "--curves",
+            csv.to_str().unwrap(),
+        ])
+        .args(["--model", model.to_str().unwrap(), "--backend", backend])
+        .arg("-o")
+        .arg(output)
+        .current_dir(dir.path());
         if let Some(lib) = ort {
             cmd.env("ORT_DYLIB_PATH", lib);
         }
@@ -124,7 +134,11 @@ fn outputs_never_replace_the_program_or_its_onnx_runtime() {
     };
     let e = failed(&run(&program, "native", None));
     assert!(one_line(&e).contains("the running program"), "{e}");
-    assert_eq!(std::fs::read(&program).unwrap(), before, "the program was replaced");
+    assert_eq!(
+        std::fs::read(&program).unwrap(),
+        before,
+        "the program was replaced"
+    );
 
     let library = std::fs::read_dir(repo().join(".faceret/lib"))
         .ok()
@@ -147,7 +161,11 @@ fn outputs_never_replace_the_program_or_its_onnx_runtime() {
     let size = std::fs::metadata(&lib).unwrap().len();
     let e = failed(&run(&lib, "ort", Some(&lib)));
     assert!(one_line(&e).contains("the ONNX Runtime library"), "{e}");
-    assert_eq!(std::fs::metadata(&lib).unwrap().len(), size, "the library was replaced");
+    assert_eq!(
+        std::fs::metadata(&lib).unwrap().len(),
+        size,
+        "the library was replaced"
+    );
 }
 
 /// Issue 18: `--batch 100000000` aborted (exit 134, a 388 GB allocation and a backtrace);
@@ -156,20 +174,39 @@ fn outputs_never_replace_the_program_or_its_onnx_runtime() {
 fn batch_and_threads_past_their_limits_are_one_line_errors() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o.glb");
-    for (flag, value) in [("--batch", "100000000"), ("--threads", "100000"), ("--threads", "5000")] {
+    for (flag, value) in [
+        ("--batch", "100000000"),
+        ("--threads", "100000"),
+        ("--threads", "5000"),
+    ] {
         for backend in ["native", "ort"] {
             let o = run_take(
                 dir.path(),
-                &[flag, value, "--backend", backend, "-o", out.to_str().unwrap()],
+                &[
+                    flag,
+                    value,
+                    "--backend",
+                    backend,
+                    "-o",
+                    out.to_str().unwrap(),
+                ],
             );
             assert_eq!(o.status.code(), Some(1), "{flag} {value} {backend}");
             let e = String::from_utf8_lossy(&o.stderr).into_owned();
-            assert!(one_line(&e).contains(flag) && e.contains("must be 1 to"), "{e}");
+            assert!(
+                one_line(&e).contains(flag) && e.contains("must be 1 to"),
+                "{e}"
+            );
         }
     }
     assert!(!out.exists());
     let bundle = engine_tiny();
-    let e = failed(&faceret(&["bench", bundle.to_str().unwrap(), "--batch", "100000000"]));
+    let e = failed(&faceret(&[
+        "bench",
+        bundle.to_str().unwrap(),
+        "--batch",
+        "100000000",
+    ]));
     assert!(one_line(&e).contains("--batch 1 to"), "{e}");
 }
 
@@ -287,7 +324,10 @@ fn wide_takes_are_limited_and_many_curves_of_one_name_are_reported() {
     use faceret::io::livelink::MAX_COLUMNS;
     let dir = tempfile::tempdir().unwrap();
     let wide = |n: usize| {
-        let mut text = format!("Timecode,BlendShapeCount,{}\n", vec!["JawOpen"; n].join(","));
+        let mut text = format!(
+            "Timecode,BlendShapeCount,{}\n",
+            vec!["JawOpen"; n].join(",")
+        );
         for f in 0..3 {
             text += &format!("00:00:00:{:02}.000,1,{}\n", 2 * f, vec!["0.5"; n].join(","));
         }
@@ -315,7 +355,11 @@ fn wide_takes_are_limited_and_many_curves_of_one_name_are_reported() {
     let n = MAX_COLUMNS - 2;
     let started = std::time::Instant::now();
     let text = ok(&run(&wide(n)));
-    assert!(text.contains(&format!("curves: {n} of {n} drive")), "{}", &text[..200]);
+    assert!(
+        text.contains(&format!("curves: {n} of {n} drive")),
+        "{}",
+        &text[..200]
+    );
     println!(
         "{n} curves of one name: {:.2} s",
         started.elapsed().as_secs_f64()

@@ -135,7 +135,11 @@ fn the_demo_bundle_is_found_at_run_time() {
     copy_dir(&fixture(), &t.path().join("work/models/demo"));
     let out = run_in(&program, &cwd, &[], &args);
     assert!(!out.status.success(), "{}", stdout(&out));
-    assert!(stderr(&out).contains("no demo bundle found"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("no demo bundle found"),
+        "{}",
+        stderr(&out)
+    );
     // ... but models/demo above the program is.
     copy_dir(&fixture(), &t.path().join("models/demo"));
     let out = run_in(&program, &cwd, &[], &args);
@@ -155,7 +159,11 @@ fn a_library_above_the_current_folder_is_not_loaded() {
     let planted = t.path().join("work/.faceret/lib");
     std::fs::create_dir_all(&planted).unwrap();
     let library = planted.join("libonnxruntime.so.1.31.1");
-    std::fs::write(&library, b"not a library: loading it would fail and name it").unwrap();
+    std::fs::write(
+        &library,
+        b"not a library: loading it would fail and name it",
+    )
+    .unwrap();
     let (rig, csv) = take(&cwd);
     let glb = cwd.join("out.glb");
     let model = fixture();

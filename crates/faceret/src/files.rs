@@ -43,13 +43,20 @@ pub fn read_regular(path: &Path, limit: u64) -> Result<Vec<u8>> {
 
 /// [`read_regular`] as text; bytes that are not UTF-8 are an error naming the file.
 pub fn read_regular_text(path: &Path, limit: u64) -> Result<String> {
-    String::from_utf8(read_regular(path, limit)?)
-        .map_err(|e| Error::format(path, format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to())))
+    String::from_utf8(read_regular(path, limit)?).map_err(|e| {
+        Error::format(
+            path,
+            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+        )
+    })
 }
 
 /// The regular file `path`, opened for reading, and its size.
 pub fn open_regular(path: &Path) -> Result<(std::fs::File, u64)> {
-    check_regular(path, &std::fs::metadata(path).map_err(|e| Error::io(path, e))?)?;
+    check_regular(
+        path,
+        &std::fs::metadata(path).map_err(|e| Error::io(path, e))?,
+    )?;
     let file = open_nonblocking(path).map_err(|e| Error::io(path, e))?;
     let meta = file.metadata().map_err(|e| Error::io(path, e))?;
     check_regular(path, &meta)?;
@@ -115,7 +122,10 @@ mod tests {
         std::fs::write(&file, b"hello").unwrap();
         assert_eq!(read_regular(&file, 5).unwrap(), b"hello");
         let e = read_regular(&file, 4).unwrap_err().to_string();
-        assert!(e.contains("a.txt") && e.contains("5 bytes, more than"), "{e}");
+        assert!(
+            e.contains("a.txt") && e.contains("5 bytes, more than"),
+            "{e}"
+        );
         let e = read_regular(dir.path(), 100).unwrap_err().to_string();
         assert!(e.contains("not a regular file (a folder)"), "{e}");
     }
@@ -123,7 +133,9 @@ mod tests {
     #[cfg(unix)]
     #[test]
     fn devices_and_fifos_are_refused_without_blocking() {
-        let e = read_regular(Path::new("/dev/zero"), 100).unwrap_err().to_string();
+        let e = read_regular(Path::new("/dev/zero"), 100)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("/dev/zero: not a regular file (a device"), "{e}");
         let dir = tempfile::tempdir().unwrap();
         let fifo = dir.path().join("pipe");

@@ -117,7 +117,10 @@ mod tests {
         let got = places.candidates(rel, None);
         assert_eq!(got[0], release.join(rel));
         assert_eq!(got[2], root.join("checkout").join(rel));
-        assert!(got.contains(&root.join(rel)), "the temporary folder itself is private");
+        assert!(
+            got.contains(&root.join(rel)),
+            "the temporary folder itself is private"
+        );
         let with_beside = places.candidates("tests/engine_bench.py", Some("engine_bench.py"));
         assert_eq!(with_beside[0], release.join("engine_bench.py"));
         assert!(places.described(rel).contains("never searched"));

@@ -222,7 +222,14 @@ pub fn assign_regions(positions: &[[f32; 3]], edges: &[(u32, u32)], landmarks: &
         }
     }
     if !tied.is_empty() {
-        break_ties_by_hops(positions, edges, &anchors, landmarks, &tied, &mut assignment);
+        break_ties_by_hops(
+            positions,
+            edges,
+            &anchors,
+            landmarks,
+            &tied,
+            &mut assignment,
+        );
     }
     assignment
 }

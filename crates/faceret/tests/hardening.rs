@@ -346,22 +346,47 @@ fn an_avatar_whose_images_or_buffers_point_outside_is_refused() {
     let original = std::fs::read_to_string(&gltf).unwrap();
     assert!(faceret::output::into::Avatar::load(&gltf).is_ok());
     let cases = [
-        (r#""uri": "avatar_skin.png""#, r#""uri": "/etc/passwd""#, "image 0"),
-        (r#""uri": "avatar_skin.png""#, r#""uri": "secret.png""#, "image 0"),
-        (r#""uri": "avatar_skin.png""#, r#""uri": "zero.png""#, "image 0"),
-        (r#""uri": "avatar_skin.png""#, r#""uri": "pipe.png""#, "image 0"),
-        (r#""uri": "avatar.bin""#, r#""uri": "..%2Fsecret.txt""#, "buffer"),
+        (
+            r#""uri": "avatar_skin.png""#,
+            r#""uri": "/etc/passwd""#,
+            "image 0",
+        ),
+        (
+            r#""uri": "avatar_skin.png""#,
+            r#""uri": "secret.png""#,
+            "image 0",
+        ),
+        (
+            r#""uri": "avatar_skin.png""#,
+            r#""uri": "zero.png""#,
+            "image 0",
+        ),
+        (
+            r#""uri": "avatar_skin.png""#,
+            r#""uri": "pipe.png""#,
+            "image 0",
+        ),
+        (
+            r#""uri": "avatar.bin""#,
+            r#""uri": "..%2Fsecret.txt""#,
+            "buffer",
+        ),
     ];
     for (from, to, words) in cases {
         let text = original.replace(from, to);
         assert_ne!(text, original, "{from}");
         std::fs::write(&gltf, text).unwrap();
         let path = gltf.clone();
-        let e = finishes(to, move || faceret::output::into::Avatar::load(&path).map(|_| ()))
-            .expect_err(to)
-            .to_string();
+        let e = finishes(to, move || {
+            faceret::output::into::Avatar::load(&path).map(|_| ())
+        })
+        .expect_err(to)
+        .to_string();
         assert!(e.contains("avatar.gltf") && e.contains(words), "{to}: {e}");
-        assert!(!e.contains("the secret") && !e.contains("root:x"), "{to}: {e}");
+        assert!(
+            !e.contains("the secret") && !e.contains("root:x"),
+            "{to}: {e}"
+        );
     }
 }
 
@@ -390,7 +415,10 @@ fn every_reader_refuses_special_files_without_blocking() {
             })
             .expect_err(&shown)
             .to_string();
-            assert!(e.starts_with(&shown) && e.contains("not a regular file"), "{e}");
+            assert!(
+                e.starts_with(&shown) && e.contains("not a regular file"),
+                "{e}"
+            );
         }
     }
     // A bundle whose manifest is a FIFO, and one whose landmark file links to /dev/zero.
@@ -412,7 +440,9 @@ fn every_reader_refuses_special_files_without_blocking() {
     }
     std::fs::remove_file(bundle.join("a_landmarks.json")).unwrap();
     std::os::unix::fs::symlink("/dev/zero", bundle.join("a_landmarks.json")).unwrap();
-    let e = faceret::bundle::Bundle::load(&bundle).unwrap_err().to_string();
+    let e = faceret::bundle::Bundle::load(&bundle)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("a_landmarks.json: not a regular file") && !e.contains("missing"),
         "{e}"
@@ -448,7 +478,12 @@ fn retarget_options_past_their_limits_are_refused() {
     use faceret::retarget::{MAX_BATCH, MAX_THREADS};
     use faceret::{RetargetOptions, Retargeter};
     let fixture = repo().join("tests/fixtures/engine_tiny");
-    for (threads, max_batch) in [(MAX_THREADS + 1, 8), (1, MAX_BATCH + 1), (0, 8), (1, 100_000_000)] {
+    for (threads, max_batch) in [
+        (MAX_THREADS + 1, 8),
+        (1, MAX_BATCH + 1),
+        (0, 8),
+        (1, 100_000_000),
+    ] {
         let options = RetargetOptions {
             backend: faceret::Backend::Native,
             threads,
@@ -496,7 +531,9 @@ fn a_changed_bundle_file_is_refused_by_its_checksum() {
     // A checksum list that leaves a file out is refused.
     v["checksums"] = serde_json::json!({"model.onnx": format!("sha256:{}", faceret::bundle::sha256_of(&model).unwrap())});
     std::fs::write(&path, v.to_string()).unwrap();
-    let e = faceret::bundle::Bundle::load(t.path()).unwrap_err().to_string();
+    let e = faceret::bundle::Bundle::load(t.path())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("'checksums' lists no 'a_rest.glb'"), "{e}");
 }
 
@@ -515,7 +552,10 @@ fn ties_are_broken_by_hops_then_by_index() {
     let landmarks = [0u32, 5, 11, 3, 8];
     let got = assign_regions(&positions, &edges, &landmarks);
     let adjacency = adjacency_lists(12, &edges);
-    let hops: Vec<Vec<u32>> = landmarks.iter().map(|&l| hop_distances(&adjacency, l)).collect();
+    let hops: Vec<Vec<u32>> = landmarks
+        .iter()
+        .map(|&l| hop_distances(&adjacency, l))
+        .collect();
     for (v, p) in positions.iter().enumerate() {
         let at = |k: usize| positions[landmarks[k] as usize] == *p;
         let want = (0..landmarks.len())
