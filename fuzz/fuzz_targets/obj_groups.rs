@@ -36,7 +36,11 @@ fuzz_target!(|data: &[u8]| {
     };
     assert!(mesh.parts.len() <= MAX_PARTS);
     let triangles: usize = mesh.parts.iter().map(|p| p.triangle_count).sum();
-    assert_eq!(triangles, mesh.triangle_count(), "the parts cover every triangle");
+    assert_eq!(
+        triangles,
+        mesh.triangle_count(),
+        "the parts cover every triangle"
+    );
     let list = pieces(&mesh);
     let _ = face_piece(&mesh, &list);
     for piece in &list {
