@@ -220,10 +220,10 @@ def test_cli_refuses_to_overwrite_its_input(tmp_path: Path) -> None:
     mesh = tmp_path / "face.glb"
     mesh.write_bytes((DEMO / "target_rig.glb").read_bytes())
     r = run_cli("landmarks", str(mesh), "-o", str(mesh))
-    assert r.returncode == 1 and "refusing to write over an input" in r.stderr
+    assert r.returncode == 1 and "would overwrite the input" in r.stderr
     assert mesh.read_bytes() == (DEMO / "target_rig.glb").read_bytes()
     r = run_cli("landmarks", str(mesh), "-o", str(tmp_path / "l.json"), "--picture", str(mesh))
-    assert r.returncode == 1 and "refusing" in r.stderr
+    assert r.returncode == 1 and "would overwrite the input" in r.stderr
     r = run_cli("landmarks", str(mesh), "-o", str(tmp_path / "l.json"), "--part", "Nope")
     assert r.returncode == 1 and "part or material named 'Nope'" in r.stderr
     assert "Traceback" not in r.stderr
