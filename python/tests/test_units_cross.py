@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from test_cross_rust import faceret_bin
 
+from faceret_train.bundle.read import sha256_of
 from faceret_train.core import units
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.gltf_write import write_glb
@@ -58,6 +59,10 @@ def scaled_bundle(tmp: Path, height: float) -> Path:
     mesh.positions = (mesh.positions * factor).astype(np.float32)
     mesh.morph_deltas = (mesh.morph_deltas * factor).astype(np.float32)
     write_glb(out / "b_rest.glb", mesh, name="fixture_b")
+    # a changed file needs its new checksum, or both readers refuse the bundle
+    manifest = json.loads((out / "faceret.json").read_text())
+    manifest["checksums"]["b_rest.glb"] = f"sha256:{sha256_of(out / 'b_rest.glb')}"
+    (out / "faceret.json").write_text(json.dumps(manifest))
     return out
 
 
