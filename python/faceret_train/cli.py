@@ -622,6 +622,10 @@ def _export_parser(sub: Subparsers) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> None:
+    from .core.files import open_regular
+
+    if Path(args.checkpoint).exists():  # a FIFO or device is refused before torch loads
+        open_regular(args.checkpoint).close()
     from .bundle.export import export_bundle  # torch, as fit
     from .bundle.format import bundle_file_names
     from .methods.registry import load_checkpoint
