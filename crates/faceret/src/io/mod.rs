@@ -9,6 +9,7 @@ pub mod livelink_udp;
 pub mod obj;
 pub mod objseq;
 pub mod region;
+pub mod uri;
 
 use std::path::Path;
 
