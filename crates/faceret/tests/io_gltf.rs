@@ -496,6 +496,54 @@ fn bad_morph_targets_and_animations_are_errors() {
     assert!(m.contains("increasing"), "{m}");
 }
 
+/// glTF 2.0 allows an accessor without `bufferView`: its elements are zeros (Ready Player Me
+/// writes its eyes' morph targets so). The `gltf` crate's validation refuses it (gltf-rs
+/// issue 346); faceret reads it, like the Python reader.
+#[test]
+fn accessors_without_a_buffer_view_are_zeros() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut b = Builder::default();
+    let positions = b.vec3(&QUAD[..3]);
+    let indices = b.u16s(&[0, 1, 2]);
+    let zeros = b.accessor(json!({
+        "componentType": 5126, "count": 3, "type": "VEC3",
+        "min": [0.0, 0.0, 0.0], "max": [0.0, 0.0, 0.0]
+    }));
+    let moved = b.vec3(&[[0.0, 1.0, 0.0]; 3]);
+    let doc = json!({
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"extras": {"targetNames": ["lookUp", "jawOpen"]}, "primitives": [{
+            "attributes": {"POSITION": positions}, "indices": indices,
+            "targets": [{"POSITION": zeros}, {"POSITION": moved}]
+        }]}]
+    });
+    let path = write_glb(dir.path(), &b, doc);
+    let mesh = load_gltf(&path, 30.0).unwrap().mesh.unwrap();
+    let names: Vec<_> = mesh.morph_targets.iter().map(|t| t.name.as_str()).collect();
+    assert_eq!(names, ["lookUp", "jawOpen"]);
+    assert_eq!(mesh.morph_targets[0].deltas, vec![[0.0; 3]; 3]);
+    assert_eq!(mesh.morph_targets[1].deltas, vec![[0.0, 1.0, 0.0]; 3]);
+}
+
+/// A file with a problem in each of hundreds of accessors gets one short line: the first few
+/// problems and a count, not every one.
+#[test]
+fn many_problems_make_one_short_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = broken(dir.path(), "many.glb", |b, _| {
+        for _ in 0..200 {
+            b.accessor(json!({"componentType": 1, "count": 3, "type": "VEC3"}));
+        }
+    });
+    assert!(
+        m.contains("invalid glTF: accessors[2].componentType"),
+        "{m}"
+    );
+    assert!(m.contains("and 197 more problems"), "{m}");
+    assert!(m.len() < 400, "{} characters: {m}", m.len());
+    assert!(!m.contains('\n'), "{m}");
+}
+
 #[test]
 fn unreadable_containers_are_errors() {
     let dir = tempfile::tempdir().unwrap();

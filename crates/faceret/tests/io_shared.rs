@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use faceret::io::gltf::load_gltf;
 use faceret::io::livelink::load_livelink_csv;
 use faceret::io::obj::load_obj;
 use faceret::io::objseq::load_obj_sequence;
@@ -179,4 +180,28 @@ fn livelink_training_takes_load() {
         total += frames;
     }
     assert_eq!(total, 15_333);
+}
+
+/// Ready Player Me's own avatar as shipped: several morph-target accessors have no
+/// `bufferView` (all zeros, which glTF 2.0 allows); it reads like any other file.
+#[test]
+fn ready_player_me_avatar_loads_with_its_zero_targets() {
+    let Some(path) = shared("avatars/rpm-female-xr/FemaleAvatar_XR.glb") else {
+        return;
+    };
+    let mesh = load_gltf(&path, 30.0).unwrap().mesh.unwrap();
+    assert_eq!(mesh.vertex_count(), 10225);
+    assert_eq!(mesh.morph_targets.len(), 52);
+    let head = mesh
+        .parts
+        .iter()
+        .find(|p| p.name == "Wolf3D_Head#0")
+        .expect("the head's primitive");
+    assert_eq!(head.triangle_count, 4082);
+    let jaw = mesh
+        .morph_targets
+        .iter()
+        .find(|t| t.name == "jawOpen")
+        .unwrap();
+    assert!(jaw.deltas.iter().any(|d| *d != [0.0; 3]), "jawOpen moves");
 }

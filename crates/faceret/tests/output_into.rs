@@ -234,3 +234,76 @@ fn a_face_of_another_shape_or_order_is_refused() {
     assert_eq!(face.spans.len(), 1);
     assert_eq!(face.spans[0].primitive, 1);
 }
+
+/// The Khronos validator's error count for `file`, or None when it is not installed here
+/// (`scripts/setup.sh` installs it; CI requires it with `FACERET_REQUIRE_VALIDATOR=1`).
+fn validator_errors(file: &Path) -> Option<u64> {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let installed = repo.join("tests/node_modules/gltf-validator").is_dir();
+    let out = std::process::Command::new("node")
+        .arg(repo.join("tests/validate_gltf.mjs"))
+        .arg(file)
+        .output();
+    let Some(out) = out.ok().filter(|_| installed) else {
+        let required = std::env::var("FACERET_REQUIRE_VALIDATOR").as_deref() == Ok("1");
+        assert!(
+            !required,
+            "the glTF validator is not installed (cd tests && npm ci)"
+        );
+        eprintln!("note: the glTF validator is not installed: not checked");
+        return None;
+    };
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    report["numErrors"].as_u64()
+}
+
+/// An avatar whose face has a morph target stored as an accessor without `bufferView` (all
+/// zeros, as Ready Player Me writes its eyes' targets): the rig form drives it, and the output
+/// keeps it as it was, valid glTF.
+#[test]
+fn targets_without_buffer_views_come_out_valid() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_avatar(dir.path());
+    let mut doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let zeros = json!({"componentType": 5126, "count": 4, "type": "VEC3",
+                       "min": [0.0, 0.0, 0.0], "max": [0.0, 0.0, 0.0]});
+    let accessors = doc["accessors"].as_array_mut().unwrap();
+    accessors.push(zeros);
+    let zeros = accessors.len() - 1;
+    for primitive in doc["meshes"][0]["primitives"].as_array_mut().unwrap() {
+        primitive["targets"] = json!([{"POSITION": zeros}]);
+    }
+    doc["meshes"][0]["extras"] = json!({"targetNames": ["eyeLookUpLeft"]});
+    std::fs::write(&path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let before = validator_errors(&path);
+
+    let avatar = Avatar::load(&path).unwrap();
+    let (a, b) = local_quads();
+    let b_rest: Vec<[f32; 3]> = a.iter().chain(&b).copied().collect();
+    let face = avatar.find_face(&b_rest, None).unwrap();
+    let weights = [0.0f32, 0.5, 1.0];
+    let anim = IntoAnimation {
+        name: "take",
+        fps: 30.0,
+        frames: 3,
+        form: IntoForm::Rig { weights: &weights },
+    };
+    let (bytes, report) = into_bytes(&avatar, &face, &anim).unwrap();
+    assert_eq!(report.driven, vec![("Face".to_string(), 1)]);
+    let out = dir.path().join("out.glb");
+    std::fs::write(&out, &bytes).unwrap();
+
+    let json = avatar_json(&bytes);
+    assert!(json["accessors"][zeros].get("bufferView").is_none());
+    let scene = load_gltf(&out, 30.0).unwrap();
+    let mesh = scene.mesh.unwrap();
+    assert_eq!(mesh.morph_targets[0].name, "eyeLookUpLeft");
+    assert!(mesh.morph_targets[0].deltas.iter().all(|d| *d == [0.0; 3]));
+    let take = scene.animations.iter().find(|a| a.name == "take").unwrap();
+    assert_eq!(take.frame_weights(2).unwrap(), [1.0]);
+    if let (Some(before), Some(after)) = (before, validator_errors(&out)) {
+        assert_eq!(before, 0, "the avatar made here is valid glTF");
+        assert_eq!(after, 0, "the output is valid glTF");
+    }
+}

@@ -174,12 +174,18 @@ fn check_position_indices(root: &gltf::json::Root) -> Fallible<()> {
 /// fallback `source`, a material extension) must not block the geometry.
 const UNREAD: &[&str] = &["textures", "images", "samplers", "materials", "cameras"];
 
+/// Problems named in an "invalid glTF" error before the rest are only counted: a file with a
+/// problem in each of its hundreds of accessors still gets a line one can read.
+const PROBLEMS_SHOWN: usize = 3;
+
 /// The glTF spec's checks, plus the channel targets the `gltf` crate forgets to check (it
-/// unwraps them later), less three: POSITION `min`/`max` are required but unused here, and
-/// some exporters omit them; problems inside the [`UNREAD`] arrays (references to them from
-/// meshes are still checked: a primitive's material is looked up); and the crate's list of the
-/// extensions it implements, which says nothing about what faceret needs (see
-/// [`check_required_extensions`]).
+/// unwraps them later), less four: POSITION `min`/`max` are required but unused here, and
+/// some exporters omit them; an accessor without `bufferView` (glTF 2.0 allows it: its
+/// elements are zeros, and sparse values go over those; the crate refuses it, gltf-rs issue
+/// 346, and Ready Player Me writes its eyes' morph targets so); problems inside the [`UNREAD`]
+/// arrays (references to them from meshes are still checked: a primitive's material is looked
+/// up); and the crate's list of the extensions it implements, which says nothing about what
+/// faceret needs (see [`check_required_extensions`]).
 fn validate(root: &gltf::json::Root) -> Fallible<()> {
     use gltf::json::validation::{Error as Problem, Validate};
     use gltf::json::Path as JsonPath;
@@ -188,12 +194,13 @@ fn validate(root: &gltf::json::Root) -> Fallible<()> {
         let path = path().to_string();
         let bounds =
             path.contains("[\"POSITION\"]") && (path.ends_with(".min") || path.ends_with(".max"));
+        let zeros = is_accessor_field(&path, "bufferView") && error == Problem::Missing;
         let extension = path.starts_with("extensionsRequired") && error == Problem::Unsupported;
         let unread = UNREAD.iter().any(|top| {
             path.strip_prefix(top)
                 .is_some_and(|rest| rest.starts_with('['))
         });
-        if !(extension || unread || bounds && error == Problem::Missing) {
+        if !(extension || unread || zeros || bounds && error == Problem::Missing) {
             errors.push(format!("{path}: {error}"));
         }
     };
@@ -211,11 +218,22 @@ fn validate(root: &gltf::json::Root) -> Fallible<()> {
             channel.target.validate(root, path, &mut report);
         }
     }
-    if errors.is_empty() {
-        Ok(())
-    } else {
-        Err(format!("invalid glTF: {}", errors.join("; ")))
+    match errors.len() {
+        0 => Ok(()),
+        n if n <= PROBLEMS_SHOWN => Err(format!("invalid glTF: {}", errors.join("; "))),
+        n => Err(format!(
+            "invalid glTF: {}; and {} more problems",
+            errors[..PROBLEMS_SHOWN].join("; "),
+            n - PROBLEMS_SHOWN
+        )),
     }
+}
+
+/// `accessors[N].FIELD`: a field of an accessor itself (not of its `sparse` object).
+fn is_accessor_field(path: &str, field: &str) -> bool {
+    path.strip_prefix("accessors[")
+        .and_then(|rest| rest.split_once("]."))
+        .is_some_and(|(index, rest)| index.bytes().all(|b| b.is_ascii_digit()) && rest == field)
 }
 
 fn check_required_extensions(root: &gltf::json::Root) -> Fallible<()> {
