@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .core.errors import FaceretError, file_error
+from .core.fbx import glb_of_fbx
 from .core.gltf import load_gltf
 from .core.landmarks import LandmarkFile
 from .core.livelink import load_livelink_csv
@@ -116,12 +117,12 @@ def animation_frames(
     suffix = p.suffix.lower()
     if suffix == ".csv":
         anims = [load_livelink_csv(p)]
-    elif suffix in (".glb", ".gltf"):
-        anims = load_gltf(p)[1]
+    elif suffix in (".glb", ".gltf", ".fbx"):
+        anims = load_gltf(glb_of_fbx(p) if suffix == ".fbx" else p)[1]
         if not anims:
             raise file_error(p, "no morph-weight animation in the file")
     else:
-        raise file_error(p, "unknown animation type (expected .csv, .glb, .gltf or a folder)")
+        raise file_error(p, "unknown animation type (expected .csv, .glb, .gltf, .fbx or a folder)")
     if not rig.morph_names:
         raise file_error(p, "the rig has no morph targets to play these weights on")
     frames = []

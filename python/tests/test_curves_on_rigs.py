@@ -8,7 +8,7 @@ import numpy as np
 
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.livelink import parse_livelink_csv
-from faceret_train.core.names import bind_curves, rig_weights
+from faceret_train.core.names import bind_curves, canonical_name, rig_weights
 from faceret_train.core.paths import REPO_ROOT
 
 CSV = (
@@ -35,3 +35,15 @@ def test_arkit_curves_move_the_demo_rig() -> None:
     expected[rig.morph_names.index("browInnerUp_R")] = 0.25
     assert np.array_equal(w[1], expected)  # 1.02 clamped to 1
     assert np.abs(shapes[1] - rig.positions).max() > 0.5
+
+
+def test_fbx_deformer_prefixes_bind_like_in_rust() -> None:
+    """FBX blend-shape channels carry their deformer's name (`blendShape1.jawOpen`, as Maya
+    writes them; `shapes.jawOpen`): the ARKit curves still bind (names.rs has the same cases)."""
+    for name in ["blendShape1.jawOpen", "shapes.jawOpen", "head:JawOpen", "a|b|jaw_open"]:
+        assert canonical_name(name) == "jawopen", name
+    assert canonical_name("blendShape1.eyeBlink_L") == "eyeblinkleft"
+    assert canonical_name("eye_blink.L") == "eyeblinkleft"
+    assert canonical_name("shapes.") == "shapes"
+    pairs = bind_curves(["JawOpen", "EyeBlinkLeft"], ["blendShape1.jawOpen", "shapes.eyeBlink_L"])
+    assert pairs == [(0, 0), (1, 1)]

@@ -20,8 +20,10 @@ from pathlib import Path
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / "faceret_train"
 # third-party modules whose import costs seconds or hundreds of MB (measured: torch 4.6 s and
 # 650 MB, onnxscript 3.9 s, onnx 2.1 s, matplotlib.pyplot 2.0 s, scipy.sparse 0.8 s): a
-# command that does not use them must not import them, so they may be imported where used
+# command that does not use them must not import them, so they may be imported where used;
+# bpy (Blender, about 2 s) exists only in the Blender venv that runs core/fbx_blender.py
 HEAVY = {"torch", "onnx", "onnxruntime", "onnxscript", "matplotlib", "scipy", "PIL", "meshopt"}
+HEAVY |= {"bpy"}
 # modules that may import the package's own modules inside functions: the command handlers,
 # so that `faceret-train tables` does not load the trainer's torch
 LAZY_IMPORTERS = {"faceret_train.cli"}

@@ -797,7 +797,17 @@ fn write_avatar(
 fn target_rig(args: &RunArgs, target: &faceret::bundle::Character) -> Result<TargetRig> {
     let rest = &target.rest;
     if let Some(path) = &args.into {
-        let avatar = Avatar::load(path)
+        // An FBX avatar is read, and written, as the GLB Blender makes of it.
+        let file = faceret::io::gltf_file(path)
+            .with_context(|| format!("cannot read the avatar {}", path.display()))?;
+        if file != *path {
+            crate::emit(&format!(
+                "note: {} is read as the GLB Blender makes of it ({})\n",
+                path.display(),
+                file.display()
+            ))?;
+        }
+        let avatar = Avatar::load(&file)
             .with_context(|| format!("cannot read the avatar {}", path.display()))?;
         let face = avatar.find_face(&rest.positions, args.part.as_deref())?;
         return Ok(TargetRig::Avatar(Box::new((avatar, face))));

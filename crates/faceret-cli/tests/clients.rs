@@ -8,7 +8,7 @@
 //! For each form the weights the client plays and the face's world positions it shows at
 //! several times must be what faceret's own reader says the file holds, and the Khronos
 //! validator must find no error. The Blender half skips when no Python with `bpy` is found
-//! (`$FACERET_BPY_PYTHON`, `$FACERET_BPY_VENV`, `$FACERET_VENV-bpy`, `.venv-bpy`; scripts/setup.sh
+//! (`$FACERET_BLENDER_PYTHON`, `$FACERET_BPY_PYTHON`, `$FACERET_BPY_VENV`, `$FACERET_VENV-bpy`, `.venv-bpy`; scripts/setup.sh
 //! makes one) unless
 //! `FACERET_REQUIRE_BLENDER=1`; the three.js half needs tests/node_modules (`npm ci`) unless
 //! that is missing and `FACERET_REQUIRE_VALIDATOR` is not 1.
@@ -107,8 +107,10 @@ fn node_available() -> bool {
 /// A Python that imports `bpy`, if there is one.
 fn blender_python() -> Option<PathBuf> {
     let mut candidates = Vec::new();
-    if let Ok(p) = std::env::var("FACERET_BPY_PYTHON") {
-        candidates.push(PathBuf::from(p));
+    for var in ["FACERET_BLENDER_PYTHON", "FACERET_BPY_PYTHON"] {
+        if let Ok(p) = std::env::var(var) {
+            candidates.push(PathBuf::from(p));
+        }
     }
     if let Ok(v) = std::env::var("FACERET_BPY_VENV") {
         candidates.push(PathBuf::from(format!("{v}/bin/python")));

@@ -1,11 +1,14 @@
 //! Blendshape name matching across conventions: ARKit (`EyeBlinkLeft`), ICT-FaceKit
-//! (`eyeBlink_L`) and camel case (`eyeBlinkLeft`) all mean the same shape.
+//! (`eyeBlink_L`) and camel case (`eyeBlinkLeft`) all mean the same shape, and so do FBX
+//! blend-shape channels under their deformer's or namespace's name (`blendShape1.jawOpen` as
+//! Maya writes them, `shapes.jawOpen`, `head:jawOpen`).
 
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 
 /// A convention-free key: a trailing `_L`/`_R` (or `.L`, `-L`, ` L`) becomes `left`/`right`,
-/// then everything is lower-cased and all but letters and digits dropped.
+/// a prefix up to the last `.`, `:` or `|` before it (a deformer, namespace or node path) is
+/// dropped, then everything is lower-cased and all but letters and digits dropped.
 pub fn canonical_name(name: &str) -> String {
     let trimmed = name.trim();
     let mut base = trimmed;
@@ -19,6 +22,11 @@ pub fn canonical_name(name: &str) -> String {
         }
         if !side.is_empty() {
             base = &trimmed[..trimmed.len() - 2];
+        }
+    }
+    if let Some(i) = base.rfind(['.', ':', '|']) {
+        if i + 1 < base.len() {
+            base = &base[i + 1..];
         }
     }
     base.chars()
@@ -112,6 +120,16 @@ mod tests {
         }
         assert_eq!(canonical_name("jawLeft"), "jawleft");
         assert_eq!(canonical_name("mouthSmile_R"), "mouthsmileright");
+        for n in [
+            "blendShape1.jawOpen",
+            "shapes.jawOpen",
+            "head:JawOpen",
+            "a|b|jaw_open",
+        ] {
+            assert_eq!(canonical_name(n), "jawopen", "{n}");
+        }
+        assert_eq!(canonical_name("blendShape1.eyeBlink_L"), "eyeblinkleft");
+        assert_eq!(canonical_name("shapes."), "shapes");
     }
 
     fn rig(names: &[&str]) -> Mesh {
@@ -140,6 +158,20 @@ mod tests {
         assert_eq!(b.pairs, vec![(0, 0), (0, 1), (1, 2)]);
         assert_eq!(b.unmatched, vec!["TongueOut".to_string()]);
         assert_eq!(b.rig_weights(&[0.5, 0.25, 1.0]), vec![0.5, 0.5, 0.25]);
+    }
+
+    /// Live Link Face's `JawOpen` drives an FBX head's `blendShape1.jawOpen`; another mesh's
+    /// `blendShape2.jawOpen` is the same shape.
+    #[test]
+    fn deformer_prefixes_bind() {
+        let r = rig(&["blendShape1.jawOpen", "shapes.eyeBlink_L"]);
+        let curves = vec!["JawOpen".to_string(), "EyeBlinkLeft".into()];
+        let b = bind_curves(&curves, &r).unwrap();
+        assert_eq!(b.pairs, vec![(0, 0), (1, 1)]);
+        assert_eq!(
+            canonical_name("blendShape2.jawOpen"),
+            canonical_name("blendShape1.jawOpen")
+        );
     }
 
     #[test]

@@ -26,12 +26,17 @@ ARKIT_NAMES = [
 
 
 def canonical_name(name: str) -> str:
-    """`EyeBlinkLeft`, `eyeBlink_L` and `eyeBlinkLeft` all become `eyeblinkleft`."""
+    """`EyeBlinkLeft`, `eyeBlink_L` and `eyeBlinkLeft` all become `eyeblinkleft`; a prefix up to
+    the last `.`, `:` or `|` (an FBX deformer or namespace: `blendShape1.jawOpen`,
+    `shapes.jawOpen`, `head:jawOpen`) is dropped."""
     s = name.strip()
     side = ""
     if len(s) >= 2 and s[-2] in _SEPARATORS and s[-1] in "LlRr":
         side = "left" if s[-1] in "Ll" else "right"
         s = s[:-2]
+    cut = max(s.rfind(c) for c in ".:|")
+    if 0 <= cut < len(s) - 1:
+        s = s[cut + 1 :]
     return "".join(c.lower() for c in s if c.isascii() and c.isalnum()) + side
 
 

@@ -1,6 +1,7 @@
 //! File I/O: every loader turns a file into [`Mesh`]es and [`Animation`]s, or an [`Error`]
 //! that names the file and the problem.
 
+pub mod fbx;
 pub mod gltf;
 mod gltf_data;
 pub mod gltf_write;
@@ -26,8 +27,9 @@ pub struct Scene {
     pub animations: Vec<Animation>,
 }
 
-/// Loads any supported file by its extension: `.obj`, `.gltf`, `.glb`, `.csv` (Live Link Face),
-/// or a folder of `.obj` frames. glTF animations are sampled at `fps`.
+/// Loads any supported file by its extension: `.obj`, `.gltf`, `.glb`, `.fbx` (converted to a
+/// GLB through Blender: [`fbx`]), `.csv` (Live Link Face), or a folder of `.obj` frames. glTF
+/// animations are sampled at `fps`.
 pub fn load_scene(path: &Path, fps: f32) -> Result<Scene> {
     if path.is_dir() {
         return objseq::load_obj_sequence(path);
@@ -38,18 +40,29 @@ pub fn load_scene(path: &Path, fps: f32) -> Result<Scene> {
             animations: Vec::new(),
         }),
         Some("gltf") | Some("glb") => gltf::load_gltf(path, fps),
+        Some("fbx") => gltf::load_gltf(&fbx::glb_of_fbx(path)?, fps)
+            .map_err(|e| e.context(format!("{} (converted by Blender)", path.display()))),
         Some("csv") => Ok(Scene {
             mesh: None,
             animations: vec![livelink::load_livelink_csv(path)?],
         }),
         _ => Err(Error::format(
             path,
-            "unknown file type (expected .obj, .gltf, .glb, .csv or a folder of .obj frames)",
+            "unknown file type (expected .obj, .gltf, .glb, .fbx, .csv or a folder of .obj frames)",
         )),
     }
 }
 
-/// Loads a mesh from an OBJ or glTF/GLB file (the first frame of an OBJ sequence folder).
+/// The glTF file to read for `path`: an FBX's conversion ([`fbx::glb_of_fbx`]), else `path`
+/// itself. For readers of glTF only, such as [`crate::output::into::Avatar`].
+pub fn gltf_file(path: &Path) -> Result<std::path::PathBuf> {
+    match extension(path).as_deref() {
+        Some("fbx") => fbx::glb_of_fbx(path),
+        _ => Ok(path.to_path_buf()),
+    }
+}
+
+/// Loads a mesh from an OBJ, glTF/GLB or FBX file (the first frame of an OBJ sequence folder).
 pub fn load_mesh(path: &Path) -> Result<Mesh> {
     load_scene(path, DEFAULT_FPS)?
         .mesh
