@@ -262,7 +262,7 @@ def _ict_jobs(args: argparse.Namespace) -> list[tuple[str, CharacterSpec, Path]]
 
 def _landmarks_parser(sub: Subparsers) -> None:
     la = sub.add_parser("landmarks", help="place the 68 ibug landmarks on a face, no clicks")
-    la.add_argument("mesh", type=Path, help="the face (.glb/.gltf/.obj)")
+    la.add_argument("mesh", type=Path, help="the face (.glb/.gltf/.fbx/.obj)")
     la.add_argument("--part", help="the face's part, material or glTF mesh name")
     la.add_argument("-o", "--out", type=Path, required=True, help="the landmark file to write")
     la.add_argument("--picture", type=Path, help="also a PNG: front and side with the 68")
@@ -429,7 +429,7 @@ _ANIMS = "Live Link Face .csv, glTF weight animations or OBJ-sequence folders"
 
 def _fit_parser(sub: Subparsers) -> None:
     ft = sub.add_parser("fit", help="train a retargeting model, export its bundle")
-    ft.add_argument("--source", type=Path, required=True, help="character A's rig (.glb/.obj)")
+    ft.add_argument("--source", type=Path, required=True, help="character A's rig (.glb/.fbx/.obj)")
     ft.add_argument(
         "--source-landmarks", type=Path, help="A's landmark file (default: placed for you)"
     )
