@@ -167,7 +167,9 @@ fn startup(
 }
 
 /// The window: its title and size, OpenGL (glow) with a depth buffer, no vsync while
-/// benchmarking.
+/// benchmarking. eframe shrinks a window to fit the monitor; screenshots keep the size asked
+/// for (under `xvfb-run`, whose screen is 1280x1024 unless `-s` says otherwise, a
+/// `--window-size 1600x900` shot came out 1280x900).
 fn native_options(args: &ViewArgs, title: String) -> eframe::NativeOptions {
     let (w, h) = args.window_size;
     // Multisampling doubles the frame time of Mesa's software rasteriser; opt in on a GPU.
@@ -180,6 +182,7 @@ fn native_options(args: &ViewArgs, title: String) -> eframe::NativeOptions {
             .with_title(title)
             .with_inner_size([w, h])
             .with_min_inner_size([480.0, 320.0])
+            .with_clamp_size_to_monitor_size(args.screenshots.is_empty())
             .with_drag_and_drop(true),
         renderer: eframe::Renderer::Glow,
         depth_buffer: 24,

@@ -24,6 +24,9 @@ pub struct Topology {
     pub edges: Vec<[u32; 2]>,
     /// Vertices the indices need (largest index + 1).
     pub needs_vertices: usize,
+    /// Which vertex each one shares its shading normal with (the copies a UV seam makes of a
+    /// vertex: [`crate::shading::seam_welds`], found on the rest shape).
+    pub welds: Vec<u32>,
 }
 
 impl Topology {
@@ -39,6 +42,7 @@ impl Topology {
             triangles: mesh.triangles.clone(),
             edges: mesh.edges().into_iter().map(|(a, b)| [a, b]).collect(),
             needs_vertices,
+            welds: crate::shading::seam_welds(&mesh.positions, &mesh.triangles),
         })
     }
 }

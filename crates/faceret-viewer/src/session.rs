@@ -12,7 +12,7 @@ use crate::engine::EngineTarget;
 use crate::render::ViewBuffers;
 use crate::scene::{sibling_landmarks, FileRole, Landmarks, Topology, Track};
 use crate::shading::{
-    heat_color, region_color, smooth_normals, to_linear, vertex_errors, Rgb, SOURCE_COLOR,
+    heat_color, region_color, to_linear, vertex_errors, welded_normals, Rgb, SOURCE_COLOR,
     TARGET_COLOR,
 };
 
@@ -621,7 +621,12 @@ fn finish(
     let Some(topology) = &out.topology else {
         return;
     };
-    smooth_normals(&out.positions, &topology.triangles, &mut out.normals);
+    welded_normals(
+        &out.positions,
+        &topology.triangles,
+        &topology.welds,
+        &mut out.normals,
+    );
     let n = out.positions.len();
     out.colors.clear();
     match (heat, regions) {

@@ -1,9 +1,119 @@
-//! Per-vertex data the views draw: smooth normals (recomputed every frame), region colours,
-//! the error heatmap's colour map and per-vertex errors.
+//! Per-vertex data the views draw: smooth normals (recomputed every frame, shared across the
+//! copies a UV seam makes of a vertex), region colours, the error heatmap's colour map and
+//! per-vertex errors.
+
+use std::collections::HashMap;
 
 /// Area-weighted smooth vertex normals of `positions` over `triangles`, written into `out`.
 /// Vertices on no (non-degenerate) triangle get +Z. Bad indices are skipped.
 pub fn smooth_normals(positions: &[[f32; 3]], triangles: &[[u32; 3]], out: &mut Vec<[f32; 3]>) {
+    face_normal_sums(positions, triangles, out);
+    out.iter_mut().for_each(normalise);
+}
+
+/// [`smooth_normals`] with the vertices [`seam_welds`] groups sharing one normal: the sum of
+/// their faces' normals. A mesh split at its UV seams (glTF files are, one vertex per UV)
+/// would otherwise show each seam as a crease.
+pub fn welded_normals(
+    positions: &[[f32; 3]],
+    triangles: &[[u32; 3]],
+    welds: &[u32],
+    out: &mut Vec<[f32; 3]>,
+) {
+    face_normal_sums(positions, triangles, out);
+    if welds.len() != out.len() {
+        out.iter_mut().for_each(normalise);
+        return;
+    }
+    // Each group's sum lands on its first vertex (welds[v] <= v), is normalised there, then
+    // copied back to the others.
+    for v in 0..out.len() {
+        let first = welds[v] as usize;
+        if first != v {
+            let n = out[v];
+            let o = &mut out[first];
+            o[0] += n[0];
+            o[1] += n[1];
+            o[2] += n[2];
+        }
+    }
+    for v in 0..out.len() {
+        let first = welds[v] as usize;
+        if first == v {
+            normalise(&mut out[v]);
+        } else {
+            out[v] = out[first];
+        }
+    }
+}
+
+/// Two vertices closer than this share a normal, relative to the mesh's bounding-box
+/// diagonal: the copies a UV seam makes sit at the same place, different vertices do not.
+const WELD_DISTANCE: f32 = 1e-5;
+/// ... and only when the sides of the seam face alike at rest (their own normals within 60°):
+/// back-to-back surfaces and hard edges split on purpose stay apart.
+const WELD_MIN_COSINE: f32 = 0.5;
+
+/// For each vertex, the first vertex it shares a normal with (itself when none): vertices at
+/// the same position (within [`WELD_DISTANCE`] of the mesh's size) whose rest normals agree
+/// (within 60°). Computed once per mesh from its rest shape.
+pub fn seam_welds(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Vec<u32> {
+    let mut normals = Vec::new();
+    smooth_normals(positions, triangles, &mut normals);
+    let tolerance = WELD_DISTANCE * bounding_diagonal(positions);
+    let mut welds: Vec<u32> = (0..positions.len() as u32).collect();
+    if !(tolerance > 0.0 && tolerance.is_finite()) {
+        return welds;
+    }
+    let cell = |p: &[f32; 3]| p.map(|c| (c / tolerance).floor() as i64);
+    let mut grid: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+    for (v, p) in positions.iter().enumerate() {
+        if !p.iter().all(|c| c.is_finite()) {
+            continue;
+        }
+        let [x, y, z] = cell(p);
+        let near = |&u: &u32| {
+            let q = positions[u as usize];
+            let d = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>().sqrt();
+            let (a, b) = (normals[v], normals[u as usize]);
+            d <= tolerance && a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= WELD_MIN_COSINE
+        };
+        let found = (-1..=1)
+            .flat_map(|dx| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dz| [dx, dy, dz])))
+            .filter_map(|[dx, dy, dz]| grid.get(&[x + dx, y + dy, z + dz]))
+            .flat_map(|firsts| firsts.iter().copied())
+            .find(near);
+        match found {
+            Some(first) => welds[v] = first,
+            None => grid.entry([x, y, z]).or_default().push(v as u32),
+        }
+    }
+    welds
+}
+
+fn bounding_diagonal(positions: &[[f32; 3]]) -> f32 {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in positions.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f32>().sqrt()
+}
+
+fn normalise(o: &mut [f32; 3]) {
+    let len = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt();
+    *o = if len > 1e-20 && len.is_finite() {
+        [o[0] / len, o[1] / len, o[2] / len]
+    } else {
+        [0.0, 0.0, 1.0]
+    };
+}
+
+/// Each vertex's sum of its faces' normals (twice their areas), unnormalised.
+fn face_normal_sums(positions: &[[f32; 3]], triangles: &[[u32; 3]], out: &mut Vec<[f32; 3]>) {
     out.clear();
     out.resize(positions.len(), [0.0; 3]);
     let n = positions.len();
@@ -27,14 +137,6 @@ pub fn smooth_normals(positions: &[[f32; 3]], triangles: &[[u32; 3]], out: &mut 
             o[1] += f[1];
             o[2] += f[2];
         }
-    }
-    for o in out.iter_mut() {
-        let len = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt();
-        *o = if len > 1e-20 && len.is_finite() {
-            [o[0] / len, o[1] / len, o[2] / len]
-        } else {
-            [0.0, 0.0, 1.0]
-        };
     }
 }
 
@@ -168,6 +270,73 @@ mod tests {
         smooth_normals(&pos, &tri, &mut n);
         assert!(n[0][2] > 0.99, "{:?}", n[0]);
         assert!(n[0][1].abs() > 1e-5, "the small face still counts a little");
+    }
+
+    /// A strip folded along x = 1 and cut there, as a UV seam cuts a glTF mesh: vertices 2, 3
+    /// and their copies 4, 5 sit at the same place.
+    fn seam_strip() -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+        let pos = vec![
+            [0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [2.0, 0.0, 0.5],
+            [2.0, 1.0, 0.5],
+        ];
+        let tri = vec![[0, 2, 1], [1, 2, 3], [4, 6, 5], [5, 6, 7]];
+        (pos, tri)
+    }
+
+    #[test]
+    fn seam_copies_share_one_normal() {
+        let (pos, tri) = seam_strip();
+        let welds = seam_welds(&pos, &tri);
+        assert_eq!(welds, [0, 1, 2, 3, 2, 3, 6, 7]);
+        let (mut plain, mut welded) = (Vec::new(), Vec::new());
+        smooth_normals(&pos, &tri, &mut plain);
+        welded_normals(&pos, &tri, &welds, &mut welded);
+        // Unwelded, the two sides of the seam disagree (a crease); welded, both copies get
+        // the normal of the whole fold, between the two sides'.
+        assert!(plain[2] != plain[4]);
+        assert_eq!(welded[2], welded[4]);
+        assert_eq!(welded[3], welded[5]);
+        for k in [0, 6] {
+            assert_eq!(
+                welded[k], plain[k],
+                "vertices off the seam are as they were"
+            );
+        }
+        let bend = |a: [f32; 3], b: [f32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        assert!(bend(welded[2], plain[2]) < 1.0 - 1e-4 && bend(welded[2], plain[6]) > 0.8);
+        let len = welded[2].iter().map(|c| c * c).sum::<f32>().sqrt();
+        assert!((len - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn back_to_back_and_distant_vertices_stay_apart() {
+        // A quad and its copy facing the other way (a two-sided card).
+        let pos = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.001],
+        ];
+        let tri = vec![[0, 1, 2], [3, 5, 4], [6, 1, 2]];
+        let welds = seam_welds(&pos, &tri);
+        assert_eq!(welds[3..6], [3, 4, 5], "opposite normals: not welded");
+        assert_eq!(welds[6], 6, "1e-3 of the size away: another vertex");
+        // A bad index or a NaN does not panic; a mesh of one point welds nothing.
+        assert_eq!(seam_welds(&[[0.0; 3]], &[[0, 0, 9]]), [0]);
+        let welds = seam_welds(&[[f32::NAN; 3], [0.0; 3], [1.0; 3]], &[]);
+        assert_eq!(welds, [0, 1, 2]);
+        let mut n = Vec::new();
+        welded_normals(&pos, &tri, &[0, 1], &mut n);
+        assert_eq!(n.len(), pos.len(), "welds of another mesh are ignored");
     }
 
     #[test]

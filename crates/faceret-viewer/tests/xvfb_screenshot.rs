@@ -151,20 +151,17 @@ fn the_viewer_draws_both_views_and_plays_the_target() {
         demo.join("source_test_anim.glb").into(),
         "--gt".into(),
         demo.join("target_test_gt.glb").into(),
+        // Wider than the Xvfb screen (1400x900): the screenshot still has the size asked for
+        // (eframe would shrink the window to the screen).
         "--window-size".into(),
-        "960x560".into(),
+        "1500x560".into(),
         "--no-engine".into(),
     ];
     args.extend(shot(10, &a));
     args.extend(shot(50, &b));
     let log = run_viewer(&xvfb, &args);
     let (a, b) = (Image::load(&a), Image::load(&b));
-    assert!(
-        a.width >= 900 && a.height >= 500,
-        "{}x{}",
-        a.width,
-        a.height
-    );
+    assert_eq!((a.width, a.height), (1500, 560), "the asked window size");
     assert_eq!((a.width, a.height), (b.width, b.height));
     let mid = a.width / 2;
 
