@@ -109,9 +109,10 @@ pub struct RunArgs {
     /// metres, up to 60 centimetres, more millimetres).
     #[arg(long)]
     units: Option<String>,
-    /// Inference backend: ort (ONNX Runtime), native (faceret's own executor, the fastest on
-    /// CPU) or tract (pure Rust, needs a build with the `tract` feature).
-    #[arg(long, default_value = "ort", value_parser = parse_backend)]
+    /// Inference backend: auto (native, else ort when the native backend does not run the
+    /// graph), native (faceret's own executor, the fastest on every bundle measured), ort (ONNX
+    /// Runtime) or tract (pure Rust, needs a build with the `tract` feature).
+    #[arg(long, default_value = "auto", value_parser = parse_backend)]
     backend: Backend,
     /// Frame rate: how often a glTF animation is sampled, and the rate of an OBJ sequence.
     #[arg(long)]
@@ -126,8 +127,8 @@ pub struct RunArgs {
     #[arg(long)]
     threads: Option<usize>,
     /// Frames per inference call (default: 64 for ort and tract, whose per-call overhead
-    /// batching amortises; 8 for native, which gains little from batching and whose buffers
-    /// grow with the batch).
+    /// batching amortises; 8 for native and auto, as native gains little from batching and its
+    /// buffers grow with the batch).
     #[arg(long)]
     batch: Option<usize>,
 }
@@ -336,7 +337,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
 /// Checks the numeric arguments; returns the batch size.
 fn check_arguments(args: &RunArgs) -> Result<usize> {
     let batch = args.batch.unwrap_or(match args.backend {
-        Backend::Native => 8,
+        Backend::Native | Backend::Auto => 8,
         _ => 64,
     });
     if batch == 0 {

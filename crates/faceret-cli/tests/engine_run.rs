@@ -511,7 +511,13 @@ fn a_wrong_onnx_runtime_library_says_what_to_do() {
         ),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_faceret"))
-            .args(["run", input.to_str().unwrap(), "--model"])
+            .args([
+                "run",
+                input.to_str().unwrap(),
+                "--backend",
+                "ort",
+                "--model",
+            ])
             .arg(engine_tiny())
             .env("ORT_DYLIB_PATH", value)
             .output()
@@ -522,7 +528,7 @@ fn a_wrong_onnx_runtime_library_says_what_to_do() {
 }
 
 /// The trained demo bundle (models/demo, once the trainer has written it): `faceret run` on its
-/// held-out test animation with the defaults (models/demo, the ort backend) gives the library's
+/// held-out test animation with the defaults (models/demo, the auto backend) gives the library's
 /// frames at the source's times, and the GLB passes the Khronos validator. (Other backends on
 /// the demo: engine_parity.rs; `--compact`: on the fixture, its PCA being slow in debug builds.)
 #[test]

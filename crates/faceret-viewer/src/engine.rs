@@ -1,14 +1,15 @@
 //! The engine behind the right view: a model bundle's [`Retargeter`] mapping each source
 //! frame onto the bundle's target character, one frame at a time, with a bounded cache so a
-//! looping animation is retargeted once. It runs on ONNX Runtime, or — when that cannot run
-//! on this machine (not installed, too old) — on the native backend, saying so.
+//! looping animation is retargeted once. It runs on the default backend (`auto`: the native
+//! one, so ONNX Runtime need not be installed; ONNX Runtime only for a graph the native one
+//! does not run).
 
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
 use faceret::bundle::Bundle;
-use faceret::{Backend, RetargetOptions, Retargeter};
+use faceret::{RetargetOptions, Retargeter};
 
 use crate::scene::Topology;
 
@@ -22,8 +23,6 @@ pub struct EngineTarget {
     cache: HashMap<usize, Vec<[f32; 3]>>,
     /// Milliseconds the last engine call took (cache misses only).
     pub last_run_ms: Option<f64>,
-    /// Why the default backend could not run, when the engine fell back to the native one.
-    pub fallback: Option<faceret::Error>,
 }
 
 impl std::fmt::Debug for EngineTarget {
@@ -35,9 +34,7 @@ impl std::fmt::Debug for EngineTarget {
 }
 
 impl EngineTarget {
-    /// Opens the bundle's model (A → B) with the default backend, or with the native one
-    /// when the default cannot run here ([`faceret::Error::is_backend_unavailable`]); any
-    /// other error (a broken model, one the backend does not run) is returned as it is.
+    /// Opens the bundle's model (A → B) with the default backend ([`faceret::Backend::Auto`]).
     pub fn open(bundle: Bundle) -> faceret::Result<EngineTarget> {
         let dir = bundle.dir.clone();
         let topology = Topology::of(&bundle.b.rest);
@@ -46,18 +43,7 @@ impl EngineTarget {
         } else {
             bundle.b.name.clone()
         };
-        let (retargeter, fallback) =
-            match Retargeter::from_bundle(bundle.clone(), RetargetOptions::default()) {
-                Ok(r) => (r, None),
-                Err(e) if e.is_backend_unavailable() => {
-                    let native = RetargetOptions {
-                        backend: Backend::Native,
-                        ..RetargetOptions::default()
-                    };
-                    (Retargeter::from_bundle(bundle, native)?, Some(e))
-                }
-                Err(e) => return Err(e),
-            };
+        let retargeter = Retargeter::from_bundle(bundle, RetargetOptions::default())?;
         let label = format!("{name} (engine: {})", dir.display());
         Ok(EngineTarget {
             retargeter,
@@ -65,16 +51,12 @@ impl EngineTarget {
             topology,
             cache: HashMap::new(),
             last_run_ms: None,
-            fallback,
         })
     }
 
-    /// The backend and how it runs, and why it is not the default one when it is not.
+    /// The backend and how it runs.
     pub fn describe(&self) -> String {
-        match &self.fallback {
-            None => self.retargeter.describe(),
-            Some(why) => format!("{} (instead of: {why})", self.retargeter.describe()),
-        }
+        self.retargeter.describe()
     }
 
     /// The error for a source of `got` vertices, which is not the bundle's source character

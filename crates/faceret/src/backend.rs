@@ -10,8 +10,13 @@ use crate::error::{Error, Result};
 /// Which inference engine runs the graph.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Backend {
-    /// ONNX Runtime (the shared library of the `onnxruntime` 1.31 Python wheel).
+    /// The fastest for the graph: the native backend, which ran every bundle measured 1.9 to
+    /// 47 times faster than ONNX Runtime at batch 1 (anchored and paper graphs, 2k to 9k
+    /// vertices; README, Benchmarks), or ONNX Runtime when the native one does not run the
+    /// graph (an operator it does not have).
     #[default]
+    Auto,
+    /// ONNX Runtime (the shared library of the `onnxruntime` 1.31 Python wheel).
     Ort,
     /// faceret's own executor: the graph compiled with its tables into fused sparse products.
     Native,
@@ -22,6 +27,7 @@ pub enum Backend {
 impl Backend {
     pub fn name(self) -> &'static str {
         match self {
+            Backend::Auto => "auto",
             Backend::Ort => "ort",
             Backend::Native => "native",
             Backend::Tract => "tract",
@@ -31,7 +37,7 @@ impl Backend {
     /// Whether this build of faceret has the backend.
     pub fn is_available(self) -> bool {
         match self {
-            Backend::Ort | Backend::Native => true,
+            Backend::Auto | Backend::Ort | Backend::Native => true,
             Backend::Tract => cfg!(feature = "tract"),
         }
     }
@@ -47,6 +53,7 @@ impl FromStr for Backend {
     type Err = Error;
     fn from_str(s: &str) -> Result<Backend> {
         match s.to_ascii_lowercase().as_str() {
+            "auto" => Ok(Backend::Auto),
             "ort" | "onnxruntime" => Ok(Backend::Ort),
             "native" => Ok(Backend::Native),
             "tract" => Ok(Backend::Tract),

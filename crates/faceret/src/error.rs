@@ -52,7 +52,7 @@ pub enum Error {
         expected: usize,
     },
     /// A backend name faceret does not know (`--backend`, [`Backend`]'s `FromStr`).
-    #[error("backend: unknown backend '{name}' (expected 'ort', 'native' or 'tract')")]
+    #[error("backend: unknown backend '{name}' (expected 'auto', 'ort', 'native' or 'tract')")]
     UnknownBackend { name: String },
     /// A backend this build of faceret, or this machine, cannot run: tract in a build
     /// without the cargo feature, an ONNX Runtime library that does not load or is too old.

@@ -56,7 +56,7 @@ pub struct RetargetOptions {
 impl Default for RetargetOptions {
     fn default() -> Self {
         RetargetOptions {
-            backend: Backend::Ort,
+            backend: Backend::Auto,
             threads: 1,
             direction: Direction::AToB,
             max_batch: 64,

@@ -176,9 +176,10 @@ fn bundle_tables_match_the_manifest() {
         assert_eq!(c.tables.assignment.len(), c.vertex_count());
         assert_eq!(c.tables.pooled_neighbors.node_count(), 88);
     }
+    // The default backend (auto) is the native one for a graph it runs.
     let r = Retargeter::from_bundle(b, RetargetOptions::default()).unwrap();
     let text = r.describe();
-    assert!(text.contains("ort backend"), "{text}");
+    assert!(text.contains("native backend"), "{text}");
     println!("{text}");
 }
 

@@ -438,6 +438,19 @@ fn operators_it_does_not_run_are_named_with_their_node() {
         }
         other => panic!("not an unsupported operator: {other:?}"),
     }
+    // The default backend (auto) takes such a graph to ONNX Runtime instead; this one lacks
+    // the bundle's output, so ONNX Runtime refuses it too (or cannot run here), and the error
+    // says both.
+    match Retargeter::load(dir.path(), RetargetOptions::default()) {
+        Ok(r) => assert!(r.describe().contains("ort backend"), "{}", r.describe()),
+        Err(e) => {
+            let e = e.to_string();
+            assert!(
+                e.contains("the native backend does not run it") && e.contains("Tanh"),
+                "{e}"
+            );
+        }
+    }
     let e = refused(&bundle_model(
         vec![node_in_domain(
             "FusedMatMul",

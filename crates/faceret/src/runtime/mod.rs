@@ -1,6 +1,8 @@
 //! Inference backends for a bundle's `model.onnx`.
 //!
-//! - [`Backend::Ort`] (default): ONNX Runtime through the `ort` crate, the shared library
+//! - [`Backend::Auto`] (default): the native backend, else ONNX Runtime when the native one
+//!   does not run the graph ([`Error::UnsupportedModel`]).
+//! - [`Backend::Ort`]: ONNX Runtime through the `ort` crate, the shared library
 //!   loaded at run time (see [`library`] for where it is looked for).
 //! - [`Backend::Native`]: faceret's own pure-Rust executor (`runtime/native/`), which compiles a
 //!   bundle graph with its tables into fused sparse products; always built.
@@ -65,6 +67,16 @@ pub(crate) trait Engine: Send {
 
 pub(crate) fn open(backend: Backend, spec: &GraphSpec<'_>) -> Result<Box<dyn Engine>> {
     match backend {
+        Backend::Auto => match native::NativeEngine::open(spec) {
+            Ok(engine) => Ok(Box::new(engine)),
+            Err(refused @ Error::UnsupportedModel { .. }) => {
+                let engine = ort_backend::OrtEngine::open(spec).map_err(|e| {
+                    e.context(format!("the native backend does not run it ({refused})"))
+                })?;
+                Ok(Box::new(engine))
+            }
+            Err(e) => Err(e),
+        },
         Backend::Ort => Ok(Box::new(ort_backend::OrtEngine::open(spec)?)),
         Backend::Native => Ok(Box::new(native::NativeEngine::open(spec)?)),
         #[cfg(feature = "tract")]
