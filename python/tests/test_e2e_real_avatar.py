@@ -20,7 +20,6 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +27,7 @@ import pytest
 from test_cross_rust import faceret_bin
 from test_e2e_avatar import validator_errors
 
+from faceret_train.cli import main as fit_command
 from faceret_train.core import fbx
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
@@ -54,26 +54,26 @@ def played(report: dict, mesh: str) -> np.ndarray:
     return np.asarray([list(s["meshes"][mesh]["weights"].values()) for s in report["samples"]])
 
 
-def test_ready_player_me_avatar_as_shipped(tmp_path: Path) -> None:
+def test_ready_player_me_avatar_as_shipped(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     if not AVATAR.is_file():
         pytest.skip(f"{AVATAR} is absent (../shared)")
     binary = faceret_bin()
     bundle = tmp_path / "model"
-    fit = subprocess.run(
-        [sys.executable, "-m", "faceret_train", "fit", "--quiet"]
+    # `faceret-train fit` in this process (the command's own entry point; test_e2e_avatar.py
+    # runs it as a process): torch's ONNX exporter is warm from the tests before.
+    fit_command(
+        ["fit", "--quiet"]
         + ["--source", str(DEMO / "source_rig.glb")]
         + ["--source-landmarks", str(DEMO / "source_landmarks.json")]
         + ["--source-anim", str(DEMO / "source_anim.glb")]
         + ["--target", str(AVATAR), "--target-anim", str(DEMO / "target_anim.glb")]
-        + ["--frames", "120", "--out", str(bundle)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(REPO_ROOT / "python")},
-        check=False,
+        + ["--frames", "120", "--out", str(bundle)]
     )
-    assert fit.returncode == 0, fit.stderr
-    assert "target: no --target-landmarks given: placed the 68 landmarks" in fit.stdout
-    assert "target: using mesh 'Wolf3D_Head' (2,123 vertices, 52 morph targets)" in fit.stdout
+    said = capsys.readouterr().out
+    assert "target: no --target-landmarks given: placed the 68 landmarks" in said, said
+    assert "target: using mesh 'Wolf3D_Head' (2,123 vertices, 52 morph targets)" in said, said
 
     out = tmp_path / "avatar_animated.glb"
     run = subprocess.run(

@@ -7,7 +7,7 @@ through `fit` (landmarks placed for it, the demo target's take binding to its pr
 → `run --rig --into` the FBX → a valid GLB with the face moving with the take.
 
 Skips without a Python that imports `bpy` (fails with FACERET_REQUIRE_BLENDER=1). About 40 s
-on a shared 2-core CPU, most of it the fit."""
+on a shared 2-core CPU, most of it Blender and the fit (run in this process)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ import json
 import os
 import re
 import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import pytest
 from test_cross_rust import faceret_bin
 from test_e2e_avatar import validator_errors
 
+from faceret_train.cli import main as fit_command
 from faceret_train.core import fbx
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
@@ -141,25 +141,23 @@ def test_bad_fbx_files_and_no_blender_are_one_line_errors(
         load_mesh(fresh)
 
 
-def test_an_fbx_head_through_fit_run_and_into(made: dict[str, Path], tmp_path: Path) -> None:
+def test_an_fbx_head_through_fit_run_and_into(
+    made: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     head = made["ascii_cm"]
     bundle = tmp_path / "model"
-    fit = subprocess.run(
-        [sys.executable, "-m", "faceret_train", "fit", "--quiet"]
+    # `faceret-train fit` in this process (the command's own entry point): torch and its ONNX
+    # exporter are warm from the tests before, which saves a fresh process's 15 s or so.
+    fit_command(
+        ["fit", "--quiet"]
         + ["--source", str(DEMO / "source_rig.glb")]
         + ["--source-landmarks", str(DEMO / "source_landmarks.json")]
         + ["--source-anim", str(DEMO / "source_anim.glb")]
         + ["--target", str(head), "--target-anim", str(DEMO / "target_anim.glb")]
-        + ["--frames", "120", "--out", str(bundle)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(REPO_ROOT / "python")},
-        check=False,
+        + ["--frames", "120", "--out", str(bundle)]
     )
-    assert fit.returncode == 0, fit.stderr
-    assert "target: using mesh 'AvatarHead' (333 vertices, 18 morph targets)" in fit.stdout, (
-        fit.stdout
-    )
+    said = capsys.readouterr().out
+    assert "target: using mesh 'AvatarHead' (333 vertices, 18 morph targets)" in said, said
 
     out = tmp_path / "head_animated.glb"
     run = subprocess.run(
