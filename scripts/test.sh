@@ -1,23 +1,31 @@
 #!/usr/bin/env bash
 # The whole test suite: Rust format, lints and tests, then Python lints and tests.
-# Run scripts/setup.sh once first.
+# Run scripts/setup.sh once first. Each step prints how long it took, and pytest lists its
+# slowest tests, so a slow run shows where the time went.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${FACERET_VENV:-.venv}"
+STARTED=$SECONDS
 
-echo "== cargo fmt --check"
-cargo fmt --all -- --check
-echo "== cargo clippy -D warnings"
-cargo clippy --workspace --all-targets --quiet -- -D warnings
-echo "== cargo test"
-cargo test --workspace --quiet
-# The Python suite cross-checks against the Rust CLI (tables on the ICT face).
-cargo build --quiet -p faceret-cli
+# `step NAME COMMAND...`: runs COMMAND and prints how long it took.
+step() {
+    local name=$1 t0=$SECONDS
+    shift
+    echo "== $name"
+    "$@"
+    echo "== $name: $((SECONDS - t0)) s"
+}
+
+step "cargo fmt --check" cargo fmt --all -- --check
+step "cargo clippy -D warnings" cargo clippy --workspace --all-targets --quiet -- -D warnings
+step "cargo test" cargo test --workspace --quiet
+# The Python suite cross-checks against the Rust CLI (tables on the ICT face); cargo test has
+# built it already (the same debug profile and features), so this only finds it.
+step "cargo build (the CLI for pytest)" cargo build --quiet -p faceret-cli
 FACERET_BIN="$(cargo metadata --format-version 1 --no-deps \
     | "$VENV/bin/python" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')/debug/faceret"
 export FACERET_BIN
-echo "== ruff"
-"$VENV/bin/ruff" check python
-"$VENV/bin/ruff" format --check python
-echo "== pytest"
-"$VENV/bin/python" -m pytest -q python/tests
+ruff_checks() { "$VENV/bin/ruff" check python && "$VENV/bin/ruff" format --check python; }
+step "ruff" ruff_checks
+step "pytest" "$VENV/bin/python" -m pytest -q --durations=15 python/tests
+echo "tests: $((SECONDS - STARTED)) s"
