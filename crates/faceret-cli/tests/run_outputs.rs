@@ -206,6 +206,8 @@ fn only_regular_files_are_replaced() {
     );
 }
 
+/// ONNX Runtime turns the fixture's output into NaN for a coordinate of 3e38 (the native
+/// backend, the default, keeps it finite), so these runs ask for ort.
 #[test]
 fn a_frame_the_model_breaks_on_is_refused_in_every_output() {
     let dir = tempfile::tempdir().unwrap();
@@ -217,6 +219,8 @@ fn a_frame_the_model_breaks_on_is_refused_in_every_output() {
         frames.to_str().unwrap(),
         "--model",
         f.to_str().unwrap(),
+        "--backend",
+        "ort",
         "--obj-seq",
         objs.to_str().unwrap(),
     ]));
@@ -239,6 +243,8 @@ fn a_frame_the_model_breaks_on_is_refused_in_every_output() {
             frames.to_str().unwrap(),
             "--model",
             f.to_str().unwrap(),
+            "--backend",
+            "ort",
             "-o",
             out.to_str().unwrap(),
             form,
