@@ -109,9 +109,10 @@ pub struct RunArgs {
     /// metres, up to 60 centimetres, more millimetres).
     #[arg(long)]
     units: Option<String>,
-    /// Inference backend: ort (ONNX Runtime), native (faceret's own executor, the fastest on
-    /// CPU) or tract (pure Rust, needs a build with the `tract` feature).
-    #[arg(long, default_value = "ort", value_parser = parse_backend)]
+    /// Inference backend: auto (native, else ort when the native backend does not run the
+    /// graph), native (faceret's own executor, the fastest on every bundle measured), ort (ONNX
+    /// Runtime) or tract (pure Rust, needs a build with the `tract` feature).
+    #[arg(long, default_value = "auto", value_parser = parse_backend)]
     backend: Backend,
     /// Frame rate: how often a glTF animation is sampled, and the rate of an OBJ sequence.
     #[arg(long)]
@@ -126,8 +127,8 @@ pub struct RunArgs {
     #[arg(long)]
     threads: Option<usize>,
     /// Frames per inference call (default: 64 for ort and tract, whose per-call overhead
-    /// batching amortises; 8 for native, which gains little from batching and whose buffers
-    /// grow with the batch).
+    /// batching amortises; 8 for native and auto, as native gains little from batching and its
+    /// buffers grow with the batch).
     #[arg(long)]
     batch: Option<usize>,
 }
@@ -365,7 +366,7 @@ fn exact_limit_error(args: &RunArgs, e: faceret::Error) -> anyhow::Error {
 /// Checks the numeric arguments; returns the batch size.
 fn check_arguments(args: &RunArgs) -> Result<usize> {
     let batch = args.batch.unwrap_or(match args.backend {
-        Backend::Native => 8,
+        Backend::Native | Backend::Auto => 8,
         _ => 64,
     });
     if !(1..=faceret::retarget::MAX_BATCH).contains(&batch) {
@@ -854,7 +855,17 @@ fn write_avatar(
 fn target_rig(args: &RunArgs, target: &faceret::bundle::Character) -> Result<TargetRig> {
     let rest = &target.rest;
     if let Some(path) = &args.into {
-        let avatar = Avatar::load(path)
+        // An FBX avatar is read, and written, as the GLB Blender makes of it.
+        let file = faceret::io::gltf_file(path)
+            .with_context(|| format!("cannot read the avatar {}", path.display()))?;
+        if file != *path {
+            crate::emit(&format!(
+                "note: {} is read as the GLB Blender makes of it ({})\n",
+                path.display(),
+                file.display()
+            ))?;
+        }
+        let avatar = Avatar::load(&file)
             .with_context(|| format!("cannot read the avatar {}", path.display()))?;
         let face = avatar.find_face(&rest.positions, args.part.as_deref())?;
         return Ok(TargetRig::Avatar(Box::new((avatar, face))));

@@ -106,7 +106,12 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
     let startup = startup(&args, session, messages, outcome.clone());
     eframe::run_native(
         "faceret viewer",
-        native_options(args.window_size, args.bench_frames.is_none(), title),
+        native_options(
+            args.window_size,
+            args.bench_frames.is_none(),
+            args.screenshots.is_empty(),
+            title,
+        ),
         Box::new(move |cc| Ok(Box::new(ViewerApp::new(cc, startup)))),
     )
     .map_err(|e| anyhow!("{e}"))
@@ -183,6 +188,7 @@ pub struct LiveView {
 pub fn run_live(view: LiveView) -> anyhow::Result<()> {
     let session = Session::live(view.feed, view.source, view.target)?;
     let automated = !view.screenshots.is_empty();
+    let window_size = view.window_size;
     let outcome: app::Outcome = Arc::new(Mutex::new(None));
     let startup = Startup {
         session,
@@ -201,7 +207,7 @@ pub fn run_live(view: LiveView) -> anyhow::Result<()> {
     };
     eframe::run_native(
         "faceret viewer",
-        native_options(view.window_size, true, "faceret live".into()),
+        native_options(window_size, true, !automated, "faceret live".into()),
         Box::new(move |cc| Ok(Box::new(ViewerApp::new(cc, startup)))),
     )
     .map_err(|e| anyhow!("{e}"))
@@ -218,8 +224,15 @@ pub fn run_live(view: LiveView) -> anyhow::Result<()> {
 }
 
 /// The window: its title and size, OpenGL (glow) with a depth buffer, no vsync while
-/// benchmarking.
-fn native_options(window_size: (f32, f32), vsync: bool, title: String) -> eframe::NativeOptions {
+/// benchmarking. eframe shrinks a window to fit the monitor; screenshots (`clamp` false) keep
+/// the size asked for (under `xvfb-run`, whose screen is 1280x1024 unless `-s` says
+/// otherwise, a `--window-size 1600x900` shot came out 1280x900).
+fn native_options(
+    window_size: (f32, f32),
+    vsync: bool,
+    clamp: bool,
+    title: String,
+) -> eframe::NativeOptions {
     let (w, h) = window_size;
     // Multisampling doubles the frame time of Mesa's software rasteriser; opt in on a GPU.
     let msaa = std::env::var("FACERET_VIEWER_MSAA")
@@ -231,6 +244,7 @@ fn native_options(window_size: (f32, f32), vsync: bool, title: String) -> eframe
             .with_title(title)
             .with_inner_size([w, h])
             .with_min_inner_size([480.0, 320.0])
+            .with_clamp_size_to_monitor_size(clamp)
             .with_drag_and_drop(true),
         renderer: eframe::Renderer::Glow,
         depth_buffer: 24,

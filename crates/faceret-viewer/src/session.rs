@@ -14,7 +14,7 @@ use crate::live::LiveFeed;
 use crate::render::ViewBuffers;
 use crate::scene::{sibling_landmarks, FileRole, Landmarks, LiveSide, Topology, Track};
 use crate::shading::{
-    heat_color, region_color, smooth_normals, to_linear, vertex_errors, Rgb, SOURCE_COLOR,
+    heat_color, region_color, to_linear, vertex_errors, welded_normals, Rgb, SOURCE_COLOR,
     TARGET_COLOR,
 };
 
@@ -646,7 +646,12 @@ fn finish(
     let Some(topology) = &out.topology else {
         return;
     };
-    smooth_normals(&out.positions, &topology.triangles, &mut out.normals);
+    welded_normals(
+        &out.positions,
+        &topology.triangles,
+        &topology.welds,
+        &mut out.normals,
+    );
     let n = out.positions.len();
     out.colors.clear();
     match (heat, regions) {
