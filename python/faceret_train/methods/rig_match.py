@@ -197,11 +197,12 @@ def _merges(
     src: F64, dst: F64, free_src: NDArray[np.int64], free_dst: NDArray[np.int64],
     cfg: MatchConfig,
 ) -> list[tuple[int, F64, float]]:  # fmt: skip
-    """(shape of `src`, weights over `dst`, cosine): the shapes of `src` that a mix of a few
+    """(shape of `src`, weights over `dst`, cosine): the shapes of `src` that the sum of a few
     of `dst`'s shapes explains clearly better (by `merge_gain` in cosine) than any one of
-    them does, each part of the mix pointing the shape's way (cosine ≥ `min_cosine`) and
-    having it as its own closest shape — one rig's `mouthSmile` is the other's left plus
-    right, not a smile plus the cheek squint that is some other shape's partner."""
+    them does, each part pointing the shape's way (cosine ≥ `min_cosine`) and having it as
+    its own closest shape — one rig's `mouthSmile` is the other's left plus right, not a
+    smile plus the cheek squint that is some other shape's partner. The parts are chosen by
+    non-negative least squares and summed at weight 1."""
     out = []
     if free_dst.size == 0 or free_src.size == 0:
         return out
@@ -211,11 +212,17 @@ def _merges(
         alike = np.flatnonzero((cos[k] >= cfg.min_cosine) & (closest == k))
         if alike.size < 2:
             continue
-        beta, mixed = soft_combination(src[i], dst[free_dst[alike]], cfg.soft_terms)
-        if np.count_nonzero(beta) < 2 or mixed - cos[k].max() < cfg.merge_gain:
+        beta, _ = soft_combination(src[i], dst[free_dst[alike]], cfg.soft_terms)
+        parts = free_dst[alike[beta > 0]]
+        if parts.size < 2:
+            continue
+        # the parts at weight 1 each, as a rig's weights mean them (both halves at the
+        # whole's weight): their sizes against the shape's are style, for T to carry
+        mixed = cosine(dst[parts].sum(axis=0), src[i])
+        if mixed - cos[k].max() < cfg.merge_gain:
             continue
         w = np.zeros(dst.shape[0])
-        w[free_dst[alike]] = beta
+        w[parts] = 1.0
         out.append((int(i), w, mixed))
     return out
 
