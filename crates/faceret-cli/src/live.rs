@@ -85,8 +85,9 @@ pub struct LiveArgs {
     /// frames (0: none).
     #[arg(long, default_value_t = 0.0)]
     smooth: f64,
-    /// Inference backend: ort (ONNX Runtime), native or tract (a build with `tract`).
-    #[arg(long, default_value = "ort", value_parser = crate::run::parse_backend)]
+    /// Inference backend: auto (native, else ort when the native backend does not run the
+    /// graph; as `run`), native, ort (ONNX Runtime) or tract (a build with `tract`).
+    #[arg(long, default_value = "auto", value_parser = crate::run::parse_backend)]
     backend: Backend,
     /// Inference threads (1: the frame's latency on one core).
     #[arg(long, default_value_t = 1)]
