@@ -522,8 +522,9 @@ def _fit_parser(sub: Subparsers) -> None:
     ft.add_argument(
         "--pairing",
         choices=PAIRINGS,
-        help="shapes paired by motion: one-to-one (default) or soft (each of A's shapes as a "
-        "non-negative mix of a few of B's)",
+        help="shapes paired by motion: soft (default: a shape of either rig that the sum of a "
+        "few of the other's explains clearly better than any one, with that sum; the rest one "
+        "to one) or one-to-one",
     )
     ft.add_argument("--iterations", type=int, help="generator steps (default: the config's)")
     ft.add_argument("--frames", type=int, help="frames per character, largest deformation")

@@ -254,7 +254,7 @@ def test_soft_pairing_joins_halves_the_other_rig_merged(
     groups = b.merged_groups  # type: ignore[attr-defined]
     turn_ab, turn_ba = turn_of(a, b)
     soft = match_rigs(a, b, turn_ab, MatchConfig(mode="motion", pairing="soft"))
-    strict = match_rigs(a, b, turn_ab, MatchConfig(mode="motion"))
+    strict = match_rigs(a, b, turn_ab, MatchConfig(mode="motion", pairing="one-to-one"))
     smile = next(
         k for k, g in enumerate(groups) if plain_b.mesh.morph_names[g[0]] == "mouthSmile_L"
     )

@@ -580,6 +580,11 @@ fn the_viewer_shows_the_stream_and_its_screenshot_closes_the_session() {
             "127.0.0.1:0",
             "--quiet",
             "--view",
+            // every frame reaches the viewer (a loaded machine would skip some, and frame 30
+            // might never come); the session ends by itself should the stream stop short
+            "--every-frame",
+            "--exit-idle",
+            "20",
             "--screenshot-at",
             &shot_arg,
         ])

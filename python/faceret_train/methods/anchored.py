@@ -66,7 +66,7 @@ class AnchoredConfig:
     name: str = NAME
     align: str = "auto"  # auto | rig | similarity | moments | adversarial (align.py)
     match: str = "auto"  # how `rig` pairs the rigs' shapes: auto | names | motion (rig_match.py)
-    pairing: str = "one-to-one"  # motion pairs: one-to-one | soft
+    pairing: str = "soft"  # motion pairs: soft (mixes where they fit clearly better) | one-to-one
     ridge: tuple[float, ...] = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)  # relative to feature power
     rank: int = 96  # most singular directions kept of each residual map
     energy_kept: float = 1.0 - 1e-6  # the fewest directions that keep this share of its energy

@@ -89,7 +89,7 @@ class GcnConfig:
     name: str = NAME
     align: str = "auto"  # as anchored's (align.py)
     match: str = "auto"
-    pairing: str = "one-to-one"
+    pairing: str = "soft"
     mesh_channels: tuple[int, ...] = (16,)
     pooled_channels: tuple[int, ...] = (64, 64)
     activation: str = "elu"

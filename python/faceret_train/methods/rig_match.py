@@ -47,7 +47,7 @@ MIX_FLOOR = 0.1  # a soft mix keeps the terms that carry at least this share of 
 @dataclass(frozen=True)
 class MatchConfig:
     mode: str = "auto"  # auto | names | motion
-    pairing: str = "one-to-one"  # how motion pairs shapes: one-to-one | soft
+    pairing: str = "soft"  # how motion pairs shapes: soft | one-to-one
     min_cosine: float = 0.3  # a motion pair's codes point at least this much the same way
     magnitude_weight: float = 0.5  # how much the codes' lengths count in the assignment
     name_min_cosine: float = 0.2  # a name pair whose motion points elsewhere is not trusted
