@@ -544,7 +544,7 @@ def _fit_parser(sub: Subparsers) -> None:
 
 def cmd_fit(args: argparse.Namespace) -> None:
     """`fit`: the method's configuration from the options, both characters (their landmarks
-    placed when not given), the fit, its bundle."""
+    placed when not given), the fit, then the bundle of the checkpoint it returns."""
     # OpenMP workers that sleep instead of spinning: on a busy machine spinning threads
     # slow training several times (read when torch loads, so set before importing it)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -578,11 +578,12 @@ def cmd_fit(args: argparse.Namespace) -> None:
         out_dir=args.out,
         options=options,
         progress=not args.quiet,
-        export=None if args.no_export else export_bundle,
         warn=lambda text: print(f"warning: {text}", file=sys.stderr),
     )
     try:
-        lines = method.fit(job, config)
+        fitted = method.fit(job, config)
+        if fitted.state is not None and not args.no_export:
+            export_bundle(fitted.state, args.out, fitted.training)
     except KeyboardInterrupt:
         if not method.resumable:
             raise
@@ -592,7 +593,7 @@ def cmd_fit(args: argparse.Namespace) -> None:
             file=sys.stderr,
         )
         raise SystemExit(130) from None
-    for line in lines:
+    for line in fitted.lines:
         print(line)
 
 

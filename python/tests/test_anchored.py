@@ -28,7 +28,7 @@ def fitted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, ob
     a = load_character("source", DEMO / "source_rig.glb", DEMO / "source_landmarks.json")
     b = load_character("target", DEMO / "target_rig.glb", DEMO / "target_landmarks.json")
     out = tmp_path_factory.mktemp("anchored")
-    summary = fit_anchored(
+    state = fit_anchored(
         source=a,
         source_anims=[DEMO / "source_anim.glb"],
         target=b,
@@ -38,9 +38,9 @@ def fitted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, ob
         # in common for a distribution match (moments is tested in test_style.py)
         config=AnchoredConfig(align="similarity"),
         progress=False,
-        export=export_bundle,
     )
-    return out, summary
+    export_bundle(state, out)  # as the fit command does with what the fit returns
+    return out, state["summary"]
 
 
 def _mean_error(pred: np.ndarray, truth: np.ndarray) -> float:

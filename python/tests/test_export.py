@@ -53,7 +53,7 @@ def tiny_bundle() -> Path:
     config = replace(
         CONFIGS["paper"], batch_size=8, frames=32, iterations=6, log_every=3, test_every=6
     )
-    fit(
+    result = fit(
         source=a,
         source_anims=[DEMO / "source_anim.glb"],
         target=b,
@@ -63,8 +63,9 @@ def tiny_bundle() -> Path:
         device="cpu",
         threads=1,
         progress=False,
-        export=export_bundle,
     )
+    assert result.state is not None
+    export_bundle(result.state, root / "bundle", result.summary)  # as the fit command does
     return root / "bundle"
 
 

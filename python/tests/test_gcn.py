@@ -27,7 +27,7 @@ def _fit(out: Path, iterations: int) -> dict[str, object]:
     a = load_character("source", DEMO / "source_rig.glb", DEMO / "source_landmarks.json")
     b = load_character("target", DEMO / "target_rig.glb", DEMO / "target_landmarks.json")
     config = replace(GcnConfig(), iterations=iterations, align="similarity", log_every=5)
-    return fit_gcn(
+    state = fit_gcn(
         source=a,
         source_anims=[DEMO / "source_anim.glb"],
         target=b,
@@ -35,8 +35,9 @@ def _fit(out: Path, iterations: int) -> dict[str, object]:
         out_dir=out,
         config=config,
         progress=False,
-        export=export_bundle,
     )
+    export_bundle(state, out)  # as the fit command does with what the fit returns
+    return state["summary"]
 
 
 @pytest.fixture(scope="module")

@@ -198,7 +198,7 @@ def test_auto_uses_the_rigs_and_says_so(
     a, b = demo_pair
     src = _write_take(tmp_path / "a.glb", a.mesh, random_take(1, 300), "a")
     tgt = _write_take(tmp_path / "b.glb", b.mesh, random_take(2, 300), "b")
-    summary = fit_anchored(
+    state = fit_anchored(
         source=a,
         source_anims=[src],
         target=b,
@@ -207,6 +207,7 @@ def test_auto_uses_the_rigs_and_says_so(
         config=AnchoredConfig(),
         progress=False,
     )
+    summary = state["summary"]
     report = summary["alignment"]
     assert report["method"] == "rig" and "both characters have rigs" in report["why"]
     lines = alignment_lines(report)

@@ -181,7 +181,7 @@ def test_fit_warns_when_the_decoder_amplifies(
     src = _write_take(tmp_path / "a.glb", a.mesh, random_take(1, 300), "a")
     tgt = _write_take(tmp_path / "b.glb", b.mesh, 0.05 * random_take(2, 300), "b")
     warnings: list[str] = []
-    summary = fit_anchored(
+    state = fit_anchored(
         source=a,
         source_anims=[src],
         target=b,
@@ -191,6 +191,7 @@ def test_fit_warns_when_the_decoder_amplifies(
         progress=False,
         warn=warnings.append,
     )
+    summary = state["summary"]
     assert summary["amplification"]["a_to_b"]["ratio"] > 2.0
     assert any("A → B: the decoder amplifies" in w for w in warnings)
 

@@ -52,7 +52,7 @@ from ..core.mesh import Mesh
 from ..core.region import vertex_components
 from ..data import Character, CharacterData, prepare_character
 from .align import AlignConfig, Alignment, fit_alignment, narrow_take_warnings, similarity_matrix
-from .base import Exporter, FitJob, FitOptions, Method, data_overrides
+from .base import FitJob, FitOptions, FitResult, Method, data_overrides
 from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
 from .rig_match import MatchConfig, RigMatch, match_rigs, match_summary
 
@@ -564,11 +564,10 @@ def fit_anchored(
     out_dir: str | Path,
     config: AnchoredConfig,
     progress: bool = True,
-    export: Exporter | None = None,
     warn: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Fit both decoders and the latent alignment, write OUT/checkpoint.pt and (with `export`)
-    the bundle; returns the training summary. `warn` receives warnings (amplifying decoders)."""
+    """Fit both decoders and the latent alignment, write OUT/checkpoint.pt; returns its state
+    (the training summary under "summary"). `warn` receives warnings (amplifying decoders)."""
     out = Path(out_dir)
     started = time.perf_counter()
     bar = tqdm(total=5, desc="anchored fit", disable=not progress)
@@ -648,9 +647,7 @@ def fit_anchored(
         state[f"{key}_bound"] = dec.bound
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
-    if export is not None:
-        export(state, out, None)
-    return summary
+    return state
 
 
 # --------------------------------------------------------------------------- the method
@@ -674,8 +671,13 @@ def configure(options: FitOptions) -> AnchoredConfig:
     return replace(AnchoredConfig(), **overrides)
 
 
-def fit_job(job: FitJob, config: AnchoredConfig) -> list[str]:
-    s = fit_anchored(**job.inputs(), config=config, warn=job.warn)
+def fit_job(job: FitJob, config: AnchoredConfig) -> FitResult:
+    state = fit_anchored(**job.inputs(), config=config, warn=job.warn)
+    return FitResult(state, summary_lines(state["summary"], job.out_dir))
+
+
+def summary_lines(s: dict[str, Any], out_dir: Path) -> list[str]:
+    """What `fit` says of an anchored fit: each decoder, the alignment, the time."""
     lines = []
     for key in ("a", "b"):
         r = s[key]
@@ -686,7 +688,7 @@ def fit_job(job: FitJob, config: AnchoredConfig) -> list[str]:
             + (f", {r['floating_vertices']} floating vertices" if r["floating_vertices"] else "")
         )
     lines += alignment_lines(s["alignment"])
-    lines.append(f"{job.out_dir}: fitted in {s['fit_seconds']:.1f} s")
+    lines.append(f"{out_dir}: fitted in {s['fit_seconds']:.1f} s")
     return lines
 
 

@@ -1,6 +1,7 @@
 """What every retargeting method shares: the interface the command line, the exporter and the
 checkpoint reader see (`Method`: configure, fit, graph, normalisation, checkpoint check), the
-fit's inputs (`FitOptions`, `FitJob`) and the few helpers the methods have in common.
+fit's inputs (`FitOptions`, `FitJob`) and what it returns (`FitResult`), and the few helpers
+the methods have in common.
 
 A method is one entry of `registry.METHODS`; nothing outside its own module knows more of it
 than this interface, so a new method is a module and a line in the registry.
@@ -37,11 +38,6 @@ FIT_OUTPUTS = (
     FILES["b"]["landmarks"],
 )
 
-# writes the bundle of a checkpoint state into a folder, with extra facts for the manifest's
-# `training` (the exporter's `export_bundle`: a method hands its state over, it never imports
-# the exporter, which imports the methods)
-Exporter = Callable[[dict[str, Any], Path, dict[str, Any] | None], object]
-
 
 @dataclass(frozen=True)
 class FitOptions:
@@ -71,7 +67,6 @@ class FitJob:
     out_dir: Path
     options: FitOptions = field(default_factory=FitOptions)
     progress: bool = True
-    export: Exporter | None = None  # None: train only, no bundle
     warn: Callable[[str], None] | None = None
 
     def inputs(self) -> dict[str, Any]:
@@ -83,8 +78,21 @@ class FitJob:
             "target_anims": list(self.target_anims),
             "out_dir": self.out_dir,
             "progress": self.progress,
-            "export": self.export,
         }
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What a fit made, for the `fit` command to export and print (data flows one way: the
+    methods never see the exporter, which reads them)."""
+
+    # the checkpoint state the fit wrote, the exporter's input; None in a torchrun process
+    # other than the first, which writes no checkpoint and exports nothing
+    state: dict[str, Any] | None
+    # the lines that sum the run up for the user
+    lines: list[str]
+    # facts of the run for the bundle manifest's `training` that the checkpoint does not hold
+    training: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -94,9 +102,9 @@ class Method:
     name: str
     # the run's configuration from the user's options, refusing those the method does not take
     configure: Callable[[FitOptions], Any]
-    # fits into the job's folder: writes the checkpoint, exports through `job.export`; returns
-    # the lines that sum the run up for the user
-    fit: Callable[[FitJob, Any], list[str]]
+    # fits into the job's folder: writes the checkpoint, returns it with the lines that sum
+    # the run up (the command exports the bundle)
+    fit: Callable[[FitJob, Any], FitResult]
     # the exported graph (docs/bundle.md) of one of its checkpoints
     graph: Callable[[dict[str, Any]], Any]
     # the bundle manifest's `normalisation.kind`

@@ -67,7 +67,7 @@ from .anchored import (
     soft_clamp,
 )
 from .anchored import Decoder as ClosedFormDecoder
-from .base import Exporter, FitJob, FitOptions, Method, data_overrides, plateau_iteration
+from .base import FitJob, FitOptions, FitResult, Method, data_overrides, plateau_iteration
 from .paper.model import (
     LANDMARKS,
     Decoder,
@@ -398,10 +398,10 @@ def fit_gcn(
     out_dir: str | Path,
     config: GcnConfig,
     progress: bool = True,
-    export: Exporter | None = None,
     callback: Callable[[int, dict[str, float]], None] | None = None,
 ) -> dict[str, Any]:
-    """Train the gcn configuration, write OUT/checkpoint.pt and (with `export`) the bundle."""
+    """Train the gcn configuration, write OUT/checkpoint.pt; returns its state (the training
+    summary under "summary")."""
     if config.iterations < 1:
         raise FaceretError("--iterations must be ≥ 1 for --config gcn")
     out = Path(out_dir)
@@ -479,9 +479,7 @@ def fit_gcn(
         state[f"{key}_bound"] = cf.bound
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
-    if export is not None:
-        export(state, out, None)
-    return summary
+    return state
 
 
 # --------------------------------------------------------------------------- the method
@@ -503,14 +501,16 @@ def configure(options: FitOptions) -> GcnConfig:
     return replace(GcnConfig(), **overrides)
 
 
-def fit_job(job: FitJob, config: GcnConfig) -> list[str]:
+def fit_job(job: FitJob, config: GcnConfig) -> FitResult:
     torch.set_num_threads(job.options.threads or 1)  # one thread was measured faster (paper)
-    s = fit_gcn(**job.inputs(), config=config)
-    return [
+    state = fit_gcn(**job.inputs(), config=config)
+    s = state["summary"]
+    line = (
         f"{job.out_dir}: {config.iterations} iterations, {s['ms_per_iteration']:.1f} ms per "
         f"iteration, plateau near iteration {s['plateau_iteration']}, fitted in "
         f"{s['fit_seconds']:.1f} s"
-    ]
+    )
+    return FitResult(state, [line])
 
 
 def check_state(state: dict[str, Any], checks: Checks) -> None:

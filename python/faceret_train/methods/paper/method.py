@@ -9,7 +9,7 @@ from dataclasses import replace
 import torch.distributed as dist
 
 from ...core.errors import FaceretError
-from ..base import FitJob, FitOptions, Method, data_overrides
+from ..base import FitJob, FitOptions, FitResult, Method, data_overrides
 from .config import TrainConfig, get_config
 from .state import NAME, NORMALISATION, check_state, graph
 from .trainer import fit
@@ -25,8 +25,10 @@ def configure(options: FitOptions) -> TrainConfig:
     return replace(config, **overrides, **data_overrides(options))
 
 
-def fit_job(job: FitJob, config: TrainConfig) -> list[str]:
-    """Train (one process of a torchrun group, or the only one); the summary from rank 0."""
+def fit_job(job: FitJob, config: TrainConfig) -> FitResult:
+    """Train (one process of a torchrun group, or the only one); the checkpoint and the
+    summary from rank 0 (the manifest's `training` takes the summary: the checkpoint holds
+    none)."""
     o = job.options
     result = fit(
         **job.inputs(),
@@ -45,7 +47,7 @@ def fit_job(job: FitJob, config: TrainConfig) -> list[str]:
         )
     if dist.is_initialized():
         dist.destroy_process_group()
-    return lines
+    return FitResult(result.state, lines, result.summary)
 
 
 METHOD = Method(

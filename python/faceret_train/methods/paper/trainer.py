@@ -47,7 +47,7 @@ from ...core.atomic import make_output_folder
 from ...core.errors import FaceretError
 from ...data import Character, prepare_character
 from ...pictures.plots import loss_curve_png
-from ..base import CURVE_NAME, LOG_NAME, Exporter, check_outputs_spare_inputs, plateau_iteration
+from ..base import CURVE_NAME, LOG_NAME, check_outputs_spare_inputs, plateau_iteration
 from .config import TrainConfig
 from .log import LOG_FIELDS, write_log_csv
 from .model import (
@@ -110,6 +110,9 @@ class TrainResult:
     log: list[dict[str, float]]
     checkpoint: Path
     summary: dict[str, Any] = field(default_factory=dict)
+    # the last checkpoint as written, read back and checked (None in a torchrun process
+    # other than the first, which writes none)
+    state: dict[str, Any] | None = None
 
 
 class Trainer:
@@ -442,12 +445,10 @@ def fit(
     threads: int | None = None,
     resume: bool = False,
     progress: bool = True,
-    export: Exporter | None = None,
     callback: Callable[[int], None] | None = None,
     checkpoint_every: int | None = None,
 ) -> TrainResult:
-    """Train (or continue) a run into `out_dir`; with `export`, export the bundle there at the
-    end.
+    """Train (or continue) a run into `out_dir`; returns it with its last checkpoint's state.
     `checkpoint_every` (when given) replaces the configuration's, also on resume (the interval
     changes nothing else); otherwise a resumed run keeps its own."""
     out = Path(out_dir)
@@ -519,11 +520,10 @@ def fit(
     if rt.distributed:
         _check_in_sync(trainer)
     summary = training_summary(trainer)
-    if export is not None and rt.main:
-        export(load_state(ckpt_path), out, summary)
+    final = load_state(ckpt_path) if rt.main else None
     if rt.distributed:
         dist.barrier()
-    return TrainResult(out, trainer.iteration, trainer.log, ckpt_path, summary)
+    return TrainResult(out, trainer.iteration, trainer.log, ckpt_path, summary, final)
 
 
 def _check_in_sync(trainer: Trainer) -> None:
