@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faceret_train.bundle.format import INPUT_NAMES, TABLE_INPUTS, table_inputs
+from faceret_train.bundle.format import TABLE_INPUTS, table_inputs
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.landmarks import LandmarkFile
 from faceret_train.core.mesh import Mesh
@@ -157,30 +157,18 @@ def torch_timings(
     try:
         import torch
         from faceret_train.bundle.export import bundle_graph
-        from faceret_train.methods.paper.model import GatherOps, frame_major, node_major
+        from faceret_train.bundle.graph import Tables
         from faceret_train.methods.registry import load_checkpoint
     except ImportError as e:
         return f"not measured: {e}"
     graph, _, _ = bundle_graph(load_checkpoint(ckpt))
     graph.eval()
     tt = {k: torch.from_numpy(v) for k, v in feeds.items()}
-    if hasattr(graph, "enc_a"):  # the paper's networks
-        ops_a = GatherOps(*(tt[f"a_{t}"] for t in TABLE_INPUTS))
-        ops_b = GatherOps(*(tt[f"b_{t}"] for t in TABLE_INPUTS))
+    a_tables, b_tables = (Tables(*(tt[f"{c}_{t}"] for t in TABLE_INPUTS)) for c in "ab")
 
-        def run(x: NDArray) -> Any:
-            # BundleGraph.forward, A→B only (its B→A half with 0 frames is not needed here).
-            xa = node_major((torch.from_numpy(x) - graph.mean_a) / graph.std_a)
-            y = frame_major(graph.dec_b(graph.enc_a(xa, ops_a), ops_b))
-            return y * graph.std_b + graph.mean_b
-
-    else:  # any other configuration: its whole forward, B with 0 frames as the engine feeds
-        # B's vertex count from its tables (every kind has them; not every one keeps b_rest).
-        no_b = torch.zeros((0, int(tt["b_assign"].shape[0]), 3))
-        tables = [tt[n] for n in INPUT_NAMES[2:]]
-
-        def run(x: NDArray) -> Any:
-            return graph(torch.from_numpy(x), no_b, *tables)[0]
+    def run(x: NDArray) -> Any:
+        # A→B only (every kind's graph is a BundleGraph: its B→A half is not needed here)
+        return graph.b_from_a(torch.from_numpy(x), a_tables, b_tables)
 
     out = []
     before = torch.get_num_threads()

@@ -41,6 +41,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "bundle": (
         "faceret_train.bundle",
         "faceret_train.bundle.format",
+        "faceret_train.bundle.graph",
         "faceret_train.bundle.write",
         "faceret_train.bundle.read",
     ),

@@ -11,12 +11,12 @@ from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, load_character
 from faceret_train.methods.paper.model import (
     Block,
-    BundleGraph,
     Decoder,
     GatherOps,
     GraphConv,
     NetShape,
     NodeBatchNorm,
+    PaperGraph,
     Retargeter,
     SparseOps,
     frame_major,
@@ -162,7 +162,7 @@ def test_inference_is_per_frame_and_takes_zero_frames(source: Character, target:
             m.running_mean.normal_(0, 0.2)
             m.running_var.uniform_(0.5, 1.5)
     na, nb = source.vertex_count, target.vertex_count
-    graph = BundleGraph(
+    graph = PaperGraph(
         net, torch.zeros(na, 3), torch.ones(na, 3), torch.zeros(nb, 3), torch.ones(nb, 3)
     ).eval()
     ga, gb = GatherOps.from_tables(source.tables), GatherOps.from_tables(target.tables)

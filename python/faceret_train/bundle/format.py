@@ -1,7 +1,8 @@
 """The bundle's format (docs/bundle.md), defined once for the trainer, its tests and the
 benchmarks: the manifest's format and version, the file names, and the graph's interface —
 its input names (both characters' vertices, then each one's six pooling-table tensors, as
-`table_inputs` makes them from `PoolingTables`) and its two outputs."""
+`table_inputs` makes them from `PoolingTables`) and its two outputs (`graph.BundleGraph` is
+the PyTorch module with exactly these inputs and outputs)."""
 
 from __future__ import annotations
 

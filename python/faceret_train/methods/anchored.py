@@ -35,9 +35,10 @@ from typing import Any
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from torch import Tensor, nn
+from torch import Tensor
 from tqdm import tqdm
 
+from ..bundle.graph import BundleGraph, Tables
 from ..checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
@@ -412,12 +413,12 @@ def bound_lengths(d: Tensor, bound: float) -> Tensor:
     return d * torch.where(n > knee, limited / n, torch.ones_like(n))
 
 
-class AnchoredGraph(nn.Module):
+class AnchoredGraph(BundleGraph):
     """The exported graph of docs/bundle.md for the anchored configuration: gather the
     landmarks, subtract their rest positions, map the code into the other character's latent
     (T_AB or T_BA, 264 × 264), then its decoder (the RBF, the clamped low-rank residual, the
-    vertex bound). The table inputs are part of the bundle's interface; this configuration
-    reads none of them."""
+    vertex bound). The table inputs are part of the bundle's interface (BundleGraph); this
+    configuration reads none of them."""
 
     def __init__(self, state: dict[str, Any]) -> None:
         super().__init__()
@@ -461,27 +462,11 @@ class AnchoredGraph(nn.Module):
         motion = bound_lengths(self.motion(self.code(x, src, turn), dst), self.bounds[dst])
         return getattr(self, f"{dst}_rest") + motion
 
-    def forward(
-        self,
-        a_vertices: Tensor,
-        b_vertices: Tensor,
-        a_mesh_nbr_idx: Tensor,
-        a_mesh_nbr_w: Tensor,
-        a_assign: Tensor,
-        a_pool_w: Tensor,
-        a_pooled_nbr_idx: Tensor,
-        a_pooled_nbr_w: Tensor,
-        b_mesh_nbr_idx: Tensor,
-        b_mesh_nbr_w: Tensor,
-        b_assign: Tensor,
-        b_pool_w: Tensor,
-        b_pooled_nbr_idx: Tensor,
-        b_pooled_nbr_w: Tensor,
-    ) -> tuple[Tensor, Tensor]:
-        return (
-            self._map(a_vertices, "a", "b", self.a_to_b),
-            self._map(b_vertices, "b", "a", self.b_to_a),
-        )
+    def b_from_a(self, a_vertices: Tensor, a: Tables, b: Tables) -> Tensor:
+        return self._map(a_vertices, "a", "b", self.a_to_b)
+
+    def a_from_b(self, b_vertices: Tensor, b: Tables, a: Tables) -> Tensor:
+        return self._map(b_vertices, "b", "a", self.b_to_a)
 
 
 def _tensor(a: NDArray[Any]) -> Tensor:

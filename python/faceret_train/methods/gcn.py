@@ -44,6 +44,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from ..bundle.graph import BundleGraph, Tables
 from ..checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
@@ -318,10 +319,10 @@ class GcnTrainer:
             dec.eval()
 
 
-class GcnGraph(nn.Module):
-    """The exported graph (docs/bundle.md): the anchored graph's code and closed-form decoder
-    (AnchoredGraph), plus σ · G(z / ζ) on the bundle's table inputs (GatherOps), then the
-    vertex bound and the rest shape."""
+class GcnGraph(BundleGraph):
+    """The exported graph (docs/bundle.md, BundleGraph): the anchored graph's code and
+    closed-form decoder (AnchoredGraph), plus σ · G(z / ζ) on the target's table inputs
+    (GatherOps), then the vertex bound and the rest shape."""
 
     def __init__(self, state: dict[str, Any]) -> None:
         super().__init__()
@@ -354,33 +355,11 @@ class GcnGraph(nn.Module):
         rest: Tensor = getattr(self.closed, f"{key}_rest")
         return rest + motion
 
-    def forward(
-        self,
-        a_vertices: Tensor,
-        b_vertices: Tensor,
-        a_mesh_nbr_idx: Tensor,
-        a_mesh_nbr_w: Tensor,
-        a_assign: Tensor,
-        a_pool_w: Tensor,
-        a_pooled_nbr_idx: Tensor,
-        a_pooled_nbr_w: Tensor,
-        b_mesh_nbr_idx: Tensor,
-        b_mesh_nbr_w: Tensor,
-        b_assign: Tensor,
-        b_pool_w: Tensor,
-        b_pooled_nbr_idx: Tensor,
-        b_pooled_nbr_w: Tensor,
-    ) -> tuple[Tensor, Tensor]:
-        ops_a = GatherOps(
-            a_mesh_nbr_idx, a_mesh_nbr_w, a_assign, a_pool_w, a_pooled_nbr_idx, a_pooled_nbr_w
-        )
-        ops_b = GatherOps(
-            b_mesh_nbr_idx, b_mesh_nbr_w, b_assign, b_pool_w, b_pooled_nbr_idx, b_pooled_nbr_w
-        )
-        return (
-            self._map(a_vertices, "a", 1, self.closed.a_to_b, ops_b),
-            self._map(b_vertices, "b", 0, self.closed.b_to_a, ops_a),
-        )
+    def b_from_a(self, a_vertices: Tensor, a: Tables, b: Tables) -> Tensor:
+        return self._map(a_vertices, "a", 1, self.closed.a_to_b, GatherOps(*b))
+
+    def a_from_b(self, b_vertices: Tensor, b: Tables, a: Tables) -> Tensor:
+        return self._map(b_vertices, "b", 0, self.closed.b_to_a, GatherOps(*a))
 
 
 def plateau(log: list[dict[str, float]], key: str = "rec", tol: float = 0.02) -> int:

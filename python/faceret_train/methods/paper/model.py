@@ -27,6 +27,7 @@ import torch
 from torch import Tensor, nn
 
 from ...bundle.format import TABLE_INPUTS, table_inputs
+from ...bundle.graph import BundleGraph, Tables
 from ...core.tables import NeighborTable, PoolingTables
 
 LANDMARKS = 88
@@ -449,9 +450,10 @@ def frame_major(x: Tensor) -> Tensor:
     return x.permute(1, 0, 2).contiguous()
 
 
-class BundleGraph(nn.Module):
-    """The exported graph (docs/bundle.md): raw positions and both characters' tables in,
-    both retargeting directions out; standardisation inside, batch norm in inference mode."""
+class PaperGraph(BundleGraph):
+    """The exported graph (docs/bundle.md, BundleGraph): raw positions in, each direction
+    E_src then D_dst on both characters' tables; standardisation inside, batch norm in
+    inference mode."""
 
     def __init__(
         self,
@@ -469,31 +471,12 @@ class BundleGraph(nn.Module):
         self.register_buffer("mean_b", mean_b.clone())
         self.register_buffer("std_b", std_b.clone())
 
-    def forward(
-        self,
-        a_vertices: Tensor,
-        b_vertices: Tensor,
-        a_mesh_nbr_idx: Tensor,
-        a_mesh_nbr_w: Tensor,
-        a_assign: Tensor,
-        a_pool_w: Tensor,
-        a_pooled_nbr_idx: Tensor,
-        a_pooled_nbr_w: Tensor,
-        b_mesh_nbr_idx: Tensor,
-        b_mesh_nbr_w: Tensor,
-        b_assign: Tensor,
-        b_pool_w: Tensor,
-        b_pooled_nbr_idx: Tensor,
-        b_pooled_nbr_w: Tensor,
-    ) -> tuple[Tensor, Tensor]:
-        ops_a = GatherOps(
-            a_mesh_nbr_idx, a_mesh_nbr_w, a_assign, a_pool_w, a_pooled_nbr_idx, a_pooled_nbr_w
-        )
-        ops_b = GatherOps(
-            b_mesh_nbr_idx, b_mesh_nbr_w, b_assign, b_pool_w, b_pooled_nbr_idx, b_pooled_nbr_w
-        )
+    def b_from_a(self, a_vertices: Tensor, a: Tables, b: Tables) -> Tensor:
         xa = node_major((a_vertices - self.mean_a) / self.std_a)
+        y = frame_major(self.dec_b(self.enc_a(xa, GatherOps(*a)), GatherOps(*b)))
+        return y * self.std_b + self.mean_b
+
+    def a_from_b(self, b_vertices: Tensor, b: Tables, a: Tables) -> Tensor:
         xb = node_major((b_vertices - self.mean_b) / self.std_b)
-        b_from_a = frame_major(self.dec_b(self.enc_a(xa, ops_a), ops_b)) * self.std_b + self.mean_b
-        a_from_b = frame_major(self.dec_a(self.enc_b(xb, ops_b), ops_a)) * self.std_a + self.mean_a
-        return b_from_a, a_from_b
+        y = frame_major(self.dec_a(self.enc_b(xb, GatherOps(*b)), GatherOps(*a)))
+        return y * self.std_a + self.mean_a

@@ -12,7 +12,7 @@ import torch
 from ...checkpoint import CharacterState, Checks, kind_of, read_checkpoint
 from ...core.errors import FaceretError, file_error
 from .config import TrainConfig
-from .model import BundleGraph, Retargeter
+from .model import PaperGraph, Retargeter
 
 NAME = "paper"
 NORMALISATION = "per-vertex standardisation"
@@ -71,7 +71,7 @@ def load_state(path: Path) -> dict[str, Any]:
     return state
 
 
-def graph(state: dict[str, Any]) -> BundleGraph:
+def graph(state: dict[str, Any]) -> PaperGraph:
     """The exported graph of a paper checkpoint: its generators with the per-vertex
     standardisation of both characters inside."""
     config = TrainConfig.from_json(state["config"])
@@ -83,4 +83,4 @@ def graph(state: dict[str, Any]) -> BundleGraph:
     def t(x: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(np.ascontiguousarray(x, np.float32))
 
-    return BundleGraph(net, t(a.mean), t(a.std), t(b.mean), t(b.std))
+    return PaperGraph(net, t(a.mean), t(a.std), t(b.mean), t(b.std))
