@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 from test_cross_rust import faceret_bin
-from test_io_gltf import _meshopt_glb, meshopt_builder, skinned_builder
+from test_io_gltf import skinned_builder
+from test_io_gltf_data import _meshopt_glb, meshopt_builder
 
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
