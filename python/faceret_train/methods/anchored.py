@@ -473,6 +473,20 @@ def _tensor(a: NDArray[Any]) -> Tensor:
     return torch.from_numpy(np.ascontiguousarray(a))
 
 
+def decoder_tensors(key: str, ch: Character, dec: Decoder) -> dict[str, Any]:
+    """Character `key`'s closed-form decoder as checkpoint entries: its landmarks and rest
+    positions, the decoder's tensors (`TENSORS`) and its vertex bound (what AnchoredGraph
+    reads)."""
+    out: dict[str, Any] = {
+        f"{key}_landmarks": _tensor(ch.landmarks.astype(np.int64)),
+        f"{key}_rest": _tensor(ch.mesh.positions.astype(np.float32)),
+    }
+    for name in TENSORS:
+        out[f"{key}_{name}"] = _tensor(getattr(dec, name))
+    out[f"{key}_bound"] = dec.bound
+    return out
+
+
 def mapped_codes(frames: NDArray[np.float32], ch: Character, t: F64) -> F64:
     """(F, 264): the codes of `frames` of `ch`, mapped by `t` into the other character."""
     return landmark_motion(frames, ch) @ t.T
@@ -625,11 +639,7 @@ def fit_anchored(
         "summary": summary,
     }
     for key, ch, dec in (("a", source, dec_a), ("b", target, dec_b)):
-        state[f"{key}_landmarks"] = _tensor(ch.landmarks.astype(np.int64))
-        state[f"{key}_rest"] = _tensor(ch.mesh.positions.astype(np.float32))
-        for name in ("rbf", "basis", "lo", "hi", "soft", "u", "vt"):
-            state[f"{key}_{name}"] = _tensor(getattr(dec, name))
-        state[f"{key}_bound"] = dec.bound
+        state.update(decoder_tensors(key, ch, dec))
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
     return state

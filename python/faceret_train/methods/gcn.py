@@ -63,6 +63,7 @@ from .anchored import (
     AnchoredGraph,
     align_characters,
     bound_lengths,
+    decoder_tensors,
     fit_decoder,
     landmark_motion,
     soft_clamp,
@@ -451,11 +452,7 @@ def fit_gcn(
     }
     for key, ch, dec, cf in zip("ab", trainer.chars, trainer.decoders, closed, strict=True):
         state[f"{key}_decoder"] = dec.net.state_dict()
-        state[f"{key}_landmarks"] = torch.from_numpy(ch.landmarks.astype(np.int64))
-        state[f"{key}_rest"] = torch.from_numpy(ch.mesh.positions.astype(np.float32))
-        for name in ("rbf", "basis", "lo", "hi", "soft", "u", "vt"):
-            state[f"{key}_{name}"] = torch.from_numpy(np.ascontiguousarray(getattr(cf, name)))
-        state[f"{key}_bound"] = cf.bound
+        state.update(decoder_tensors(key, ch, cf))
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
     return state
