@@ -35,9 +35,10 @@ from typing import Any
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from torch import Tensor, nn
+from torch import Tensor
 from tqdm import tqdm
 
+from ..bundle.graph import BundleGraph, Tables
 from ..checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
@@ -52,7 +53,7 @@ from ..core.mesh import Mesh
 from ..core.region import vertex_components
 from ..data import Character, CharacterData, prepare_character
 from .align import AlignConfig, Alignment, fit_alignment, narrow_take_warnings, similarity_matrix
-from .base import Exporter, FitJob, FitOptions, Method, data_overrides
+from .base import FitJob, FitOptions, FitResult, Method, data_overrides
 from .baselines import SurfaceMap, closest_surface_points, rbf_matrix, similarity_fit
 from .rig_match import MatchConfig, RigMatch, match_rigs, match_summary
 
@@ -412,12 +413,12 @@ def bound_lengths(d: Tensor, bound: float) -> Tensor:
     return d * torch.where(n > knee, limited / n, torch.ones_like(n))
 
 
-class AnchoredGraph(nn.Module):
+class AnchoredGraph(BundleGraph):
     """The exported graph of docs/bundle.md for the anchored configuration: gather the
     landmarks, subtract their rest positions, map the code into the other character's latent
     (T_AB or T_BA, 264 × 264), then its decoder (the RBF, the clamped low-rank residual, the
-    vertex bound). The table inputs are part of the bundle's interface; this configuration
-    reads none of them."""
+    vertex bound). The table inputs are part of the bundle's interface (BundleGraph); this
+    configuration reads none of them."""
 
     def __init__(self, state: dict[str, Any]) -> None:
         super().__init__()
@@ -461,31 +462,29 @@ class AnchoredGraph(nn.Module):
         motion = bound_lengths(self.motion(self.code(x, src, turn), dst), self.bounds[dst])
         return getattr(self, f"{dst}_rest") + motion
 
-    def forward(
-        self,
-        a_vertices: Tensor,
-        b_vertices: Tensor,
-        a_mesh_nbr_idx: Tensor,
-        a_mesh_nbr_w: Tensor,
-        a_assign: Tensor,
-        a_pool_w: Tensor,
-        a_pooled_nbr_idx: Tensor,
-        a_pooled_nbr_w: Tensor,
-        b_mesh_nbr_idx: Tensor,
-        b_mesh_nbr_w: Tensor,
-        b_assign: Tensor,
-        b_pool_w: Tensor,
-        b_pooled_nbr_idx: Tensor,
-        b_pooled_nbr_w: Tensor,
-    ) -> tuple[Tensor, Tensor]:
-        return (
-            self._map(a_vertices, "a", "b", self.a_to_b),
-            self._map(b_vertices, "b", "a", self.b_to_a),
-        )
+    def b_from_a(self, a_vertices: Tensor, a: Tables, b: Tables) -> Tensor:
+        return self._map(a_vertices, "a", "b", self.a_to_b)
+
+    def a_from_b(self, b_vertices: Tensor, b: Tables, a: Tables) -> Tensor:
+        return self._map(b_vertices, "b", "a", self.b_to_a)
 
 
 def _tensor(a: NDArray[Any]) -> Tensor:
     return torch.from_numpy(np.ascontiguousarray(a))
+
+
+def decoder_tensors(key: str, ch: Character, dec: Decoder) -> dict[str, Any]:
+    """Character `key`'s closed-form decoder as checkpoint entries: its landmarks and rest
+    positions, the decoder's tensors (`TENSORS`) and its vertex bound (what AnchoredGraph
+    reads)."""
+    out: dict[str, Any] = {
+        f"{key}_landmarks": _tensor(ch.landmarks.astype(np.int64)),
+        f"{key}_rest": _tensor(ch.mesh.positions.astype(np.float32)),
+    }
+    for name in TENSORS:
+        out[f"{key}_{name}"] = _tensor(getattr(dec, name))
+    out[f"{key}_bound"] = dec.bound
+    return out
 
 
 def mapped_codes(frames: NDArray[np.float32], ch: Character, t: F64) -> F64:
@@ -564,11 +563,10 @@ def fit_anchored(
     out_dir: str | Path,
     config: AnchoredConfig,
     progress: bool = True,
-    export: Exporter | None = None,
     warn: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Fit both decoders and the latent alignment, write OUT/checkpoint.pt and (with `export`)
-    the bundle; returns the training summary. `warn` receives warnings (amplifying decoders)."""
+    """Fit both decoders and the latent alignment, write OUT/checkpoint.pt; returns its state
+    (the training summary under "summary"). `warn` receives warnings (amplifying decoders)."""
     out = Path(out_dir)
     started = time.perf_counter()
     bar = tqdm(total=5, desc="anchored fit", disable=not progress)
@@ -641,16 +639,10 @@ def fit_anchored(
         "summary": summary,
     }
     for key, ch, dec in (("a", source, dec_a), ("b", target, dec_b)):
-        state[f"{key}_landmarks"] = _tensor(ch.landmarks.astype(np.int64))
-        state[f"{key}_rest"] = _tensor(ch.mesh.positions.astype(np.float32))
-        for name in ("rbf", "basis", "lo", "hi", "soft", "u", "vt"):
-            state[f"{key}_{name}"] = _tensor(getattr(dec, name))
-        state[f"{key}_bound"] = dec.bound
+        state.update(decoder_tensors(key, ch, dec))
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
-    if export is not None:
-        export(state, out, None)
-    return summary
+    return state
 
 
 # --------------------------------------------------------------------------- the method
@@ -674,8 +666,13 @@ def configure(options: FitOptions) -> AnchoredConfig:
     return replace(AnchoredConfig(), **overrides)
 
 
-def fit_job(job: FitJob, config: AnchoredConfig) -> list[str]:
-    s = fit_anchored(**job.inputs(), config=config, warn=job.warn)
+def fit_job(job: FitJob, config: AnchoredConfig) -> FitResult:
+    state = fit_anchored(**job.inputs(), config=config, warn=job.warn)
+    return FitResult(state, summary_lines(state["summary"], job.out_dir))
+
+
+def summary_lines(s: dict[str, Any], out_dir: Path) -> list[str]:
+    """What `fit` says of an anchored fit: each decoder, the alignment, the time."""
     lines = []
     for key in ("a", "b"):
         r = s[key]
@@ -686,7 +683,7 @@ def fit_job(job: FitJob, config: AnchoredConfig) -> list[str]:
             + (f", {r['floating_vertices']} floating vertices" if r["floating_vertices"] else "")
         )
     lines += alignment_lines(s["alignment"])
-    lines.append(f"{job.out_dir}: fitted in {s['fit_seconds']:.1f} s")
+    lines.append(f"{out_dir}: fitted in {s['fit_seconds']:.1f} s")
     return lines
 
 

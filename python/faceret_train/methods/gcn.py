@@ -44,6 +44,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from ..bundle.graph import BundleGraph, Tables
 from ..checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
@@ -62,12 +63,13 @@ from .anchored import (
     AnchoredGraph,
     align_characters,
     bound_lengths,
+    decoder_tensors,
     fit_decoder,
     landmark_motion,
     soft_clamp,
 )
 from .anchored import Decoder as ClosedFormDecoder
-from .base import Exporter, FitJob, FitOptions, Method, data_overrides, plateau_iteration
+from .base import FitJob, FitOptions, FitResult, Method, data_overrides, plateau_iteration
 from .paper.model import (
     LANDMARKS,
     Decoder,
@@ -318,10 +320,10 @@ class GcnTrainer:
             dec.eval()
 
 
-class GcnGraph(nn.Module):
-    """The exported graph (docs/bundle.md): the anchored graph's code and closed-form decoder
-    (AnchoredGraph), plus σ · G(z / ζ) on the bundle's table inputs (GatherOps), then the
-    vertex bound and the rest shape."""
+class GcnGraph(BundleGraph):
+    """The exported graph (docs/bundle.md, BundleGraph): the anchored graph's code and
+    closed-form decoder (AnchoredGraph), plus σ · G(z / ζ) on the target's table inputs
+    (GatherOps), then the vertex bound and the rest shape."""
 
     def __init__(self, state: dict[str, Any]) -> None:
         super().__init__()
@@ -354,33 +356,11 @@ class GcnGraph(nn.Module):
         rest: Tensor = getattr(self.closed, f"{key}_rest")
         return rest + motion
 
-    def forward(
-        self,
-        a_vertices: Tensor,
-        b_vertices: Tensor,
-        a_mesh_nbr_idx: Tensor,
-        a_mesh_nbr_w: Tensor,
-        a_assign: Tensor,
-        a_pool_w: Tensor,
-        a_pooled_nbr_idx: Tensor,
-        a_pooled_nbr_w: Tensor,
-        b_mesh_nbr_idx: Tensor,
-        b_mesh_nbr_w: Tensor,
-        b_assign: Tensor,
-        b_pool_w: Tensor,
-        b_pooled_nbr_idx: Tensor,
-        b_pooled_nbr_w: Tensor,
-    ) -> tuple[Tensor, Tensor]:
-        ops_a = GatherOps(
-            a_mesh_nbr_idx, a_mesh_nbr_w, a_assign, a_pool_w, a_pooled_nbr_idx, a_pooled_nbr_w
-        )
-        ops_b = GatherOps(
-            b_mesh_nbr_idx, b_mesh_nbr_w, b_assign, b_pool_w, b_pooled_nbr_idx, b_pooled_nbr_w
-        )
-        return (
-            self._map(a_vertices, "a", 1, self.closed.a_to_b, ops_b),
-            self._map(b_vertices, "b", 0, self.closed.b_to_a, ops_a),
-        )
+    def b_from_a(self, a_vertices: Tensor, a: Tables, b: Tables) -> Tensor:
+        return self._map(a_vertices, "a", 1, self.closed.a_to_b, GatherOps(*b))
+
+    def a_from_b(self, b_vertices: Tensor, b: Tables, a: Tables) -> Tensor:
+        return self._map(b_vertices, "b", 0, self.closed.b_to_a, GatherOps(*a))
 
 
 def plateau(log: list[dict[str, float]], key: str = "rec", tol: float = 0.02) -> int:
@@ -398,10 +378,10 @@ def fit_gcn(
     out_dir: str | Path,
     config: GcnConfig,
     progress: bool = True,
-    export: Exporter | None = None,
     callback: Callable[[int, dict[str, float]], None] | None = None,
 ) -> dict[str, Any]:
-    """Train the gcn configuration, write OUT/checkpoint.pt and (with `export`) the bundle."""
+    """Train the gcn configuration, write OUT/checkpoint.pt; returns its state (the training
+    summary under "summary")."""
     if config.iterations < 1:
         raise FaceretError("--iterations must be ≥ 1 for --config gcn")
     out = Path(out_dir)
@@ -472,16 +452,10 @@ def fit_gcn(
     }
     for key, ch, dec, cf in zip("ab", trainer.chars, trainer.decoders, closed, strict=True):
         state[f"{key}_decoder"] = dec.net.state_dict()
-        state[f"{key}_landmarks"] = torch.from_numpy(ch.landmarks.astype(np.int64))
-        state[f"{key}_rest"] = torch.from_numpy(ch.mesh.positions.astype(np.float32))
-        for name in ("rbf", "basis", "lo", "hi", "soft", "u", "vt"):
-            state[f"{key}_{name}"] = torch.from_numpy(np.ascontiguousarray(getattr(cf, name)))
-        state[f"{key}_bound"] = cf.bound
+        state.update(decoder_tensors(key, ch, cf))
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out / CHECKPOINT_NAME, state)
-    if export is not None:
-        export(state, out, None)
-    return summary
+    return state
 
 
 # --------------------------------------------------------------------------- the method
@@ -503,14 +477,16 @@ def configure(options: FitOptions) -> GcnConfig:
     return replace(GcnConfig(), **overrides)
 
 
-def fit_job(job: FitJob, config: GcnConfig) -> list[str]:
+def fit_job(job: FitJob, config: GcnConfig) -> FitResult:
     torch.set_num_threads(job.options.threads or 1)  # one thread was measured faster (paper)
-    s = fit_gcn(**job.inputs(), config=config)
-    return [
+    state = fit_gcn(**job.inputs(), config=config)
+    s = state["summary"]
+    line = (
         f"{job.out_dir}: {config.iterations} iterations, {s['ms_per_iteration']:.1f} ms per "
         f"iteration, plateau near iteration {s['plateau_iteration']}, fitted in "
         f"{s['fit_seconds']:.1f} s"
-    ]
+    )
+    return FitResult(state, [line])
 
 
 def check_state(state: dict[str, Any], checks: Checks) -> None:
