@@ -27,6 +27,7 @@ from faceret_train.characters.demo import BLENDSHAPES
 from faceret_train.core.gltf import load_gltf
 from faceret_train.core.gltf_write import glb_bytes
 from faceret_train.core.livelink import load_livelink_csv
+from faceret_train.core.names import canonical_name
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.data import Character, load_character
 from faceret_train.methods.align import AlignConfig, fit_alignment, similarity_matrix
@@ -41,7 +42,6 @@ from faceret_train.methods.anchored import (
 from faceret_train.methods.rig_match import (
     MatchConfig,
     match_rigs,
-    name_key,
     name_pairs,
 )
 
@@ -96,9 +96,13 @@ def turn_of(a: Character, b: Character) -> tuple[np.ndarray, np.ndarray]:
 
 def test_names_are_one_across_conventions() -> None:
     for spelling in ("blendShape1.jawOpen", "shapes.JawOpen", "jaw_open", "JawOpen", "jawOpen"):
-        assert name_key(spelling) == "jawopen", spelling
-    assert name_key("eyeBlink_L") == name_key("EyeBlinkLeft") == name_key("mesh.eyeBlinkLeft")
-    assert name_key("eyeBlink_L") != name_key("eyeBlink_R")
+        assert canonical_name(spelling) == "jawopen", spelling
+    assert (
+        canonical_name("eyeBlink_L")
+        == canonical_name("EyeBlinkLeft")
+        == canonical_name("mesh.eyeBlinkLeft")
+    )
+    assert canonical_name("eyeBlink_L") != canonical_name("eyeBlink_R")
     ict = ["browInnerUp_L", "browInnerUp_R", "jawOpen", "eyeBlink_L", "tongueUp"]
     arkit = ["BrowInnerUp", "JawOpen", "EyeBlinkLeft", "EyeBlinkRight"]
     pairs = {label: (wa.tolist(), wb.tolist()) for wa, wb, label in name_pairs(ict, arkit)}
@@ -324,13 +328,13 @@ def test_rig_output_follows_the_match(
     take = anims[0]
     got = load_livelink_csv(curves)
     assert take.weights is not None and got.weights is not None and got.curve_names
-    keys = [name_key(n) for n in got.curve_names]
+    keys = [canonical_name(n) for n in got.curve_names]
     checked = 0
     for k, name in enumerate(take.curve_names or []):
         a_w = take.weights[:, k].astype(np.float64)
         if np.ptp(a_w) < 0.2:  # a shape the take hardly moves says little
             continue
-        b_w = got.weights[:, keys.index(name_key(name))].astype(np.float64)
+        b_w = got.weights[:, keys.index(canonical_name(name))].astype(np.float64)
         assert np.corrcoef(a_w, b_w)[0, 1] > 0.95, name
         assert np.abs(a_w - b_w).mean() < 0.1 * np.ptp(a_w), name
         checked += 1

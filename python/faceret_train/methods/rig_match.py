@@ -15,9 +15,10 @@ smile does, whatever the two characters' shapes and meshes. So the shapes can be
   explains clearly better than any single one (by `merge_gain` in cosine) with that
   combination — for rigs whose vocabularies differ: one rig's `mouthSmile` is the other's
   left plus right — then the rest one to one.
-- `names`: the targets' names, normalised (ARKit camelCase, ICT-FaceKit `_L`/`_R`, any
-  case and separators, prefixes such as `blendShape1.` or `shapes.`); a shape one rig has as
-  left and right halves (ICT's `browInnerUp_L`/`_R`) pairs with their sum.
+- `names`: the targets' names, normalised as curves bind to them (`names.canonical_name`:
+  ARKit camelCase, ICT-FaceKit `_L`/`_R`, any case and separators, prefixes such as
+  `blendShape1.` or `shapes.`); a shape one rig has as left and right halves (ICT's
+  `browInnerUp_L`/`_R`) pairs with their sum.
 - `auto` (default): names where both rigs have the name and its motion does not contradict
   it (cosine at least `name_min_cosine`: a mislabelled or mirrored shape falls to motion),
   motion for the shapes left over.
@@ -93,12 +94,6 @@ def shape_codes(ch: Character) -> F64:
     return deltas[:, ch.landmarks].reshape(deltas.shape[0], -1)
 
 
-def name_key(name: str) -> str:
-    """A target name in one spelling across conventions: `blendShape1.jawOpen`,
-    `shapes.JawOpen`, `jaw_open` and `JawOpen` are one; `eyeBlink_L` is `eyeBlinkLeft`."""
-    return canonical_name(name.rsplit(".", 1)[-1] if "." in name.strip(".") else name)
-
-
 def _binding(key: str, keys: list[str]) -> F64 | None:
     """Weights over a rig's targets for the shape `key`: the target of that name, else the
     sum of its left and right halves; None when the rig has neither."""
@@ -120,7 +115,8 @@ def cosine(u: F64, v: F64) -> float:
 
 def name_pairs(names_a: list[str], names_b: list[str]) -> list[tuple[F64, F64, str]]:
     """Every shape both rigs name, as (A weights, B weights, label), each key once."""
-    ka, kb = [name_key(n) for n in names_a], [name_key(n) for n in names_b]
+    ka = [canonical_name(n) for n in names_a]
+    kb = [canonical_name(n) for n in names_b]
     out, seen = [], set()
     for key, label in [*zip(ka, names_a, strict=True), *zip(kb, names_b, strict=True)]:
         if key in seen:
@@ -352,7 +348,6 @@ __all__ = [
     "ShapePair",
     "match_rigs",
     "match_summary",
-    "name_key",
     "name_pairs",
     "one_to_one",
     "shape_codes",
