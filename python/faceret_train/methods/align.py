@@ -27,9 +27,10 @@ matrix product:
   per five. Kept selectable; README reports whether it beats `moments`.
 - `rig` (both characters have morph targets): T is fitted on the pairs of shapes the two rigs
   share (`rig_match.py`: found by motion or by name), each A shape's code mapped onto its
-  partner's, by ridge regression towards a base map (`rig_base`: the similarity, or the
-  `moments` map) — so along every direction A's rig moves the pairs decide, and elsewhere (a
-  direction no pair covers) the base does. Distribution matching only sees how often two
+  partner's, by ridge regression towards a base map (`rig_base`: the similarity; the
+  `moments` map there was measured no better — a rig of another vocabulary 0.055 against
+  0.054, the real avatar by motion alone 0.094 against 0.089) — so along every direction A's
+  rig moves the pairs decide, and elsewhere (a direction no pair covers) the base does. Distribution matching only sees how often two
   takes use each shape; the pairs say which of B's motions *is* A's smile.
 - `auto` (default): `rig` when both characters have rigs with at least `MIN_RIG_PAIRS` pairs,
   else `moments`; the report says which and why.
