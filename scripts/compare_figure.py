@@ -1,5 +1,5 @@
-"""Two bundles retargeting the same take, side by side on one error scale (the README's
-docs/rig_alignment_rpm.png):
+"""Two bundles retargeting the same take, side by side on one error scale
+(docs/rig_alignment_rpm.png, shown in the README and docs/results.md):
 
     .venv/bin/python scripts/compare_figure.py BUNDLE_1 BUNDLE_2 TAKE.csv A_RIG B_RIG OUT.png \\
         FRAME,FRAME "label 1|label 2" [MM_PER_UNIT]

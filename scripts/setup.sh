@@ -102,7 +102,7 @@ if [ "${FACERET_SETUP_BLENDER:-1}" = "1" ] \
 fi
 
 # The viewer runs under Xvfb with Mesa's software OpenGL (its screenshot test too); these are
-# the packages it loads (README, "Viewer"). Installed only as root with apt-get.
+# the packages it loads (docs/viewer.md, "Headless / CI"). Installed only as root with apt-get.
 VIEWER_APT="xvfb xauth libgl1 libglx-mesa0 libgl1-mesa-dri libx11-xcb1 libxcursor1 libxi6 libxkbcommon-x11-0"
 if command -v dpkg-query >/dev/null; then
     missing=""
@@ -136,8 +136,9 @@ timed "pip install" "$VENV/bin/pip" install --quiet --disable-pip-version-check 
     -e "python[dev]"
 
 # The Rust engine loads ONNX Runtime at run time (ort's load-dynamic): the shared library of the
-# PyPI wheel onnxruntime==1.31.1, copied to .faceret/lib/, where faceret looks for it (README,
-# "Running a model"). From the venv's onnxruntime when it is that version, else from the wheel.
+# PyPI wheel onnxruntime==1.31.1, copied to .faceret/lib/, where faceret looks for it
+# (docs/cli.md, "The ONNX Runtime library"). From the venv's onnxruntime when it is that
+# version, else from the wheel.
 ORT_VERSION=1.31.1
 if [ "$(cat .faceret/lib/VERSION 2>/dev/null)" != "$ORT_VERSION" ] \
     || ! ls .faceret/lib/*onnxruntime.* >/dev/null 2>&1; then

@@ -117,7 +117,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
     .map_err(|e| anyhow!("{e}"))
     .context(
         "cannot open the viewer window (no display? on a headless machine run it under \
-         `xvfb-run -a`; see the README's Viewer section for the packages)",
+         `xvfb-run -a`; see docs/viewer.md, Headless / CI, for the packages)",
     )?;
     let result = outcome.lock().map(|o| o.clone()).unwrap_or(None);
     match result {
@@ -213,7 +213,7 @@ pub fn run_live(view: LiveView) -> anyhow::Result<()> {
     .map_err(|e| anyhow!("{e}"))
     .context(
         "cannot open the viewer window (no display? on a headless machine run it under \
-         `xvfb-run -a`; see the README's Viewer section for the packages)",
+         `xvfb-run -a`; see docs/viewer.md, Headless / CI, for the packages)",
     )?;
     let result = outcome.lock().map(|o| o.clone()).unwrap_or(None);
     match result {

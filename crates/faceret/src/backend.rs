@@ -12,8 +12,8 @@ use crate::error::{Error, Result};
 pub enum Backend {
     /// The fastest for the graph: the native backend, which ran every bundle measured 1.9 to
     /// 47 times faster than ONNX Runtime at batch 1 (anchored and paper graphs, 2k to 9k
-    /// vertices; README, Benchmarks), or ONNX Runtime when the native one does not run the
-    /// graph (an operator it does not have).
+    /// vertices; docs/results.md, Engine benchmarks), or ONNX Runtime when the native one does
+    /// not run the graph (an operator it does not have).
     #[default]
     Auto,
     /// ONNX Runtime (the shared library of the `onnxruntime` 1.31 Python wheel).

@@ -277,8 +277,8 @@ def face_piece(mesh: Mesh, found: list[Piece]) -> int | None:
 class PartChoice:
     """What `select_part` picked. `mesh` is the character mesh to work on; `description` says
     what was picked, for the user; `region` maps its vertices to the file's (None: the whole
-    file). Landmark files hold the file's vertex indices (README): `to_part` and `to_file`
-    convert."""
+    file). Landmark files hold the file's vertex indices (docs/training.md): `to_part` and
+    `to_file` convert."""
 
     mesh: Mesh
     description: str

@@ -19,12 +19,12 @@ matrix product:
   shows — the span (which shapes it has, in which directions) and each direction's amplitude —
   and nothing finer. Full covariance matching (whitening by A's covariance, colouring by B's)
   was measured worse: two performances differ in how often they use each shape, and matching
-  the whole covariance turns that into style (see README, Training).
+  the whole covariance turns that into style (see docs/training.md, `--config anchored`).
 - `adversarial`: the paper's loss on the latents: starting from `moments`, T_AB and T_BA are
   trained with least-squares discriminators on B's and A's codes (sigmoid outputs), the cycle
   T_BA(T_AB(z)) ≈ z, and a term holding each map near its closed-form start in place of the
   reconstruction loss; weights 1 / 1 / 0.25, Adam 1e-3 / 1e-4 (TTUR), one discriminator step
-  per five. Kept selectable; README reports whether it beats `moments`.
+  per five. Kept selectable; docs/results.md reports whether it beats `moments`.
 - `rig` (both characters have morph targets): T is fitted on the pairs of shapes the two rigs
   share (`rig_match.py`: found by motion or by name), each A shape's code mapped onto its
   partner's, by ridge regression towards a base map (`rig_base`: the similarity, or the

@@ -2,10 +2,10 @@
 its three losses, on the anchored latent, with the two terms the paper names as future work.
 
 Why not the paper's free latent: nothing but the adversarial term ties E_A's codes to E_B's, so
-`--config paper` retargets nothing (README, Training). Here the pooled latent of each character
-*is* its anchored code — the 88 landmarks' motion from the rest pose, on the pooled graph's 88
-nodes (the anchored latent as input) — mapped from A to B by the learned alignment T_AB
-(`align.py`, `moments` by default). What the networks learn is each decoder:
+`--config paper` retargets nothing (docs/results.md, Training results). Here the pooled latent
+of each character *is* its anchored code — the 88 landmarks' motion from the rest pose, on the
+pooled graph's 88 nodes (the anchored latent as input) — mapped from A to B by the learned
+alignment T_AB (`align.py`, `moments` by default). What the networks learn is each decoder:
 
     D_c(z) = A_c(z) + σ_c · G_c(z / ζ_c)
 
@@ -104,7 +104,7 @@ class GcnConfig:
     w_adv: float = 0.25
     w_lap: float = 0.1
     w_temp: float = 0.1
-    iterations: int = 400  # measured: the loss plateaus near 350–400 (README)
+    iterations: int = 400  # measured: the loss plateaus near 350–400 (docs/results.md)
     log_every: int = 50
     calibration_frames: int = 1024
     frames: int | None = None
