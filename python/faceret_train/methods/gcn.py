@@ -5,7 +5,8 @@ Why not the paper's free latent: nothing but the adversarial term ties E_A's cod
 `--config paper` retargets nothing (docs/results.md, Training results). Here the pooled latent
 of each character *is* its anchored code — the 88 landmarks' motion from the rest pose, on the
 pooled graph's 88 nodes (the anchored latent as input) — mapped from A to B by the learned
-alignment T_AB (`align.py`, `moments` by default). What the networks learn is each decoder:
+alignment T_AB (`align.py`, `auto` by default: through the rigs when both have them). What the
+networks learn is each decoder:
 
     D_c(z) = A_c(z) + σ_c · G_c(z / ζ_c)
 
