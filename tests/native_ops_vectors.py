@@ -2,12 +2,12 @@
 
     python tests/native_ops_vectors.py [--out tests/vectors/native_ops.json]
 
-For every operator the native backend runs (crates/faceret/src/runtime/native/ops/mod.rs,
+For every operator the native backend runs (crates/faceret-native/src/operators.rs,
 `OPERATORS`) it builds small one-operator ONNX graphs (attribute variants, broadcasting,
 negative axes, older opsets' attribute forms) plus the fused forms the backend rewrites (a
 graph convolution over a neighbour table, a product with a sparse constant matrix), runs each
 in onnxruntime on seeded random inputs and writes the model, the inputs and onnxruntime's
-outputs. `crates/faceret/tests/native_ops.rs` runs the same models in the native backend,
+outputs. `crates/faceret-native/tests/ops.rs` runs the same models in the native backend,
 both folded at compile time and on the per-frame path, and compares. Operators it does not
 run are written as models it must refuse, naming the operator.
 
@@ -483,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, m, text in refused_cases()
     ]
     doc = {
-        "about": "by tests/native_ops_vectors.py, for crates/faceret/tests/native_ops.rs",
+        "about": "by tests/native_ops_vectors.py, for crates/faceret-native/tests/ops.rs",
         "onnxruntime": ort.__version__,
         "cases": written,
         "refused": refused,

@@ -1,5 +1,6 @@
-//! The native backend's ONNX reader and compiler on arbitrary bytes: read, decode every
-//! node, compile both directions with synthetic tables and run a frame
+//! The native backend's executor (the crate `faceret-native`: its ONNX reader, decoder and
+//! compiler) on arbitrary bytes, as a bundle's model reaches it: read, decode every node,
+//! compile both directions with synthetic tables and run a frame
 //! (`faceret::runtime::native::check_model_bytes`). Any outcome but a panic, an abort or a
 //! memory blow-up is fine: bad models are errors.
 

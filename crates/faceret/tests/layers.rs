@@ -1,8 +1,9 @@
 //! The layers of the `faceret` crate hold (ARCHITECTURE.md): every `crate::` and `super::`
 //! path in the code of `src/` is resolved to the module it names, and a module may only name
 //! modules of its own layer or of the layers it is allowed to import. The runtime's backends
-//! (ort, native, tract) never import each other. A new top-level module must be given a
-//! layer here before the test passes.
+//! (ort, native, tract) never import each other, and only the native one uses the executor
+//! crate `faceret_native`. A new top-level module must be given a layer here before the test
+//! passes.
 //!
 //! The check reads the source text: doc comments and comments are skipped (their links are
 //! not imports), and so are string literals.
@@ -53,6 +54,9 @@ const LAYERS: &[(&str, &[&str], &[&str])] = &[
 
 /// The inference backends inside `runtime`: none may import another.
 const BACKENDS: &[&str] = &["ort_backend", "native", "tract_backend"];
+
+/// The executor crate behind the native backend: only that backend names it.
+const NATIVE_CRATE: &str = "faceret_native";
 
 fn layer_of(module: &str) -> Option<&'static str> {
     LAYERS
@@ -276,6 +280,15 @@ fn root_exports(lib: &str) -> HashMap<String, String> {
     map
 }
 
+/// Whether `code` names the crate `name` (a path through it: `name::`).
+fn names_crate(code: &str, name: &str) -> bool {
+    code.match_indices(name).any(|(at, _)| {
+        let before = code[..at].chars().next_back();
+        let boundary = !before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_');
+        boundary && code[at + name.len()..].starts_with("::")
+    })
+}
+
 /// Every import across layers or between backends that the rules forbid, as
 /// `FILE: MODULE imports PATH (LAYER → LAYER)`.
 fn violations(
@@ -292,7 +305,15 @@ fn violations(
             unplaced.insert(top.clone());
             continue;
         };
-        for (path, inline) in paths_in(&code_only(text)) {
+        let code = code_only(text);
+        if names_crate(&code, NATIVE_CRATE) && backend_of(&module) != Some("native") {
+            bad.push(format!(
+                "{}: {} uses {NATIVE_CRATE} (only the native backend does)",
+                rel.display(),
+                module.join("::")
+            ));
+        }
+        for (path, inline) in paths_in(&code) {
             let mut within = module.clone();
             within.extend(inline);
             let mut target = resolve(&within, &path);
@@ -326,7 +347,7 @@ fn violations(
     (bad, unplaced, checked)
 }
 
-/// The backend a module path is in (`runtime::native::plan` → `native`).
+/// The backend a module path is in (`runtime::native::check` → `native`).
 fn backend_of(m: &[String]) -> Option<&str> {
     match m {
         [runtime, backend, ..] if runtime == "runtime" && BACKENDS.contains(&backend.as_str()) => {
@@ -395,15 +416,16 @@ fn the_check_finds_upward_imports_and_backends_importing_each_other() {
             ),
             // output may not know the bundle, even through super::super
             file("output/rig.rs", "use super::super::bundle::Side;"),
-            // a backend using another
+            // a backend using another, and the executor crate outside its backend
             file(
-                "runtime/native/plan.rs",
+                "runtime/native/check.rs",
                 "use crate::runtime::ort_backend::x;",
             ),
+            file("runtime/mod.rs", "use faceret_native::Plan;"),
             // allowed: the same layer, lower layers, the runtime's shared items
             file(
                 "runtime/native/mod.rs",
-                "use super::{Backend, Engine};\nuse crate::bundle::Side;",
+                "use super::{Backend, Engine};\nuse crate::bundle::Side;\nuse faceret_native::Plan;",
             ),
             file(
                 "io/gltf.rs",
@@ -433,6 +455,10 @@ fn the_check_finds_upward_imports_and_backends_importing_each_other() {
         joined.contains("(backend native → backend ort_backend)"),
         "{joined}"
     );
-    assert_eq!(bad.len(), 4, "{joined}");
+    assert!(
+        joined.contains("runtime uses faceret_native (only the native backend does)"),
+        "{joined}"
+    );
+    assert_eq!(bad.len(), 5, "{joined}");
     assert_eq!(unplaced, BTreeSet::from(["shiny".to_string()]));
 }

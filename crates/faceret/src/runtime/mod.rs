@@ -4,8 +4,9 @@
 //!   does not run the graph ([`Error::UnsupportedModel`]).
 //! - [`Backend::Ort`]: ONNX Runtime through the `ort` crate, the shared library
 //!   loaded at run time (see [`library`] for where it is looked for).
-//! - [`Backend::Native`]: faceret's own pure-Rust executor (`runtime/native/`), which compiles a
-//!   bundle graph with its tables into fused sparse products; always built.
+//! - [`Backend::Native`]: faceret's own pure-Rust executor (the crate `faceret-native`, fed a
+//!   bundle by [`native`]), which compiles a bundle graph with its tables into fused sparse
+//!   products; always built.
 //! - [`Backend::Tract`]: the pure-Rust `tract-onnx`, when faceret is built with the cargo
 //!   feature `tract`.
 //!

@@ -2,12 +2,15 @@
 //!
 //! This is the split tract makes between a model and its plans: the model is what the file
 //! says, checked (every operator known, its attributes read, its input count right); a
-//! [`Plan`](super::plan::Plan) is that model compiled for given inputs, and runs.
+//! [`Plan`](crate::Plan) is that model compiled for given inputs, and runs.
 
-use super::error::NativeResult;
-use super::onnx::{self, node_label, ValueInfo};
-use super::ops::{Op, OPERATORS};
-use super::tensor::Tensor;
+use std::collections::HashMap;
+
+use crate::error::NativeResult;
+use crate::onnx::{self, node_label, ValueInfo};
+use crate::operators::OPERATORS;
+use crate::ops::Op;
+use crate::tensor::Tensor;
 
 /// A decoded node: its operator and where its tensors come from and go.
 #[derive(Debug, Clone)]
@@ -28,12 +31,14 @@ impl OpNode {
     }
 }
 
+/// A decoded ONNX model: its nodes as typed operators, its initializers, its declared inputs
+/// and outputs.
 #[derive(Debug, Clone, Default)]
 pub struct Model {
-    pub nodes: Vec<OpNode>,
-    pub initializers: Vec<(String, Tensor)>,
-    pub inputs: Vec<ValueInfo>,
-    pub outputs: Vec<String>,
+    pub(crate) nodes: Vec<OpNode>,
+    pub(crate) initializers: Vec<(String, Tensor)>,
+    pub(crate) inputs: Vec<ValueInfo>,
+    pub(crate) outputs: Vec<String>,
 }
 
 impl Model {
@@ -44,7 +49,7 @@ impl Model {
 
     /// Decodes every node of `model`: an operator the native backend does not run, or a
     /// node it cannot read, is an error naming the operator and the node.
-    pub fn decode(model: onnx::Model) -> NativeResult<Model> {
+    pub(crate) fn decode(model: onnx::Model) -> NativeResult<Model> {
         let g = model.graph;
         let mut nodes = Vec::with_capacity(g.nodes.len());
         for node in g.nodes {
@@ -70,6 +75,26 @@ impl Model {
         })
     }
 
+    /// How many nodes the graph has.
+    pub fn node_count(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// The tensors the file stores (weights, fixed tables), by name.
+    pub fn initializers(&self) -> &[(String, Tensor)] {
+        &self.initializers
+    }
+
+    /// The names of the graph's declared inputs, in the file's order.
+    pub fn input_names(&self) -> impl Iterator<Item = &str> {
+        self.inputs.iter().map(|i| i.name.as_str())
+    }
+
+    /// The names of the graph's outputs, in the file's order.
+    pub fn outputs(&self) -> &[String] {
+        &self.outputs
+    }
+
     pub fn has_input(&self, name: &str) -> bool {
         self.inputs.iter().any(|i| i.name == name)
     }
@@ -88,5 +113,25 @@ impl Model {
         ops.sort_unstable();
         ops.dedup();
         ops
+    }
+
+    /// The rows of a `[.., rows, 3]` initializer that an elementwise node combines with input
+    /// `name`: the vertex count of a frame input whose vertex dimension is symbolic, read off
+    /// the per-vertex standardisation a bundle graph begins with.
+    pub fn xyz_rows_combined_with(&self, name: &str) -> Option<i64> {
+        let inits: HashMap<&str, &Tensor> = self
+            .initializers
+            .iter()
+            .map(|(n, t)| (n.as_str(), t))
+            .collect();
+        self.nodes
+            .iter()
+            .filter(|n| matches!(n.op, Op::Binary(_)) && n.inputs.iter().any(|i| i == name))
+            .flat_map(|n| n.inputs.iter())
+            .filter_map(|i| inits.get(i.as_str()))
+            .find_map(|t| match t.shape() {
+                [.., v, 3] => i64::try_from(*v).ok(),
+                _ => None,
+            })
     }
 }

@@ -3,8 +3,8 @@
 //! shape first, so the indices handed out are in bounds.
 
 use super::OpResult;
-use crate::runtime::native::error::{NativeError, NativeResult};
-use crate::runtime::native::tensor::{element_count, Dims, MAX_RANK};
+use crate::error::{NativeError, NativeResult};
+use crate::tensor::{element_count, Dims, MAX_RANK};
 
 /// The numpy broadcast of two shapes.
 pub fn broadcast_shape(a: &[usize], b: &[usize]) -> NativeResult<Dims> {

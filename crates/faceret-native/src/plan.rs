@@ -15,11 +15,12 @@
 
 use std::collections::HashMap;
 
-use super::error::{NativeError, NativeResult};
-use super::model::Model;
-use super::ops::{self, Binary, Op, OpResult, Reduce, MAX_INPUTS};
-use super::sparse::Sparse;
-use super::tensor::{DType, Data, Tensor};
+use crate::error::{NativeError, NativeResult};
+use crate::model::Model;
+use crate::operators::MAX_INPUTS;
+use crate::ops::{self, Binary, Op, Reduce};
+use crate::sparse::Sparse;
+use crate::tensor::{DType, Data, Tensor};
 
 #[derive(Debug, Clone)]
 enum Kind {
@@ -48,7 +49,7 @@ pub struct Plan {
     steps: Vec<Step>,
     inputs: Vec<usize>,
     outputs: Vec<usize>,
-    pub fused: usize,
+    fused: usize,
     /// `FACERET_NATIVE_PROFILE=1`: time per step, printed when the plan is dropped.
     profile: Option<(Vec<std::time::Duration>, usize)>,
     /// Who writes and reads each slot, while compiling (so that fusing is linear in the
@@ -532,8 +533,14 @@ impl Plan {
         }
     }
 
+    /// The steps a run takes.
     pub fn steps(&self) -> usize {
         self.steps.len()
+    }
+
+    /// How many steps are fused sparse products.
+    pub fn fused(&self) -> usize {
+        self.fused
     }
 
     /// Output `i` after the last run (or the dry run).
@@ -542,7 +549,7 @@ impl Plan {
     }
 
     /// Sets dynamic input `i`, which must have the compiled shape and type.
-    pub fn set_input(&mut self, i: usize, t: &Tensor) -> OpResult {
+    pub fn set_input(&mut self, i: usize, t: &Tensor) -> NativeResult<()> {
         let s = *self
             .inputs
             .get(i)
@@ -562,7 +569,7 @@ impl Plan {
 
     /// One f32 input in, one f32 output out (the engine's per-frame path): copies `input`
     /// into the first input's buffer, runs, copies the first output into `output`.
-    pub fn run_f32(&mut self, input: &[f32], output: &mut [f32]) -> OpResult {
+    pub fn run_f32(&mut self, input: &[f32], output: &mut [f32]) -> NativeResult<()> {
         let s = *self
             .inputs
             .first()
@@ -594,7 +601,7 @@ impl Plan {
     }
 
     /// Runs every step on the current inputs.
-    pub fn run(&mut self) -> OpResult {
+    pub fn run(&mut self) -> NativeResult<()> {
         let profiling = self.profile.is_some();
         for (si, step) in self.steps.iter_mut().enumerate() {
             let started = profiling.then(std::time::Instant::now);

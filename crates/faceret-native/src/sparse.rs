@@ -2,7 +2,7 @@
 //! table, or a product with a mostly-zero constant matrix (landmark pooling), as one
 //! compressed-row product.
 
-use super::error::{NativeError, NativeResult};
+use crate::error::{NativeError, NativeResult};
 
 /// y[o, i, :] = Σ_e vals[e] · x[o, cols[e], :] over the row's entries, for each outer `o`.
 /// Every column is below `dim_in` (checked when it is built), and [`Sparse::run`] checks

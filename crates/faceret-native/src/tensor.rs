@@ -6,7 +6,7 @@
 //! bytes. Operators can then index with plain shape arithmetic: nothing overflows, and a
 //! model that asks for more memory gets an error, not an abort.
 
-use super::error::{NativeError, NativeResult};
+use crate::error::{NativeError, NativeResult};
 
 /// Largest tensor rank the native backend handles.
 pub const MAX_RANK: usize = 8;
@@ -129,15 +129,15 @@ elem!(bool, Bool);
 macro_rules! with_elem {
     ($dtype:expr, $T:ident => $body:expr) => {
         match $dtype {
-            $crate::runtime::native::tensor::DType::F32 => {
+            $crate::tensor::DType::F32 => {
                 type $T = f32;
                 $body
             }
-            $crate::runtime::native::tensor::DType::I64 => {
+            $crate::tensor::DType::I64 => {
                 type $T = i64;
                 $body
             }
-            $crate::runtime::native::tensor::DType::Bool => {
+            $crate::tensor::DType::Bool => {
                 type $T = bool;
                 $body
             }

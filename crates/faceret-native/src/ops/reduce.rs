@@ -1,7 +1,7 @@
 //! Reductions over axes: `ReduceSum`, `ReduceMean`, `ReduceL2`, `ReduceMax` (f32).
 
 use super::{broadcast, norm_axis, OpResult};
-use crate::runtime::native::tensor::{product, Dims, Tensor, MAX_RANK};
+use crate::tensor::{product, Dims, Tensor, MAX_RANK};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Reduce {

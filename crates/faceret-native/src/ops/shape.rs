@@ -4,8 +4,8 @@
 
 use super::broadcast::{self, broadcast_shape};
 use super::{norm_axis, optional, Ints, OpResult, SliceAttrs};
-use crate::runtime::native::error::{NativeError, NativeResult};
-use crate::runtime::native::tensor::{
+use crate::error::{NativeError, NativeResult};
+use crate::tensor::{
     element_count, product, strides, with_elem, Data, Dims, Elem, Tensor, MAX_RANK,
 };
 

@@ -15,8 +15,8 @@
 //! element count checked before anything is allocated from it: a malformed file is an
 //! error, never a panic.
 
-use super::error::{NativeError, NativeResult};
-use super::tensor::{element_count_of, Tensor};
+use crate::error::{NativeError, NativeResult};
+use crate::tensor::{element_count_of, Tensor};
 
 /// Problems while decoding; the caller adds the file name.
 pub type Decode<T> = NativeResult<T>;

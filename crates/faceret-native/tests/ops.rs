@@ -8,7 +8,7 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
-use faceret::runtime::native::{evaluate, operators, Data, Tensor};
+use faceret_native::{evaluate, operators, Data, Tensor};
 use serde_json::Value;
 
 /// onnxruntime and the native backend sum in different orders (and the backend's exp is

@@ -5,9 +5,9 @@
 use super::broadcast::{broadcast_shape, broadcast_strides};
 use super::shape::transpose;
 use super::OpResult;
-use crate::runtime::native::error::{NativeError, NativeResult};
-use crate::runtime::native::gemm::sgemm;
-use crate::runtime::native::tensor::{product, strides, Dims, Tensor, MAX_RANK};
+use crate::error::{NativeError, NativeResult};
+use crate::gemm::sgemm;
+use crate::tensor::{product, strides, Dims, Tensor, MAX_RANK};
 
 pub fn matmul(a: &Tensor, b: &Tensor, out: &mut Tensor) -> OpResult {
     let (av, bv) = (a.as_f32()?, b.as_f32()?);

@@ -8,7 +8,7 @@
 //! multiply-adds (batches of frames), go to `matrixmultiply` (which allocates its packing
 //! buffers).
 
-use super::error::{NativeError, NativeResult};
+use crate::error::{NativeError, NativeResult};
 
 /// Largest `k · n` for the narrow kernel's on-stack transpose of B.
 const NARROW_MAX: usize = 2048;

@@ -4,8 +4,8 @@
 
 use super::broadcast::{self, broadcast_shape};
 use super::OpResult;
-use crate::runtime::native::error::NativeError;
-use crate::runtime::native::tensor::{with_elem, DType, Data, Dims, Elem, Tensor};
+use crate::error::NativeError;
+use crate::tensor::{with_elem, DType, Data, Dims, Elem, Tensor};
 
 /// Two-operand arithmetic (`Max` and `Min` with two inputs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -191,7 +191,7 @@ fn map<F: Fn(f32) -> f32>(a: &Tensor, out: &mut Tensor, f: F) -> OpResult {
     let shape = Dims::from_slice(a.shape())?;
     let o = out.f32_mut(&shape)?;
     #[cfg(target_arch = "x86_64")]
-    if crate::runtime::native::gemm::has_avx2() {
+    if crate::gemm::has_avx2() {
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
         unsafe { map_avx2(av, o, f) };
         return Ok(());

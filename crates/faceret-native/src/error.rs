@@ -1,11 +1,11 @@
-//! The native backend's errors, by kind. Inside the backend every function returns a
-//! [`NativeError`]; at the boundary ([`super::NativeEngine`], [`super::check_model_bytes`])
-//! it becomes the crate's [`Error`](crate::Error): an operator or a form the backend does not
-//! run is [`Error::UnsupportedModel`](crate::Error::UnsupportedModel) with the operator and the
-//! node, a failure of a compiled plan [`Error::Runtime`](crate::Error::Runtime), anything else
-//! wrong with the model [`Error::Format`](crate::Error::Format) of the model file.
+//! The executor's errors, by kind. Every function of the crate returns a [`NativeError`]; at
+//! faceret's boundary (`faceret::runtime::native`, which knows the model file) it becomes
+//! `faceret::Error`: an operator or a form the executor does not run is
+//! `Error::UnsupportedModel` with the operator and the node, a failure of a compiled plan
+//! `Error::Runtime`, anything else wrong with the model `Error::Format` of the model file.
+//! Their texts are the messages users read, so they are kept word for word.
 
-use super::ops::OPERATORS;
+use crate::operators::OPERATORS;
 
 pub type NativeResult<T> = std::result::Result<T, NativeError>;
 
@@ -17,8 +17,8 @@ pub enum NativeError {
     /// data that does not fit its dimensions.
     #[error("{0}")]
     Malformed(String),
-    /// An operator the backend does not run (outside [`OPERATORS`], or outside the default
-    /// domain: `com.microsoft:FusedMatMul`).
+    /// An operator the backend does not run (outside [`operators()`](crate::operators), or
+    /// outside the default domain: `com.microsoft:FusedMatMul`).
     #[error(
         "operator {operator} is not supported by the native backend (it runs {})",
         operator_list()
