@@ -1,8 +1,13 @@
 //! The viewer's split holds (ARCHITECTURE.md): the logic lives in plain modules that are
 //! tested without a window — they never name egui, eframe or OpenGL, nor the UI in `app/` —
 //! and only `app/` (the egui UI), `render` (the OpenGL drawing) and `lib` (starting the
-//! window) touch the GUI crates.
+//! window) touch the GUI crates. And no files import each other in a circle (read as the
+//! library's layer test reads its own, with its module graph).
 
+#[path = "../../faceret/tests/support/source_graph.rs"]
+mod source_graph;
+
+use std::collections::BTreeSet;
 use std::path::Path;
 
 /// Modules allowed to use egui / eframe / glow.
@@ -58,4 +63,19 @@ fn plain_modules_use_neither_the_gui_nor_the_app() {
         "GUI use outside app/ and render:\n{}",
         bad.join("\n")
     );
+}
+
+#[test]
+fn no_files_import_each_other_in_a_circle() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let files = source_graph::crate_sources(&src);
+    let lib = std::fs::read_to_string(src.join("lib.rs")).unwrap();
+    let graph = source_graph::file_imports(&files, &source_graph::root_exports(&lib));
+    let imports: usize = graph.values().map(BTreeSet::len).sum();
+    assert!(imports > 30, "only {imports} imports between files found");
+    let found: Vec<String> = source_graph::circles(&graph)
+        .iter()
+        .map(|c| source_graph::shown(c))
+        .collect();
+    assert!(found.is_empty(), "import circles:\n{}", found.join("\n"));
 }

@@ -1,11 +1,11 @@
 //! Which inference backend runs a bundle's graph: the names both the errors ([`crate::error`])
 //! and the backends themselves ([`crate::runtime`]) speak of. Only the vocabulary lives here;
-//! the backends are in `runtime/`.
+//! the backends are in `runtime/`. It imports nothing of the crate: the errors name a
+//! [`Backend`], so a name that is none is this module's own [`UnknownBackend`], which
+//! `crate::Error` carries.
 
 use std::fmt;
 use std::str::FromStr;
-
-use crate::error::{Error, Result};
 
 /// Which inference engine runs the graph.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -49,15 +49,22 @@ impl fmt::Display for Backend {
     }
 }
 
+/// A backend name faceret does not know (`--backend`, [`Backend`]'s `FromStr`).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("backend: unknown backend '{name}' (expected 'auto', 'ort', 'native' or 'tract')")]
+pub struct UnknownBackend {
+    pub name: String,
+}
+
 impl FromStr for Backend {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Backend> {
+    type Err = UnknownBackend;
+    fn from_str(s: &str) -> Result<Backend, UnknownBackend> {
         match s.to_ascii_lowercase().as_str() {
             "auto" => Ok(Backend::Auto),
             "ort" | "onnxruntime" => Ok(Backend::Ort),
             "native" => Ok(Backend::Native),
             "tract" => Ok(Backend::Tract),
-            _ => Err(Error::UnknownBackend {
+            _ => Err(UnknownBackend {
                 name: s.to_string(),
             }),
         }

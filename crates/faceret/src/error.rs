@@ -11,7 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::backend::Backend;
+use crate::backend::{Backend, UnknownBackend};
 
 /// Everything that can go wrong in faceret. Never a panic on bad input: an `Error`.
 #[derive(Debug, thiserror::Error)]
@@ -52,8 +52,8 @@ pub enum Error {
         expected: usize,
     },
     /// A backend name faceret does not know (`--backend`, [`Backend`]'s `FromStr`).
-    #[error("backend: unknown backend '{name}' (expected 'auto', 'ort', 'native' or 'tract')")]
-    UnknownBackend { name: String },
+    #[error(transparent)]
+    UnknownBackend(#[from] UnknownBackend),
     /// A backend this build of faceret, or this machine, cannot run: tract in a build
     /// without the cargo feature, an ONNX Runtime library that does not load or is too old.
     #[error("backend {backend}: {reason}")]
@@ -249,7 +249,7 @@ impl Clone for Error {
                 character: character.clone(),
                 expected: *expected,
             },
-            Error::UnknownBackend { name } => Error::UnknownBackend { name: name.clone() },
+            Error::UnknownBackend(e) => Error::UnknownBackend(e.clone()),
             Error::BackendUnavailable { backend, reason } => Error::BackendUnavailable {
                 backend: *backend,
                 reason: reason.clone(),

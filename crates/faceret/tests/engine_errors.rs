@@ -244,9 +244,16 @@ fn bad_options_are_errors() {
         assert!(e.is_backend_unavailable());
         assert!(e.to_string().contains("--features tract"), "{e}");
     }
-    assert!(matches!(
-        "onnx".parse::<Backend>(),
-        Err(Error::UnknownBackend { name }) if name == "onnx"
-    ));
+    let unknown = "onnx".parse::<Backend>().unwrap_err();
+    assert_eq!(unknown.name, "onnx");
+    let e = Error::from(unknown);
+    assert!(
+        matches!(&e, Error::UnknownBackend(u) if u.name == "onnx"),
+        "{e:?}"
+    );
+    assert_eq!(
+        e.to_string(),
+        "backend: unknown backend 'onnx' (expected 'auto', 'ort', 'native' or 'tract')"
+    );
     assert_eq!("TRACT".parse::<Backend>().unwrap(), Backend::Tract);
 }

@@ -8,8 +8,16 @@
 //! The check reads the source text: doc comments and comments are skipped (their links are
 //! not imports), and so are string literals.
 
+#[path = "support/source_graph.rs"]
+mod source_graph;
+
 use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
+
+use source_graph::{
+    circles, code_only, crate_sources, file_imports, module_of, paths_in, resolve, root_exports,
+    shown,
+};
 
 /// The layers, bottom first: each layer's top-level modules and the layers it may import
 /// (besides itself).
@@ -71,213 +79,6 @@ fn may_import(from: &str, to: &str) -> bool {
             .iter()
             .find(|(name, ..)| *name == from)
             .is_some_and(|(_, _, allowed)| allowed.contains(&to))
-}
-
-/// The module path of a source file under `src/` (`runtime/native/mod.rs` →
-/// `["runtime", "native"]`; `lib.rs` → `[]`).
-fn module_of(rel: &Path) -> Vec<String> {
-    let mut parts: Vec<String> = rel
-        .iter()
-        .map(|p| p.to_string_lossy().into_owned())
-        .collect();
-    let file = parts.pop().unwrap_or_default();
-    let stem = file.trim_end_matches(".rs");
-    if stem != "mod" && stem != "lib" {
-        parts.push(stem.to_string());
-    }
-    parts
-}
-
-/// The code of a file: comments and string literals blanked out.
-fn code_only(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    let b = text.as_bytes();
-    let mut i = 0;
-    while i < b.len() {
-        if b[i] == b'/' && b.get(i + 1) == Some(&b'/') {
-            while i < b.len() && b[i] != b'\n' {
-                i += 1;
-            }
-        } else if b[i] == b'/' && b.get(i + 1) == Some(&b'*') {
-            i += 2;
-            while i + 1 < b.len() && !(b[i] == b'*' && b[i + 1] == b'/') {
-                i += 1;
-            }
-            i += 2;
-        } else if b[i] == b'"' {
-            i += 1;
-            while i < b.len() && b[i] != b'"' {
-                i += if b[i] == b'\\' { 2 } else { 1 };
-            }
-            i += 1;
-            out.push_str("\"\"");
-        } else if b[i] == b'\'' && b.get(i + 2) == Some(&b'\'') {
-            // a char literal such as '"'
-            i += 3;
-            out.push_str("' '");
-        } else {
-            out.push(b[i] as char);
-            i += 1;
-        }
-    }
-    out
-}
-
-fn ident_at(s: &[u8], mut i: usize) -> (String, usize) {
-    let start = i;
-    while i < s.len() && (s[i].is_ascii_alphanumeric() || s[i] == b'_') {
-        i += 1;
-    }
-    (String::from_utf8_lossy(&s[start..i]).into_owned(), i)
-}
-
-/// The inline modules (`mod tests { ... }`) open at each byte of `code`, as the ranges
-/// they span and their names.
-fn inline_modules(code: &str) -> Vec<(usize, usize, String)> {
-    let s = code.as_bytes();
-    let mut open: Vec<(usize, Option<(usize, String)>)> = Vec::new(); // (depth, module)
-    let mut spans = Vec::new();
-    let mut pending: Option<String> = None;
-    let mut i = 0;
-    while i < s.len() {
-        let boundary = i == 0 || !(s[i - 1].is_ascii_alphanumeric() || s[i - 1] == b'_');
-        let (word, end) = ident_at(s, i);
-        if boundary && word == "mod" {
-            let rest = code[end..].trim_start();
-            let (name, after) = ident_at(rest.as_bytes(), 0);
-            if !name.is_empty() && rest[after..].trim_start().starts_with('{') {
-                pending = Some(name);
-            }
-            i = end;
-            continue;
-        }
-        if !word.is_empty() {
-            i = end;
-            continue;
-        }
-        match s[i] {
-            b'{' => open.push((open.len(), pending.take().map(|n| (i, n)))),
-            b'}' => {
-                if let Some((_, Some((start, name)))) = open.pop() {
-                    spans.push((start, i, name));
-                }
-            }
-            b';' => pending = None,
-            _ => {}
-        }
-        i += 1;
-    }
-    spans
-}
-
-/// Every path that starts with `crate::` or `super::` in `code`, with `{a, b::c}` groups
-/// expanded (each entry's first two segments are enough to place it), each with the inline
-/// modules it is written in.
-fn paths_in(code: &str) -> Vec<(Vec<String>, Vec<String>)> {
-    let modules = inline_modules(code);
-    let inside = |at: usize| -> Vec<String> {
-        let mut m: Vec<&(usize, usize, String)> = modules
-            .iter()
-            .filter(|(a, b, _)| *a < at && at < *b)
-            .collect();
-        m.sort_by_key(|(a, ..)| *a);
-        m.into_iter().map(|(.., n)| n.clone()).collect()
-    };
-    let s = code.as_bytes();
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i < s.len() {
-        let boundary = i == 0 || !(s[i - 1].is_ascii_alphanumeric() || s[i - 1] == b'_');
-        let (word, end) = ident_at(s, i);
-        if word.is_empty() {
-            i += 1;
-            continue;
-        }
-        if boundary && (word == "crate" || word == "super") && s[end..].starts_with(b"::") {
-            let mut segments = vec![word];
-            let mut j = end;
-            loop {
-                if !s[j..].starts_with(b"::") {
-                    break;
-                }
-                j += 2;
-                if s.get(j) == Some(&b'{') {
-                    // a group: one path per top-level entry
-                    let mut depth = 0;
-                    let mut entry_start = j + 1;
-                    let mut k = j;
-                    while k < s.len() {
-                        match s[k] {
-                            b'{' => depth += 1,
-                            b'}' | b',' if depth == 1 => {
-                                let entry = code[entry_start..k].trim();
-                                let mut p = segments.clone();
-                                p.extend(
-                                    entry
-                                        .split("::")
-                                        .take(2)
-                                        .map(|x| x.trim().trim_matches('{').trim().to_string())
-                                        .filter(|x| !x.is_empty()),
-                                );
-                                out.push((p, inside(i)));
-                                entry_start = k + 1;
-                                if s[k] == b'}' {
-                                    break;
-                                }
-                            }
-                            b'}' => depth -= 1,
-                            _ => {}
-                        }
-                        k += 1;
-                    }
-                    segments.clear();
-                    j = k + 1;
-                    break;
-                }
-                let (next, e) = ident_at(s, j);
-                if next.is_empty() {
-                    break;
-                }
-                segments.push(next);
-                j = e;
-            }
-            if !segments.is_empty() {
-                out.push((segments, inside(i)));
-            }
-            i = j.max(i + 1);
-        } else {
-            i = end;
-        }
-    }
-    out
-}
-
-/// `path` as seen from `module`, resolved to a path from the crate root.
-fn resolve(module: &[String], path: &[String]) -> Vec<String> {
-    let mut base: Vec<String> = Vec::new();
-    let mut rest = path;
-    if rest.first().map(String::as_str) == Some("crate") {
-        rest = &rest[1..];
-    } else {
-        base = module.to_vec();
-        while rest.first().map(String::as_str) == Some("super") {
-            base.pop();
-            rest = &rest[1..];
-        }
-    }
-    base.extend(rest.iter().cloned());
-    base
-}
-
-/// Items `lib.rs` re-exports at the crate root (`crate::Error`), by the module they are from.
-fn root_exports(lib: &str) -> HashMap<String, String> {
-    let mut map = HashMap::new();
-    for (path, _) in paths_in(&code_only(lib).replace("pub use ", "pub use crate::")) {
-        if let [_, module, item] = &path[..] {
-            map.insert(item.clone(), module.clone());
-        }
-    }
-    map
 }
 
 /// Whether `code` names the crate `name` (a path through it: `name::`).
@@ -357,27 +158,10 @@ fn backend_of(m: &[String]) -> Option<&str> {
     }
 }
 
-fn sources(dir: &Path, root: &Path, out: &mut Vec<(PathBuf, String)>) {
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    entries.sort();
-    for p in entries {
-        if p.is_dir() {
-            sources(&p, root, out);
-        } else if p.extension().is_some_and(|e| e == "rs") {
-            let text = std::fs::read_to_string(&p).unwrap();
-            out.push((p.strip_prefix(root).unwrap().to_path_buf(), text));
-        }
-    }
-}
-
 #[test]
 fn no_module_imports_from_a_layer_above_its_own() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut files = Vec::new();
-    sources(&src, &src, &mut files);
+    let files = crate_sources(&src);
     let lib = std::fs::read_to_string(src.join("lib.rs")).unwrap();
     let (bad, unplaced, checked) = violations(&files, &root_exports(&lib));
     // The parser finds the crate's imports (a few hundred), not nothing.
@@ -461,4 +245,52 @@ fn the_check_finds_upward_imports_and_backends_importing_each_other() {
     );
     assert_eq!(bad.len(), 5, "{joined}");
     assert_eq!(unplaced, BTreeSet::from(["shiny".to_string()]));
+}
+
+/// No files import each other, through any number of steps: within a layer too (the layers
+/// only forbid importing upward).
+#[test]
+fn no_files_import_each_other_in_a_circle() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let files = crate_sources(&src);
+    let lib = std::fs::read_to_string(src.join("lib.rs")).unwrap();
+    let graph = file_imports(&files, &root_exports(&lib));
+    let imports: usize = graph.values().map(BTreeSet::len).sum();
+    assert!(imports > 100, "only {imports} imports between files found");
+    let found: Vec<String> = circles(&graph).iter().map(|c| shown(c)).collect();
+    assert!(found.is_empty(), "import circles:\n{}", found.join("\n"));
+}
+
+#[test]
+fn the_circle_check_finds_circles_through_any_number_of_files() {
+    let exports = HashMap::from([("Error".to_string(), "error".to_string())]);
+    let file = |path: &str, text: &str| (PathBuf::from(path), text.to_string());
+    let graph = file_imports(
+        &[
+            // two files, one through a root re-export
+            file("error.rs", "use crate::backend::Backend;"),
+            file("backend.rs", "fn f() -> crate::Error {}"),
+            // three files, through super:: and a group (comments are no imports)
+            file("io/gltf.rs", "use super::uri::resolve;"),
+            file(
+                "io/uri.rs",
+                "use crate::{mesh::Mesh, error}; // crate::names",
+            ),
+            file(
+                "mesh.rs",
+                "use crate::io::gltf::x;\nmod tests { use super::Mesh; }",
+            ),
+            // a part using its parent's items and the parent its parts: no circle
+            file(
+                "io/mod.rs",
+                "use crate::io::gltf::load;\nfn f() -> gltf::Scene {}",
+            ),
+            file("io/obj.rs", "use super::Scene;"),
+            file("names.rs", "use crate::error::Error;"),
+            file("lib.rs", "pub use error::Error;"),
+        ],
+        &exports,
+    );
+    let found: Vec<String> = circles(&graph).iter().map(|c| shown(c)).collect();
+    assert_eq!(found, ["backend, error", "io::gltf, io::uri, mesh"]);
 }

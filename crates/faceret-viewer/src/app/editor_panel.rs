@@ -150,7 +150,7 @@ impl ViewerApp {
             .show(ui, |ui| {
                 ui.add_space(6.0);
                 heading(ui, &ed);
-                if let Some(i) = reference_picture(ui, &ed) {
+                if let Some(i) = reference_picture(ui, &ed.editor, ed.derived.is_some()) {
                     let _ = ed.editor.select(i);
                 }
                 progress(ui, &ed);

@@ -4,8 +4,8 @@
 
 use eframe::egui::{self, Align2, Color32, FontId, Pos2, Rect, Sense, Shape, Stroke, Vec2};
 
-use super::editor_panel::EditorUi;
 use crate::camera::ScreenPoint;
+use crate::editor::LandmarkEditor;
 use crate::picking::nearest_on_screen;
 use crate::reference;
 
@@ -14,8 +14,13 @@ const LABELLED: [usize; 17] = [
     0, 8, 16, 17, 21, 22, 26, 27, 30, 31, 35, 36, 39, 42, 45, 48, 54,
 ];
 
-/// Draws the picture across the panel's width; returns a clicked landmark (0..68).
-pub(super) fn reference_picture(ui: &mut egui::Ui, ed: &EditorUi) -> Option<usize> {
+/// Draws the picture of `editor`'s landmarks across the panel's width (the 20 derived ones
+/// coloured when they are `derived` already); returns a clicked landmark (0..68).
+pub(super) fn reference_picture(
+    ui: &mut egui::Ui,
+    editor: &LandmarkEditor,
+    derived: bool,
+) -> Option<usize> {
     let w = ui.available_width();
     let h = w * 0.92;
     let (rect, response) = ui.allocate_exact_size(Vec2::new(w, h), Sense::click());
@@ -25,9 +30,9 @@ pub(super) fn reference_picture(ui: &mut egui::Ui, ed: &EditorUi) -> Option<usiz
     let to_screen = layout_to_screen(rect);
     let screen: Vec<Pos2> = pts.iter().map(|&p| to_screen(p)).collect();
     outline(&painter, &screen, &to_screen);
-    let current = ed.editor.current();
+    let current = editor.current();
     let hover = response.hover_pos().and_then(|p| nearest_point(&screen, p));
-    points(&painter, &screen, ed, current);
+    points(&painter, &screen, editor, derived);
     labels(&painter, &screen, &pts, current);
     if let Some(i) = hover {
         let name = reference::landmark_name(i);
@@ -89,10 +94,11 @@ fn nearest_point(screen: &[Pos2], p: Pos2) -> Option<usize> {
 }
 
 /// The 68 points (current, placed, open) and the 20 derived ones.
-fn points(painter: &egui::Painter, screen: &[Pos2], ed: &EditorUi, current: usize) {
+fn points(painter: &egui::Painter, screen: &[Pos2], editor: &LandmarkEditor, derived: bool) {
+    let current = editor.current();
     for (i, &q) in screen.iter().enumerate() {
         if i >= 68 {
-            let c = if ed.derived.is_some() {
+            let c = if derived {
                 Color32::from_rgb(20, 150, 170)
             } else {
                 Color32::from_gray(175)
@@ -100,7 +106,7 @@ fn points(painter: &egui::Painter, screen: &[Pos2], ed: &EditorUi, current: usiz
             painter.rect_filled(Rect::from_center_size(q, Vec2::splat(4.5)), 0.0, c);
             continue;
         }
-        let placed = ed.editor.slots()[i].is_some();
+        let placed = editor.slots()[i].is_some();
         if i == current {
             painter.circle(
                 q,
