@@ -3,7 +3,6 @@
 
 pub mod fbx;
 pub mod gltf;
-mod gltf_data;
 pub mod gltf_write;
 pub mod livelink;
 pub mod livelink_udp;

@@ -1,7 +1,7 @@
 //! Outputs never go over what a run reads, nor over each other.
 //!
 //! An [`OutputGuard`] is told every file the run reads (bundle files, every input frame, rigs,
-//! curves, the avatar and the files it refers to) and every output; [`OutputGuard::check`]
+//! curves, the avatar and the files it refers to) and every output; [`OutputGuard::output`]
 //! refuses an output whose path is one of them (compared by canonical path, so `./x` and a
 //! symlinked folder are caught) and one that is not a regular file or absent
 //! ([`crate::io::check_replaceable`]).

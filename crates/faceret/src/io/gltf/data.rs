@@ -20,10 +20,10 @@ use std::path::Path;
 use gltf::Document;
 use serde::Deserialize;
 
-use super::uri;
+use crate::io::uri;
 // The gltf reader's tests decode with it.
 #[cfg(test)]
-pub(crate) use super::uri::percent_decode;
+pub(crate) use crate::io::uri::percent_decode;
 
 /// Problems found below the file level; the caller adds the path.
 pub(crate) type Fallible<T> = std::result::Result<T, String>;
