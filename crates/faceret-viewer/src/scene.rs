@@ -184,6 +184,14 @@ pub struct Landmarks {
 }
 
 impl Landmarks {
+    /// The vertex count of the mesh these landmarks were checked against.
+    pub fn regions_len(&self) -> usize {
+        match &self.regions {
+            Ok(r) => r.len(),
+            Err(_) => usize::MAX,
+        }
+    }
+
     /// Landmarks from a file, checked against the mesh's rest `positions`.
     pub fn load(path: &Path, rig: &Mesh) -> anyhow::Result<Landmarks> {
         let file = LandmarkFile::load(path).map_err(flat)?;
