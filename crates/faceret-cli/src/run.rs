@@ -13,32 +13,31 @@
 //! the library.
 
 mod frames;
+mod outputs;
 pub(crate) mod part;
+mod passes;
+mod report;
 pub(crate) mod source;
+mod target;
+mod write;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use faceret::io::gltf_write::{
-    normal_offsets, vertex_normals, write_glb, write_glb_with, TargetNormals,
-};
-use faceret::output::compact::{compact, Compact};
-use faceret::output::guard::OutputGuard;
-use faceret::output::into::{write_into, Avatar, FaceMesh, IntoAnimation, IntoForm};
-use faceret::output::rig::{RigFit, RigOptions, RigSolver};
-use faceret::output::similarity::{Similarity, SimilarityFit};
-use faceret::output::stats::ErrorStats;
+use faceret::bundle::Character;
 use faceret::output::units::{character_units, parse_units, Units};
-use faceret::output::{curves, exact, obj, FrameSource};
-use faceret::{
-    Animation, AnimationData, Backend, Direction, Mesh, MorphTarget, RetargetOptions, Retargeter,
-};
+use faceret::output::{curves, exact};
+use faceret::{Backend, Direction, RetargetOptions, Retargeter};
 
-use frames::EngineFrames;
+use outputs::{guard_outputs, plan, Form, Plan};
 use part::Wanted;
+use passes::{retarget, Results};
+use report::{file_size, fit_lines};
 use source::load_source;
+use target::{target_rig, TargetRig};
+use write::{write_glb_output, GlbAnimation};
 
 #[derive(Args)]
 pub struct RunArgs {
@@ -145,121 +144,14 @@ pub fn resolve_model(model: Option<&Path>) -> Result<PathBuf> {
     }
 }
 
-/// The output forms of the GLB.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Form {
-    Rig,
-    Compact,
-    Exact,
-}
-
-/// The rig whose weights are solved: where its targets come from and how to write it.
-enum TargetRig {
-    /// The bundle's target rest mesh (with its targets).
-    Bundle(Mesh),
-    /// `--target-rig`: B's mesh in the file's own space, B's rest shape → it, its targets
-    /// carried into B's space, and which mesh of the file it is (when it has several).
-    File {
-        mesh: Mesh,
-        fit: SimilarityFit,
-        in_b_space: Vec<MorphTarget>,
-        note: Option<String>,
-    },
-    /// `--into`: the avatar's face mesh.
-    Avatar(Box<(Avatar, FaceMesh)>),
-}
-
-impl TargetRig {
-    /// The rig's morph targets in B's space.
-    fn targets(&self) -> Vec<MorphTarget> {
-        match self {
-            TargetRig::Bundle(m) => m.morph_targets.clone(),
-            TargetRig::File { in_b_space, .. } => in_b_space.clone(),
-            TargetRig::Avatar(a) => a.1.targets_in_b_space(),
-        }
-    }
-
-    /// The mesh a plain GLB is written on: `--target-rig`'s (in its file's space), else B's
-    /// rest mesh; no parts.
-    fn written_mesh(&self, bundle_rest: &Mesh) -> Mesh {
-        let mesh = match self {
-            TargetRig::File { mesh, .. } => mesh.clone(),
-            _ => bundle_rest.clone(),
-        };
-        strip_parts(mesh)
-    }
-
-    /// B's space → the written mesh's, when it is not the bundle's.
-    fn placement(&self) -> Option<&Similarity> {
-        match self {
-            TargetRig::File { fit, .. } => Some(&fit.similarity),
-            _ => None,
-        }
-    }
-
-    fn describe(&self) -> String {
-        match self {
-            TargetRig::Bundle(m) => format!(
-                "the bundle's target rig ({} morph targets)",
-                m.morph_targets.len()
-            ),
-            TargetRig::File { mesh, .. } => {
-                format!("--target-rig ({} morph targets)", mesh.morph_targets.len())
-            }
-            TargetRig::Avatar(a) => format!(
-                "the avatar's face mesh '{}' ({} morph targets)",
-                a.1.name,
-                a.1.placed.morph_targets.len()
-            ),
-        }
-    }
-}
-
 pub fn run(args: &RunArgs) -> Result<()> {
     let started = Instant::now();
     let batch = check_arguments(args)?;
     let given_units = args.units.as_deref().map(parse_units).transpose()?;
     let (mut engine, model) = open_engine(args, batch)?;
-    let expected = engine.source_vertex_count();
-    let c = engine.source();
-    let bundle_file = format!("'{}', {}", c.name, c.rest_path.display());
-    let wanted = Wanted {
-        what: if args.reverse {
-            "target character"
-        } else {
-            "source character"
-        },
-        rest: &c.rest.positions,
-        bundle_file: &bundle_file,
-        option: "--source-part",
-    };
-    let source = load_source(args, &wanted)?;
-    if source.vertex_count != expected {
-        bail!(
-            "{}: {} vertices, but the bundle {} expects {expected}",
-            args.input.display(),
-            source.vertex_count,
-            model.display()
-        );
-    }
-    announce_source(args, &source)?;
-
+    let source = read_source(args, &engine, &model)?;
     let target = engine.target().clone();
-    let units = character_units(
-        given_units,
-        &engine.bundle().manifest,
-        if args.reverse { "a" } else { "b" },
-        &target.rest.positions,
-        &target.landmarks,
-    )
-    .map_err(|e| match e {
-        // a unit the manifest gives is the manifest's problem: name the file
-        faceret::Error::Invalid { context, message } if context == "bundle manifest" => {
-            let manifest = engine.bundle().dir.join(faceret::bundle::MANIFEST);
-            anyhow::anyhow!("{}: {message}", manifest.display())
-        }
-        other => other.into(),
-    })?;
+    let units = target_units(&engine, given_units, args.reverse, &target)?;
     let rig = target_rig(args, &target)?;
     if let TargetRig::File {
         note: Some(note), ..
@@ -283,35 +175,127 @@ pub fn run(args: &RunArgs) -> Result<()> {
         &rig_targets,
         &plan,
     )?;
-
-    let mut lines = vec![format!(
-        "retargeted {n} frames at {} fps ({:.2} s) of {} ({expected} vertices) onto '{}' ({vo} \
-         vertices) with {}",
-        source.fps,
-        (n.saturating_sub(1)) as f32 / source.fps,
-        args.input.display(),
-        target.name,
-        model.display()
-    )];
-    lines.push(format!(
-        "inference: {:.3} ms per frame ({}), {} pass{} over the take",
-        1e3 * results.infer_secs / (n * results.passes.max(1)) as f64,
-        engine.describe(),
-        results.passes,
-        if results.passes == 1 { "" } else { "es" }
-    ));
+    let mut lines = run_lines(args, &engine, &model, &source, &target, &results);
     lines.extend(fit_lines(args, &rig, &results, &units));
+    let outputs = Written {
+        rig: &rig,
+        plan: &plan,
+        source: &source,
+        target: &target,
+    };
+    lines.extend(write_outputs(args, &outputs, &mut results)?);
+    lines.push(format!("total {:.2} s", started.elapsed().as_secs_f64()));
+    crate::emit(&(lines.join("\n") + "\n"))
+}
+
+/// The take, as frames of the bundle's input character (picked out of the file), with its
+/// notes and curve bindings printed.
+fn read_source(args: &RunArgs, engine: &Retargeter, model: &Path) -> Result<source::Source> {
+    let expected = engine.source_vertex_count();
+    let c = engine.source();
+    let bundle_file = format!("'{}', {}", c.name, c.rest_path.display());
+    let wanted = Wanted {
+        what: if args.reverse {
+            "target character"
+        } else {
+            "source character"
+        },
+        rest: &c.rest.positions,
+        bundle_file: &bundle_file,
+        option: "--source-part",
+    };
+    let source = load_source(args, &wanted)?;
+    if source.vertex_count != expected {
+        bail!(
+            "{}: {} vertices, but the bundle {} expects {expected}",
+            args.input.display(),
+            source.vertex_count,
+            model.display()
+        );
+    }
+    announce_source(args, &source)?;
+    Ok(source)
+}
+
+/// The output character's length unit: `--units`, the manifest's, or read off the face.
+fn target_units(
+    engine: &Retargeter,
+    given: Option<f64>,
+    reverse: bool,
+    target: &Character,
+) -> Result<Units> {
+    character_units(
+        given,
+        &engine.bundle().manifest,
+        if reverse { "a" } else { "b" },
+        &target.rest.positions,
+        &target.landmarks,
+    )
+    .map_err(|e| match e {
+        // a unit the manifest gives is the manifest's problem: name the file
+        faceret::Error::Invalid { context, message } if context == "bundle manifest" => {
+            let manifest = engine.bundle().dir.join(faceret::bundle::MANIFEST);
+            anyhow::anyhow!("{}: {message}", manifest.display())
+        }
+        other => other.into(),
+    })
+}
+
+/// What was retargeted with what, and how fast.
+fn run_lines(
+    args: &RunArgs,
+    engine: &Retargeter,
+    model: &Path,
+    source: &source::Source,
+    target: &Character,
+    results: &Results,
+) -> Vec<String> {
+    let (n, vo) = (source.count, engine.target_vertex_count());
+    vec![
+        format!(
+            "retargeted {n} frames at {} fps ({:.2} s) of {} ({} vertices) onto '{}' ({vo} \
+             vertices) with {}",
+            source.fps,
+            (n.saturating_sub(1)) as f32 / source.fps,
+            args.input.display(),
+            engine.source_vertex_count(),
+            target.name,
+            model.display()
+        ),
+        format!(
+            "inference: {:.3} ms per frame ({}), {} pass{} over the take",
+            1e3 * results.infer_secs / (n * results.passes.max(1)) as f64,
+            engine.describe(),
+            results.passes,
+            if results.passes == 1 { "" } else { "es" }
+        ),
+    ]
+}
+
+/// What the outputs are written from.
+struct Written<'a> {
+    rig: &'a TargetRig,
+    plan: &'a Plan,
+    source: &'a source::Source,
+    target: &'a Character,
+}
+
+/// Writes the GLB and the curves (the OBJ frames were written while retargeting); returns a
+/// line for each output.
+fn write_outputs(args: &RunArgs, w: &Written, results: &mut Results) -> Result<Vec<String>> {
+    let (n, plan) = (w.source.count, w.plan);
+    let mut lines = Vec::new();
     if plan.write_glb {
         let animation = GlbAnimation {
-            name: &animation_name(&source.name),
-            fps: source.fps,
+            name: &animation_name(&w.source.name),
+            fps: w.source.fps,
             frames: n,
-            rest: &target.rest,
+            rest: &w.target.rest,
         };
         lines.push(write_glb_output(
-            &rig,
+            w.rig,
             plan.form,
-            &mut results,
+            results,
             &animation,
             &plan.glb_path,
         )?);
@@ -323,7 +307,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     }
     if let Some(csv) = &args.curves_out {
         let fit = results.fit.as_ref().context("the rig fit is missing")?;
-        curves::write_livelink_csv(csv, &fit.target_names, &fit.weights, source.fps)?;
+        curves::write_livelink_csv(csv, &fit.target_names, &fit.weights, w.source.fps)?;
         let arkit = fit
             .target_names
             .iter()
@@ -338,8 +322,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     if let Some(dir) = &args.obj_seq {
         lines.push(format!("wrote {n} OBJ frames to {}", dir.display()));
     }
-    lines.push(format!("total {:.2} s", started.elapsed().as_secs_f64()));
-    crate::emit(&(lines.join("\n") + "\n"))
+    Ok(lines)
 }
 
 /// The exact form's limit counts the frames as sampled: a glTF take is sampled at `--fps` (30
@@ -439,555 +422,10 @@ fn announce_source(args: &RunArgs, source: &source::Source) -> Result<()> {
     crate::emit(&(early.join("\n") + "\n"))
 }
 
-/// What the run writes.
-struct Plan {
-    form: Form,
-    /// The rig weights are solved (the rig form, or --curves-out).
-    needs_rig: bool,
-    write_glb: bool,
-    glb_path: PathBuf,
-}
-
-/// The form (flags, else B's rig when it has targets, else compact) and the outputs.
-fn plan(args: &RunArgs, rig: &TargetRig, rig_targets: &[MorphTarget]) -> Result<Plan> {
-    let form = if args.rig {
-        Form::Rig
-    } else if args.compact {
-        Form::Compact
-    } else if args.exact {
-        Form::Exact
-    } else if rig_targets.is_empty() {
-        Form::Compact
-    } else {
-        Form::Rig
-    };
-    let needs_rig = form == Form::Rig || args.curves_out.is_some();
-    if needs_rig && rig_targets.is_empty() {
-        bail!(
-            "{} has no morph targets to solve weights for; use --compact or --exact (or give \
-             B's rig with --target-rig)",
-            rig.describe()
-        );
-    }
-    let write_glb = args.output.is_some() || (args.obj_seq.is_none() && args.curves_out.is_none());
-    let glb_path = args.output.clone().unwrap_or_else(|| match &args.into {
-        Some(avatar) => sibling(avatar, "_animated.glb"),
-        None => sibling(&args.input, "_retargeted.glb"),
-    });
-    Ok(Plan {
-        form,
-        needs_rig,
-        write_glb,
-        glb_path,
-    })
-}
-
-/// Refuses outputs over anything this run reads (bundle files, input frames, curves, rigs,
-/// the avatar and its files), over each other, or over anything but a regular file.
-fn guard_outputs(
-    args: &RunArgs,
-    model: &Path,
-    engine: &Retargeter,
-    rig: &TargetRig,
-    plan: &Plan,
-    frames: usize,
-) -> Result<()> {
-    let mut guard = OutputGuard::new();
-    guard_program(&mut guard);
-    guard.bundle(model);
-    for c in [&engine.bundle().a, &engine.bundle().b] {
-        for path in [&c.rest_path, &c.landmarks_path] {
-            let name = path.file_name().unwrap_or_default().to_string_lossy();
-            guard.input(path, format!("the bundle's {name}"));
-        }
-    }
-    if args.input.is_dir() {
-        guard.folder(&args.input, "the input frame");
-    } else {
-        guard.input(&args.input, format!("the input {}", args.input.display()));
-    }
-    for (path, what) in [
-        (&args.curves, "curves"),
-        (&args.target_rig, "target rig"),
-        (&args.into, "avatar"),
-    ] {
-        if let Some(p) = path {
-            guard.input(p, format!("the {what} {}", p.display()));
-        }
-    }
-    if let TargetRig::Avatar(a) = rig {
-        for f in a.0.referenced_files() {
-            guard.input(f, format!("the avatar's file {}", f.display()));
-        }
-    }
-    if plan.write_glb {
-        let gltf = plan
-            .glb_path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("gltf"));
-        if gltf {
-            bail!(
-                "{}: faceret writes binary glTF; give the output a .glb name",
-                plan.glb_path.display()
-            );
-        }
-        guard.output(&plan.glb_path, "output GLB")?;
-    }
-    if let Some(csv) = &args.curves_out {
-        guard.output(csv, "--curves-out CSV")?;
-    }
-    if let Some(dir) = &args.obj_seq {
-        let canonical = faceret::output::guard::canonical;
-        if guard.is_input(dir) || canonical(dir) == canonical(&args.input) {
-            bail!(
-                "the OBJ output folder {} is the input; choose another --obj-seq",
-                dir.display()
-            );
-        }
-        for f in 0..frames {
-            guard.output(&obj::frame_file(dir, f), "OBJ frame")?;
-        }
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create the folder {}", dir.display()))?;
-    }
-    Ok(())
-}
-
-/// The running program and the ONNX Runtime library it loaded (or `ORT_DYLIB_PATH` names):
-/// an output over either would replace code.
-fn guard_program(guard: &mut OutputGuard) {
-    if let Ok(exe) = std::env::current_exe() {
-        guard.input(&exe, format!("the running program {}", exe.display()));
-    }
-    let named = faceret::locate::env_path("ORT_DYLIB_PATH").filter(|p| p.is_file());
-    for lib in faceret::runtime::loaded_ort_library()
-        .into_iter()
-        .chain(named)
-    {
-        guard.input(&lib, format!("the ONNX Runtime library {}", lib.display()));
-    }
-}
-
-/// What the passes over the take produced.
-struct Results {
-    fit: Option<RigFit>,
-    compacted: Option<Compact>,
-    /// The exact form's frames.
-    kept: Vec<[f32; 3]>,
-    passes: usize,
-    infer_secs: f64,
-}
-
-/// Streams the take through the engine: the first pass writes the OBJ frames, solves the rig
-/// and keeps the exact form's frames; the compact form then makes its own passes.
-fn retarget(
-    args: &RunArgs,
-    engine: &mut Retargeter,
-    source: &source::Source,
-    batch: usize,
-    rest: &Mesh,
-    rig_targets: &[MorphTarget],
-    plan: &Plan,
-) -> Result<Results> {
-    let (n, vo) = (source.count, engine.target_vertex_count());
-    let mut solver = if plan.needs_rig {
-        let options = RigOptions {
-            smooth: args.smooth,
-        };
-        Some(RigSolver::new(&rest.positions, rig_targets, options)?)
-    } else {
-        None
-    };
-    let keep_exact = plan.form == Form::Exact && plan.write_glb;
-    let mut kept: Vec<[f32; 3]> = Vec::new();
-    if keep_exact {
-        kept.try_reserve_exact(n * vo)
-            .with_context(|| format!("{n} frames of {vo} vertices do not fit in memory"))?;
-    }
-    let compacting = plan.form == Form::Compact && plan.write_glb;
-    let mut frames = EngineFrames::new(engine, source, batch);
-    frames.cache_if_small = compacting;
-    let mut obj_text = String::new();
-    if args.obj_seq.is_some() || plan.needs_rig || keep_exact || !plan.write_glb {
-        frames.pass("retargeting", &mut |f, p| {
-            if let Some(dir) = &args.obj_seq {
-                obj::write_frame(dir, &rest.triangles, p, f, &mut obj_text)?;
-            }
-            if let Some(s) = solver.as_mut() {
-                s.push(f, p)?;
-            }
-            if keep_exact {
-                kept.extend_from_slice(p);
-            }
-            Ok(())
-        })?;
-    }
-    let compacted = if compacting {
-        let shape = Mesh {
-            positions: rest.positions.clone(),
-            triangles: rest.triangles.clone(),
-            ..Mesh::default()
-        };
-        Some(compact(&mut frames, &shape, args.components.min(n))?)
-    } else {
-        None
-    };
-    Ok(Results {
-        fit: solver.map(RigSolver::finish),
-        compacted,
-        kept,
-        passes: frames.passes,
-        infer_secs: frames.infer_secs,
-    })
-}
-
-/// The rig fit's and the compact form's errors, in mm.
-fn fit_lines(args: &RunArgs, rig: &TargetRig, results: &Results, units: &Units) -> Vec<String> {
-    let mut lines = Vec::new();
-    if let Some(fit) = &results.fit {
-        lines.push(format!(
-            "rig fit to {}, weights in [0, 1]{}; residual {}",
-            rig.describe(),
-            if args.smooth > 0.0 {
-                format!(", smoothing {}", args.smooth)
-            } else {
-                String::new()
-            },
-            in_mm(&fit.residual, units)
-        ));
-    }
-    if let Some(c) = &results.compacted {
-        lines.push(format!(
-            "compact: {} principal-component morph targets + the always-on offset, weights in \
-             [0, 1]; error {}",
-            c.components(),
-            in_mm(&c.error, units)
-        ));
-        lines.push(format!(
-            "compact normals: linear normal offsets vs the true normals: p50 {:.2}°, p99 {:.2}°, \
-             max {:.1}°",
-            c.normal_error.quantile(0.5),
-            c.normal_error.quantile(0.99),
-            c.normal_error.worst()
-        ));
-    }
-    lines
-}
-
 fn animation_name(source: &str) -> String {
     if source.is_empty() {
         "retargeted".to_string()
     } else {
         format!("{source}_retargeted")
-    }
-}
-
-/// Writes the GLB in its form (B's mesh, or into the avatar); returns a line saying what.
-fn write_glb_output(
-    rig: &TargetRig,
-    form: Form,
-    results: &mut Results,
-    animation: &GlbAnimation,
-    path: &Path,
-) -> Result<String> {
-    let cannot = || format!("cannot write {}", path.display());
-    let weights_animation = |names: Vec<String>, values: Vec<f32>| Animation {
-        name: animation.name.to_string(),
-        fps: animation.fps,
-        data: AnimationData::Weights { names, values },
-    };
-    match (rig, form) {
-        (TargetRig::Avatar(a), _) => {
-            let (avatar, face) = (&a.0, &a.1);
-            let report = write_avatar(avatar, face, animation, form, results, path)?;
-            let driven: Vec<String> = report
-                .driven
-                .iter()
-                .map(|(m, t)| format!("'{m}' ({t} target{})", if *t == 1 { "" } else { "s" }))
-                .collect();
-            let added = match report.added_targets {
-                0 => String::new(),
-                k => format!(" ({k} morph targets added to the face)"),
-            };
-            Ok(format!(
-                "into {}: the whole avatar kept; the animation drives {}{added}",
-                avatar.path.display(),
-                driven.join(", ")
-            ))
-        }
-        (_, Form::Rig) => {
-            let fit = results.fit.as_ref().context("the rig fit is missing")?;
-            let anim = weights_animation(fit.target_names.clone(), fit.weights.clone());
-            write_glb(path, &rig.written_mesh(animation.rest), &[anim]).with_context(cannot)?;
-            Ok(format!(
-                "rig: {} morph targets, one weight each per frame",
-                fit.target_names.len()
-            ))
-        }
-        (_, Form::Compact) => {
-            let c = results
-                .compacted
-                .as_ref()
-                .context("the compact form is missing")?;
-            let mut mesh = c.mesh(&rig.written_mesh(animation.rest));
-            let mut normal_offsets = c.normal_offsets.clone();
-            if let Some(s) = rig.placement() {
-                for t in &mut mesh.morph_targets {
-                    t.deltas.iter_mut().for_each(|d| *d = s.offset(*d));
-                }
-                for n in normal_offsets.iter_mut().flatten() {
-                    *n = s.normal_offset(*n);
-                }
-            }
-            let names = c.targets.iter().map(|t| t.name.clone()).collect();
-            let anim = weights_animation(names, c.weights.clone());
-            let normals = TargetNormals::Given(&normal_offsets);
-            write_glb_with(path, &mesh, &[anim], normals).with_context(cannot)?;
-            Ok(format!("compact: {} morph targets", c.targets.len()))
-        }
-        (_, Form::Exact) => {
-            let mut rest = rig.written_mesh(animation.rest);
-            rest.morph_targets.clear();
-            let mut positions = std::mem::take(&mut results.kept);
-            if let Some(s) = rig.placement() {
-                positions.iter_mut().for_each(|p| *p = s.apply(*p));
-            }
-            let anim = Animation {
-                name: animation.name.to_string(),
-                fps: animation.fps,
-                data: AnimationData::Shapes {
-                    vertex_count: rest.vertex_count(),
-                    positions,
-                },
-            };
-            write_glb(path, &rest, &[anim]).with_context(cannot)?;
-            Ok(format!(
-                "exact: one morph target per frame ({})",
-                animation.frames
-            ))
-        }
-    }
-}
-
-/// What the GLB's animation is.
-struct GlbAnimation<'a> {
-    name: &'a str,
-    fps: f32,
-    frames: usize,
-    rest: &'a Mesh,
-}
-
-/// The GLB forms into the avatar.
-fn write_avatar(
-    avatar: &Avatar,
-    face: &FaceMesh,
-    animation: &GlbAnimation,
-    form: Form,
-    results: &Results,
-    out: &Path,
-) -> Result<faceret::output::into::IntoReport> {
-    let (fit, compacted, kept) = (
-        results.fit.as_ref(),
-        results.compacted.as_ref(),
-        &results.kept,
-    );
-    let exact_targets;
-    let exact_normals;
-    let exact_weights;
-    let into_form = match form {
-        Form::Rig => IntoForm::Rig {
-            weights: &fit.context("the rig fit is missing")?.weights,
-        },
-        Form::Compact => {
-            let c = compacted.context("the compact form is missing")?;
-            IntoForm::Targets {
-                targets: &c.targets,
-                normal_offsets: &c.normal_offsets,
-                weights: &c.weights,
-                step: false,
-            }
-        }
-        Form::Exact => {
-            let rest = &animation.rest;
-            let v = rest.vertex_count();
-            let rest_normals = vertex_normals(&rest.positions, &rest.triangles);
-            exact_targets = kept
-                .chunks_exact(v)
-                .enumerate()
-                .map(|(f, frame)| MorphTarget {
-                    name: format!("frame{f}"),
-                    deltas: frame
-                        .iter()
-                        .zip(&rest.positions)
-                        .map(|(p, r)| [p[0] - r[0], p[1] - r[1], p[2] - r[2]])
-                        .collect(),
-                })
-                .collect::<Vec<_>>();
-            exact_normals = kept
-                .chunks_exact(v)
-                .map(|frame| normal_offsets(frame, &rest.triangles, &rest_normals))
-                .collect::<Vec<_>>();
-            let n = exact_targets.len();
-            let mut w = vec![0.0f32; n * n];
-            for f in 0..n {
-                w[f * n + f] = 1.0;
-            }
-            exact_weights = w;
-            IntoForm::Targets {
-                targets: &exact_targets,
-                normal_offsets: &exact_normals,
-                weights: &exact_weights,
-                step: true,
-            }
-        }
-    };
-    let anim = IntoAnimation {
-        name: animation.name,
-        fps: animation.fps,
-        frames: animation.frames,
-        form: into_form,
-    };
-    write_into(avatar, face, &anim, out).with_context(|| format!("cannot write {}", out.display()))
-}
-
-/// B's rig: `--into`'s face mesh, `--target-rig` (its mesh that is B), or the bundle's target
-/// rest mesh.
-fn target_rig(args: &RunArgs, target: &faceret::bundle::Character) -> Result<TargetRig> {
-    let rest = &target.rest;
-    if let Some(path) = &args.into {
-        // An FBX avatar is read, and written, as the GLB Blender makes of it.
-        let file = faceret::io::gltf_file(path)
-            .with_context(|| format!("cannot read the avatar {}", path.display()))?;
-        if file != *path {
-            crate::emit(&format!(
-                "note: {} is read as the GLB Blender makes of it ({})\n",
-                path.display(),
-                file.display()
-            ))?;
-        }
-        let avatar = Avatar::load(&file)
-            .with_context(|| format!("cannot read the avatar {}", path.display()))?;
-        let face = avatar.find_face(&rest.positions, args.part.as_deref())?;
-        return Ok(TargetRig::Avatar(Box::new((avatar, face))));
-    }
-    let Some(path) = &args.target_rig else {
-        if let Some(part) = &args.part {
-            bail!("--part {part}: names B's mesh in --into or --target-rig, and neither is given");
-        }
-        return Ok(TargetRig::Bundle(rest.clone()));
-    };
-    let file = faceret::io::load_mesh(path)
-        .with_context(|| format!("cannot read the target rig {}", path.display()))?;
-    let bundle_file = format!("'{}', {}", target.name, target.rest_path.display());
-    let wanted = Wanted {
-        what: "target character",
-        rest: &rest.positions,
-        bundle_file: &bundle_file,
-        option: "--part",
-    };
-    let picked = part::pick(path, file, args.part.as_deref(), &wanted)?;
-    let fit =
-        match &picked.fit {
-            Some(fit) if picked.is_the_character() => fit.clone(),
-            other => bail!(
-            "{}: the target rig has B's {} vertices but not its shape (a vertex is {:.3}% of the \
-             mesh's size away after the best scale, rotation and translation)",
-            path.display(),
-            picked.mesh.vertex_count(),
-            100.0 * other.as_ref().map_or(f64::INFINITY, |f| f.relative_residual())
-        ),
-        };
-    let s = &fit.similarity;
-    let in_b_space = picked
-        .mesh
-        .morph_targets
-        .iter()
-        .map(|t| MorphTarget {
-            name: t.name.clone(),
-            deltas: t.deltas.iter().map(|&d| s.offset_back(d)).collect(),
-        })
-        .collect();
-    Ok(TargetRig::File {
-        mesh: picked.mesh,
-        fit,
-        in_b_space,
-        note: picked.note,
-    })
-}
-
-/// `dir/STEM{suffix}` beside `path` (a folder: beside it).
-fn sibling(path: &Path, suffix: &str) -> PathBuf {
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "animation".into());
-    let dir = path.parent().unwrap_or(Path::new("."));
-    dir.join(format!("{stem}{suffix}"))
-}
-
-fn strip_parts(mut mesh: Mesh) -> Mesh {
-    mesh.parts.clear();
-    mesh
-}
-
-/// "mean 0.1203 mm, p95 0.3012 mm, p99 0.4100 mm, max 0.9312 mm (frame 41, vertex 812); B's
-/// unit: cm (...)".
-fn in_mm(stats: &ErrorStats, units: &Units) -> String {
-    let mm = units.mm();
-    let (worst, f, v) = stats.worst();
-    format!(
-        "mean {} mm, p95 {} mm, p99 {} mm, max {} mm (frame {f}, vertex {v}); B's unit: {}",
-        significant(stats.mean() * mm),
-        significant(stats.quantile(0.95) * mm),
-        significant(stats.quantile(0.99) * mm),
-        significant(f64::from(worst) * mm),
-        units.describe()
-    )
-}
-
-/// Four significant digits, in plain decimals (0.07590, 4.290, 0.00001235).
-fn significant(x: f64) -> String {
-    if x == 0.0 || !x.is_finite() {
-        return format!("{x}");
-    }
-    let digits = (3 - x.abs().log10().floor() as i32).clamp(0, 12) as usize;
-    format!("{x:.digits$}")
-}
-
-fn file_size(path: &Path) -> String {
-    match std::fs::metadata(path) {
-        Ok(m) if m.len() >= 1 << 20 => format!("{:.1} MB", m.len() as f64 / 1e6),
-        Ok(m) => format!("{:.1} kB", m.len() as f64 / 1e3),
-        Err(_) => "size unknown".into(),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn numbers_keep_four_significant_digits() {
-        assert_eq!(significant(0.0759), "0.07590");
-        assert_eq!(significant(4.2903), "4.290");
-        assert_eq!(significant(0.000012346), "0.00001235");
-        assert_eq!(significant(1234.5), "1234");
-        assert_eq!(significant(0.0), "0");
-    }
-
-    #[test]
-    fn default_outputs_sit_next_to_their_files() {
-        assert_eq!(
-            sibling(Path::new("shots/take1.glb"), "_retargeted.glb"),
-            PathBuf::from("shots/take1_retargeted.glb")
-        );
-        assert_eq!(
-            sibling(Path::new("frames"), "_retargeted.glb"),
-            PathBuf::from("frames_retargeted.glb")
-        );
-        assert_eq!(
-            sibling(Path::new("me/avatar.glb"), "_animated.glb"),
-            PathBuf::from("me/avatar_animated.glb")
-        );
     }
 }
