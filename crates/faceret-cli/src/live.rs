@@ -32,7 +32,7 @@ use faceret::output::curves::BindingReport;
 use faceret::output::guard::OutputGuard;
 use faceret::{Backend, Mesh, RetargetOptions, Retargeter};
 
-use crate::run::part::Wanted;
+use faceret::workflow::part::{pick_character, Wanted};
 use input::{Datagram, Decoder, Frame, Origin};
 use record::Recording;
 use replay::ReplayFormat;
@@ -385,8 +385,7 @@ fn source_rig(args: &LiveArgs, retargeter: &Retargeter) -> Result<Mesh> {
         bundle_file: &bundle_file,
         option: "--source-part",
     };
-    let (rig, notes) =
-        crate::run::source::character_rig(path, file, args.source_part.as_deref(), &wanted)?;
+    let (rig, notes) = pick_character(path, file, args.source_part.as_deref(), &wanted)?;
     for n in notes {
         crate::emit(&format!("note: --rig: {n}\n"))?;
     }

@@ -9,16 +9,15 @@
 //! CSV (`--curves-out`). Frames stream through the engine in batches; no form keeps the whole
 //! take's vertices in memory (the exact form's limit bounds it). The input, a `--curves` rig
 //! and `--target-rig` may be whole avatars: the mesh that is the bundle's character is picked
-//! as `faceret-train fit` picks it ([`part`]). This module only orchestrates: the forms live in
+//! as `faceret-train fit` picks it ([`faceret::workflow::part`]), and B's rig is a
+//! [`faceret::workflow::target::TargetRig`]. This module only orchestrates: the forms live in
 //! the library.
 
 mod frames;
 mod outputs;
-pub(crate) mod part;
 mod passes;
 mod report;
-pub(crate) mod source;
-mod target;
+mod source;
 mod write;
 
 use std::path::{Path, PathBuf};
@@ -29,14 +28,14 @@ use clap::Args;
 use faceret::bundle::Character;
 use faceret::output::units::{character_units, parse_units, Units};
 use faceret::output::{curves, exact};
+use faceret::workflow::part::Wanted;
+use faceret::workflow::target::{TargetRig, TargetSpec};
 use faceret::{Backend, Direction, RetargetOptions, Retargeter};
 
 use outputs::{guard_outputs, plan, Form, Plan};
-use part::Wanted;
 use passes::{retarget, Results};
 use report::{file_size, fit_lines};
 use source::load_source;
-use target::{target_rig, TargetRig};
 use write::{write_glb_output, GlbAnimation};
 
 #[derive(Args)]
@@ -152,7 +151,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let source = read_source(args, &engine, &model)?;
     let target = engine.target().clone();
     let units = target_units(&engine, given_units, args.reverse, &target)?;
-    let rig = target_rig(args, &target)?;
+    let rig = open_target(args, &target)?;
     if let TargetRig::File {
         note: Some(note), ..
     } = &rig
@@ -186,6 +185,21 @@ pub fn run(args: &RunArgs) -> Result<()> {
     lines.extend(write_outputs(args, &outputs, &mut results)?);
     lines.push(format!("total {:.2} s", started.elapsed().as_secs_f64()));
     crate::emit(&(lines.join("\n") + "\n"))
+}
+
+/// B's rig (`--into`, `--target-rig`, `--part`), with what was noted on the way printed.
+fn open_target(args: &RunArgs, target: &Character) -> Result<TargetRig> {
+    let spec = TargetSpec {
+        into: args.into.as_deref(),
+        target_rig: args.target_rig.as_deref(),
+        part: args.part.as_deref(),
+    };
+    let mut notes = Vec::new();
+    let rig = TargetRig::open(target, &spec, &mut notes);
+    for note in notes {
+        crate::emit(&format!("note: {note}\n"))?;
+    }
+    Ok(rig?)
 }
 
 /// The take, as frames of the bundle's input character (picked out of the file), with its

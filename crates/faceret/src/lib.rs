@@ -7,8 +7,9 @@
 //! The modules are layers, each importing only its own and lower ones: [`error`], [`backend`]
 //! and [`locate`] at the bottom, then [`mesh`] / [`animation`] / [`names`], [`io`],
 //! [`landmarks`] / [`tables`], [`bundle`], [`runtime`], [`retarget`]; [`output`] stands on
-//! `io` and the meshes alone; [`live`] (a face-tracking stream retargeted in real time) on
-//! top of them all. ARCHITECTURE.md draws them; `tests/layers.rs` checks them.
+//! `io` and the meshes alone; [`live`] (a face-tracking stream retargeted in real time) and
+//! [`workflow`] (the meshes of a run picked out of whole files) on top of them.
+//! ARCHITECTURE.md draws them; `tests/layers.rs` checks them.
 
 pub mod animation;
 pub mod backend;
@@ -25,6 +26,7 @@ pub mod output;
 pub mod retarget;
 pub mod runtime;
 pub mod tables;
+pub mod workflow;
 
 pub use animation::{Animation, AnimationData, RigSampler};
 pub use backend::Backend;

@@ -44,6 +44,13 @@ const LAYERS: &[(&str, &[&str], &[&str])] = &[
     // The output forms take frames from a `FrameSource`: they never know a bundle or a
     // backend, so they write any producer's frames.
     ("output", &["output"], &["foundation", "model", "io"]),
+    // The meshes of a run picked out of whole files: a part is found by its shape (output's
+    // similarity) against the bundle's characters.
+    (
+        "workflow",
+        &["workflow"],
+        &["foundation", "model", "io", "bundle", "output"],
+    ),
     // A stream retargeted in real time: the retargeter and the rig fit together.
     (
         "live",

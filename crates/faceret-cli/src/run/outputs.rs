@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use faceret::output::guard::OutputGuard;
 use faceret::output::obj;
+use faceret::workflow::target::TargetRig;
 use faceret::{MorphTarget, Retargeter};
 
-use super::target::TargetRig;
 use super::RunArgs;
 
 /// The output forms of the GLB.

@@ -5,9 +5,9 @@ use std::path::Path;
 
 use faceret::output::stats::ErrorStats;
 use faceret::output::units::Units;
+use faceret::workflow::target::TargetRig;
 
 use super::passes::Results;
-use super::target::TargetRig;
 use super::RunArgs;
 
 /// The rig fit's and the compact form's errors, in mm.

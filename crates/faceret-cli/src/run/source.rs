@@ -8,8 +8,8 @@ use anyhow::{bail, Context, Result};
 use faceret::output::curves::BindingReport;
 use faceret::{Animation, AnimationData, Mesh, RigSampler};
 
-use super::part::{self, Wanted};
 use super::RunArgs;
+use faceret::workflow::part::{self, pick_character, Wanted};
 
 /// The take, ready to be played frame by frame.
 pub struct Source {
@@ -37,7 +37,7 @@ pub fn load_source(args: &RunArgs, wanted: &Wanted) -> Result<Source> {
     if let Some(csv) = &args.curves {
         let rig = faceret::io::load_mesh(input)
             .with_context(|| format!("cannot read the rig {}", input.display()))?;
-        let (rig, notes) = character_rig(input, rig, part, wanted)?;
+        let (rig, notes) = pick_character(input, rig, part, wanted)?;
         let anim = faceret::io::livelink::load_livelink_csv(csv)
             .with_context(|| format!("cannot read the curves {}", csv.display()))?;
         let what = format!("{} on the rig {}", csv.display(), input.display());
@@ -92,7 +92,7 @@ pub fn load_source(args: &RunArgs, wanted: &Wanted) -> Result<Source> {
             input.display()
         )
     })?;
-    let (mesh, mut notes) = character_rig(input, mesh, part, wanted)?;
+    let (mesh, mut notes) = pick_character(input, mesh, part, wanted)?;
     let total = scene.animations.len();
     let chosen = match &args.animation {
         Some(sel) => pick_animation(input, &scene.animations, sel)?,
@@ -111,19 +111,6 @@ pub fn load_source(args: &RunArgs, wanted: &Wanted) -> Result<Source> {
         ));
     }
     sampled_source(input, &input.display().to_string(), mesh, anim, notes)
-}
-
-/// The character's rig out of a file's mesh, in the bundle's space; notes say what was done.
-pub(crate) fn character_rig(
-    input: &Path,
-    mesh: Mesh,
-    part: Option<&str>,
-    wanted: &Wanted,
-) -> Result<(Mesh, Vec<String>)> {
-    let mut picked = part::pick(input, mesh, part, wanted)?;
-    let mut notes: Vec<String> = picked.note.take().into_iter().collect();
-    notes.extend(picked.carry_into_bundle_space());
-    Ok((picked.mesh, notes))
 }
 
 /// The vertices `to_full` of every frame of `vertex_count` positions.

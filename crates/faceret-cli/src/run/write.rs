@@ -8,11 +8,11 @@ use faceret::io::gltf_write::{
     normal_offsets, vertex_normals, write_glb, write_glb_with, TargetNormals,
 };
 use faceret::output::into::{write_into, Avatar, FaceMesh, IntoAnimation, IntoForm, IntoReport};
+use faceret::workflow::target::TargetRig;
 use faceret::{Animation, AnimationData, Mesh, MorphTarget};
 
 use super::outputs::Form;
 use super::passes::Results;
-use super::target::TargetRig;
 
 /// Writes the GLB in its form (B's mesh, or into the avatar); returns a line saying what.
 pub(super) fn write_glb_output(

@@ -1,7 +1,7 @@
 //! Which mesh of a file is one of the bundle's characters: the input animation or rig of
-//! `faceret run` (character A) and `--target-rig` (character B) may be a whole avatar, while the
-//! bundle was fitted on one mesh of it (`faceret-train fit --source-part/--target-part`, by
-//! default the mesh with the morph targets).
+//! `faceret run` and `faceret live` (character A) and `--target-rig` (character B) may be a
+//! whole avatar, while the bundle was fitted on one mesh of it (`faceret-train fit
+//! --source-part/--target-part`, by default the mesh with the morph targets).
 //!
 //! The same pieces and the same default as `fit` ([`faceret::io::region`]): the part named
 //! (`--source-part`, `--target-part`); else the whole file when it has the character's vertex
@@ -15,11 +15,11 @@
 
 use std::path::Path;
 
-use anyhow::{bail, Result};
-use faceret::io::region::{face_piece, moving_targets, pieces, select_parts, select_piece, Piece};
-use faceret::output::into::MAX_RELATIVE_RESIDUAL;
-use faceret::output::similarity::{Similarity, SimilarityFit};
-use faceret::Mesh;
+use crate::error::{Error, Result};
+use crate::io::region::{face_piece, moving_targets, pieces, select_parts, select_piece, Piece};
+use crate::mesh::Mesh;
+use crate::output::into::MAX_RELATIVE_RESIDUAL;
+use crate::output::similarity::{Similarity, SimilarityFit};
 
 /// What the bundle knows of the character being looked for.
 pub struct Wanted<'a> {
@@ -91,16 +91,18 @@ pub fn pick(file: &Path, mesh: Mesh, part: Option<&str>, wanted: &Wanted) -> Res
     let found = pieces(&mesh);
     if let Some(part) = part {
         let region = select_parts(&mesh, &[part.to_string()])
-            .map_err(|e| anyhow::anyhow!("{}: {} {part}: {e}", file.display(), wanted.option))?;
+            .map_err(|e| Error::format(file, format!("{} {part}: {e}", wanted.option)))?;
         let sub = own_targets(region.mesh);
         if sub.vertex_count() != n {
-            bail!(
-                "{}: '{part}' has {} vertices but the bundle's {} has {n}; pick its mesh with {}",
-                file.display(),
-                sub.vertex_count(),
-                wanted.what,
-                wanted.option
-            );
+            return Err(Error::format(
+                file,
+                format!(
+                    "'{part}' has {} vertices but the bundle's {} has {n}; pick its mesh with {}",
+                    sub.vertex_count(),
+                    wanted.what,
+                    wanted.option
+                ),
+            ));
         }
         let note = format!("using '{part}' ({}) of {name}", counts(&sub));
         return Ok(picked(sub, Some(region.to_full), wanted, Some(note)));
@@ -124,14 +126,16 @@ pub fn pick(file: &Path, mesh: Mesh, part: Option<&str>, wanted: &Wanted) -> Res
     let by_shape = same_count.iter().position(|(_, p)| p.is_the_character());
     let by_default = default.and_then(|d| same_count.iter().position(|(i, _)| *i == d));
     let Some(k) = by_shape.or(by_default) else {
-        bail!(
-            "{}: the bundle's {} ({}) has {n} vertices and no mesh of this file does{}; use a \
-             file of that character",
-            file.display(),
-            wanted.what,
-            wanted.bundle_file,
-            list_pieces(&mesh, &found, None)
-        );
+        return Err(Error::format(
+            file,
+            format!(
+                "the bundle's {} ({}) has {n} vertices and no mesh of this file does{}; use a \
+                 file of that character",
+                wanted.what,
+                wanted.bundle_file,
+                list_pieces(&mesh, &found, None)
+            ),
+        ));
     };
     let (i, mut chosen) = same_count.swap_remove(k);
     let why = if chosen.is_the_character() {
@@ -152,6 +156,20 @@ pub fn pick(file: &Path, mesh: Mesh, part: Option<&str>, wanted: &Wanted) -> Res
         wanted.option
     ));
     Ok(chosen)
+}
+
+/// The character `wanted` out of `mesh` (read from `file`), in the bundle's space; the notes
+/// say what was picked and what was done to it.
+pub fn pick_character(
+    file: &Path,
+    mesh: Mesh,
+    part: Option<&str>,
+    wanted: &Wanted,
+) -> Result<(Mesh, Vec<String>)> {
+    let mut picked = pick(file, mesh, part, wanted)?;
+    let mut notes: Vec<String> = picked.note.take().into_iter().collect();
+    notes.extend(picked.carry_into_bundle_space());
+    Ok((picked.mesh, notes))
 }
 
 fn picked(mesh: Mesh, to_full: Option<Vec<u32>>, wanted: &Wanted, note: Option<String>) -> Picked {
