@@ -169,7 +169,7 @@ def rig_of(
     path: str | Path, character: Character, part: str | list[str] | None = None
 ) -> PartChoice:
     """The mesh of the rig file `path` that is the bundle's `character` (its A or B), picked
-    as `faceret run` picks it (crates/faceret-cli/src/run/part.rs): the part `part` names; else
+    as `faceret run` picks it (crates/faceret/src/workflow/part.rs): the part `part` names; else
     the whole file when it has the character's vertex count; else the mesh whose vertices are
     the character's (the count, and the shape up to a similarity); else the mesh with the morph
     targets (`region.select_part`), which must then have the count. A mesh that is the
