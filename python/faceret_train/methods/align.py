@@ -30,8 +30,9 @@ matrix product:
   partner's, by ridge regression towards a base map (`rig_base`: the similarity; the
   `moments` map there was measured no better — a rig of another vocabulary 0.055 against
   0.054, the real avatar by motion alone 0.094 against 0.089) — so along every direction A's
-  rig moves the pairs decide, and elsewhere (a direction no pair covers) the base does. Distribution matching only sees how often two
-  takes use each shape; the pairs say which of B's motions *is* A's smile.
+  rig moves the pairs decide, and elsewhere (a direction no pair covers) the base does.
+  Distribution matching only sees how often two takes use each shape; the pairs say which of
+  B's motions *is* A's smile.
 - `auto` (default): `rig` when both characters have rigs with at least `MIN_RIG_PAIRS` pairs,
   else `moments`; the report says which and why.
 """
