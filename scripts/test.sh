@@ -26,11 +26,12 @@ step() {
 step "cargo fmt --check" cargo fmt --all -- --check
 step "cargo clippy -D warnings" cargo clippy --workspace --all-targets --quiet -- -D warnings
 step "cargo test" cargo test --workspace --quiet
-# The Python suite cross-checks against the Rust CLI (tables on the ICT face); cargo test has
-# built it already (the same debug profile and features), so this only finds it.
-step "cargo build (the CLI for pytest)" cargo build --quiet -p faceret-cli
+# The Python suite cross-checks against the Rust CLI (tables on the ICT face). cargo test has
+# just built it for the CLI's own tests: use that one. (`cargo build -p faceret-cli` would
+# build it again, for 40 s cold: the workspace's tests unify other features of shared crates.)
 FACERET_BIN="$(cargo metadata --format-version 1 --no-deps \
     | "$VENV/bin/python" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')/debug/faceret"
+[ -x "$FACERET_BIN" ] || step "cargo build (the CLI for pytest)" cargo build --quiet -p faceret-cli
 export FACERET_BIN
 ruff_checks() { "$VENV/bin/ruff" check python && "$VENV/bin/ruff" format --check python; }
 step "ruff" ruff_checks

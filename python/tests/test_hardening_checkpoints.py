@@ -248,9 +248,8 @@ def test_sigterm_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path: Path)
     preparation and the training steps, measured up to 6e-3 on a weight after 16 iterations);
     the discrete state is compared exactly, the floats to a tolerance far below one Adam step."""
     total = 16
-    proc = _fit_process(tmp_path / "whole", total, resume=False)
-    _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 0, err
+    # The uninterrupted run goes on beside the other two (one thread each: 2 cores suffice).
+    whole = _fit_process(tmp_path / "whole", total, resume=False)
     cut = tmp_path / "cut"
     proc = _fit_process(cut, total, resume=False)
     assert proc.stdout is not None
@@ -267,6 +266,8 @@ def test_sigterm_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path: Path)
     proc = _fit_process(cut, total, resume=True)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
+    _, err = whole.communicate(timeout=300)
+    assert whole.returncode == 0, err
     a = load_checkpoint(tmp_path / "whole" / CHECKPOINT_NAME)
     b = load_checkpoint(cut / CHECKPOINT_NAME)
     _same_training_state(a, b)
@@ -276,8 +277,8 @@ def test_a_resumed_run_that_skips_or_repeats_a_step_is_told_apart(tmp_path: Path
     """The tolerance of `_same_training_state` is no blind spot: one generator step more
     (what a resume repeating its interrupted iteration would do) is far outside it."""
     runs = {}
-    for n in (8, 9):
-        proc = _fit_process(tmp_path / str(n), n, resume=False)
+    procs = {n: _fit_process(tmp_path / str(n), n, resume=False) for n in (8, 9)}  # side by side
+    for n, proc in procs.items():
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err
         runs[n] = load_checkpoint(tmp_path / str(n) / CHECKPOINT_NAME)
