@@ -21,53 +21,22 @@ import numpy as np
 import pytest
 import torch
 from test_hardening import assert_one_line_error, run_cli
+from tiny_paper import DEMO_FIT_ARGS, TINY, demo_pair, fit_tiny
 
 from faceret_train.bundle.read import load_bundle
 from faceret_train.checkpoint import CHECKPOINT_NAME, plain, save_checkpoint
 from faceret_train.cli import build_parser
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.paths import REPO_ROOT
-from faceret_train.data import Character, load_character
-from faceret_train.methods.paper.config import CONFIGS, TrainConfig
-from faceret_train.methods.paper.trainer import fit
+from faceret_train.data import Character
 from faceret_train.methods.registry import load_checkpoint
 
-DEMO = REPO_ROOT / "models" / "demo"
 PYTHON = REPO_ROOT / "python"
-
-
-TINY = replace(
-    CONFIGS["paper"],
-    batch_size=6,
-    frames=48,
-    log_every=4,
-    test_every=8,
-    checkpoint_every=1000,
-    test_frames_max=16,
-)
 
 
 @pytest.fixture(scope="module")
 def pair() -> tuple[Character, Character]:
-    a = load_character("source", DEMO / "source_rig.glb", DEMO / "source_landmarks.json")
-    b = load_character("target", DEMO / "target_rig.glb", DEMO / "target_landmarks.json")
-    return a, b
-
-
-def _fit(pair: tuple[Character, Character], out: Path, config: TrainConfig, **kw: Any):  # noqa: ANN202
-    a, b = pair
-    return fit(
-        source=a,
-        source_anims=[DEMO / "source_anim.glb"],
-        target=b,
-        target_anims=[DEMO / "target_anim.glb"],
-        out_dir=out,
-        config=config,
-        device="cpu",
-        threads=1,
-        progress=False,
-        **kw,
-    )
+    return demo_pair()
 
 
 # --------------------------------------------------------------------------- checkpoints
@@ -98,12 +67,7 @@ def test_a_checkpoint_that_would_run_code_is_refused(tmp_path: Path) -> None:
     code, err = run_cli(["export", str(evil), "--out", str(tmp_path / "bundle")])
     assert_one_line_error(code, err, str(evil), "refused")
     argv = ["fit", "--config", "paper", "--resume", "--iterations", "1", "--quiet"]
-    argv += ["--source", str(DEMO / "source_rig.glb")]
-    argv += ["--source-landmarks", str(DEMO / "source_landmarks.json")]
-    argv += ["--source-anim", str(DEMO / "source_anim.glb")]
-    argv += ["--target", str(DEMO / "target_rig.glb")]
-    argv += ["--target-landmarks", str(DEMO / "target_landmarks.json")]
-    argv += ["--target-anim", str(DEMO / "target_anim.glb"), "--out", str(tmp_path)]
+    argv += [*DEMO_FIT_ARGS, "--out", str(tmp_path)]
     code, err = run_cli(argv)
     assert_one_line_error(code, err, "refused")
     assert not marker.exists()
@@ -177,20 +141,13 @@ _FIT_SCRIPT = r"""
 import sys
 from dataclasses import replace
 from pathlib import Path
-from faceret_train.data import load_character
-from faceret_train.methods.paper.config import CONFIGS
-from faceret_train.methods.paper.trainer import fit
-demo, out = Path(sys.argv[1]), Path(sys.argv[2])
-config = replace(CONFIGS["paper"], batch_size=6, frames=48, log_every=4, test_every=8,
-                 checkpoint_every=1000, test_frames_max=16, iterations=int(sys.argv[3]))
-a = load_character("source", demo / "source_rig.glb", demo / "source_landmarks.json")
-b = load_character("target", demo / "target_rig.glb", demo / "target_landmarks.json")
+from tiny_paper import DEMO_FIT_ARGS, TINY, demo_pair, fit_tiny
+# No periodic checkpoint: the only one a stopped run has is the one it saved where it stopped.
+config = replace(TINY, checkpoint_every=1000, iterations=int(sys.argv[2]))
 def tell(i):
     print(f"iteration {i}", flush=True)
 try:
-    fit(source=a, source_anims=[demo / "source_anim.glb"], target=b,
-        target_anims=[demo / "target_anim.glb"], out_dir=out, config=config, device="cpu",
-        threads=1, progress=False, callback=tell, resume=sys.argv[4] == "1")
+    fit_tiny(demo_pair(), Path(sys.argv[1]), config, callback=tell, resume=sys.argv[3] == "1")
 except KeyboardInterrupt:
     sys.exit(130)
 """
@@ -198,9 +155,9 @@ except KeyboardInterrupt:
 
 def _fit_process(out: Path, iterations: int, resume: bool) -> subprocess.Popen[str]:
     """A training run in its own process, every thread count pinned to one."""
-    env = {**os.environ, "PYTHONPATH": str(PYTHON)}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(PYTHON), str(Path(__file__).parent)])}
     env.update({k: "1" for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
-    cmd = [sys.executable, "-c", _FIT_SCRIPT, str(DEMO), str(out), str(iterations)]
+    cmd = [sys.executable, "-c", _FIT_SCRIPT, str(out), str(iterations)]
     return subprocess.Popen(
         [*cmd, "1" if resume else "0"],
         stdout=subprocess.PIPE,
@@ -297,7 +254,7 @@ def test_checkpoint_every_sets_the_interval(
         if (out / CHECKPOINT_NAME).exists():
             seen[i] = load_checkpoint(out / CHECKPOINT_NAME)["iteration"]
 
-    _fit(pair, out, replace(TINY, iterations=7), checkpoint_every=3, callback=look)
+    fit_tiny(pair, out, replace(TINY, iterations=7), checkpoint_every=3, callback=look)
     assert seen == {3: 3, 4: 3, 5: 3, 6: 6, 7: 7}
     # a checkpoint as the code before checkpoint.py wrote it (a bare torch.save) still loads
     state = load_checkpoint(out / CHECKPOINT_NAME)
@@ -310,7 +267,7 @@ def test_checkpoint_every_sets_the_interval(
     )
     assert args.checkpoint_every == 25
     with pytest.raises(FaceretError, match="--checkpoint-every must be ≥ 1"):
-        _fit(pair, tmp_path / "zero", replace(TINY, iterations=1), checkpoint_every=0)
+        fit_tiny(pair, tmp_path / "zero", replace(TINY, iterations=1), checkpoint_every=0)
 
 
 # --------------------------------------------------------------------------- crafted (issue 18)
@@ -319,12 +276,7 @@ def test_checkpoint_every_sets_the_interval(
 @pytest.fixture(scope="module")
 def anchored_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("anchored")
-    argv = ["fit", "--source", str(DEMO / "source_rig.glb")]
-    argv += ["--source-landmarks", str(DEMO / "source_landmarks.json")]
-    argv += ["--source-anim", str(DEMO / "source_anim.glb")]
-    argv += ["--target", str(DEMO / "target_rig.glb")]
-    argv += ["--target-landmarks", str(DEMO / "target_landmarks.json")]
-    argv += ["--target-anim", str(DEMO / "target_anim.glb"), "--out", str(out), "--quiet"]
+    argv = ["fit", *DEMO_FIT_ARGS, "--out", str(out), "--quiet"]
     argv += ["--threads", "1"]
     code, err = run_cli(argv)
     assert code == 0, err

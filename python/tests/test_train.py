@@ -13,56 +13,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tiny_paper import DEMO_FIT_ARGS, TINY, demo_pair, fit_tiny
 
 from faceret_train.checkpoint import CHECKPOINT_NAME
 from faceret_train.core.errors import FaceretError
-from faceret_train.core.paths import REPO_ROOT
-from faceret_train.data import Character, load_character
+from faceret_train.data import Character
 from faceret_train.methods.base import LOG_NAME, plateau_iteration
-from faceret_train.methods.paper.config import CONFIGS, TrainConfig
-from faceret_train.methods.paper.trainer import fit
 from faceret_train.methods.registry import load_checkpoint
-
-DEMO = REPO_ROOT / "models" / "demo"
-SRC_ANIM, TGT_ANIM = DEMO / "source_anim.glb", DEMO / "target_anim.glb"
-
-# The paper's networks and losses with a small batch and few frames, so a run takes seconds.
-TINY = replace(
-    CONFIGS["paper"],
-    batch_size=6,
-    frames=48,
-    log_every=4,
-    test_every=8,
-    checkpoint_every=4,
-    test_frames_max=16,
-)
 
 
 @pytest.fixture(scope="module")
 def pair() -> tuple[Character, Character]:
-    a = load_character("source", DEMO / "source_rig.glb", DEMO / "source_landmarks.json")
-    b = load_character("target", DEMO / "target_rig.glb", DEMO / "target_landmarks.json")
-    return a, b
-
-
-def _fit(pair: tuple[Character, Character], out: Path, config: TrainConfig, **kw: object):  # noqa: ANN202
-    a, b = pair
-    return fit(
-        source=a,
-        source_anims=[SRC_ANIM],
-        target=b,
-        target_anims=[TGT_ANIM],
-        out_dir=out,
-        config=config,
-        device="cpu",
-        threads=1,  # deterministic and quick on a shared machine
-        progress=False,
-        **kw,  # type: ignore[arg-type]
-    )
+    return demo_pair()
 
 
 def test_losses_fall(pair: tuple[Character, Character], tmp_path: Path) -> None:
-    r = _fit(
+    r = fit_tiny(
         pair, tmp_path / "run", replace(TINY, iterations=40, test_every=40, checkpoint_every=40)
     )
     first, last = r.log[0], r.log[-1]
@@ -86,18 +52,18 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(
     pair: tuple[Character, Character], tmp_path: Path
 ) -> None:
     cfg = replace(TINY, iterations=10)
-    whole = _fit(pair, tmp_path / "whole", cfg)
+    whole = fit_tiny(pair, tmp_path / "whole", cfg)
 
     def kill_at_7(i: int) -> None:  # the last checkpoint was at 4; 5..7 are lost
         if i == 7:
             raise _KilledError
 
     with pytest.raises(_KilledError):
-        _fit(pair, tmp_path / "cut", cfg, callback=kill_at_7)
+        fit_tiny(pair, tmp_path / "cut", cfg, callback=kill_at_7)
     assert load_checkpoint(tmp_path / "cut" / CHECKPOINT_NAME)["iteration"] == 4
     with pytest.raises(FaceretError, match="--resume"):
-        _fit(pair, tmp_path / "cut", cfg)
-    resumed = _fit(pair, tmp_path / "cut", cfg, resume=True)
+        fit_tiny(pair, tmp_path / "cut", cfg)
+    resumed = fit_tiny(pair, tmp_path / "cut", cfg, resume=True)
     assert resumed.iterations == 10
     a = load_checkpoint(tmp_path / "whole" / CHECKPOINT_NAME)
     b = load_checkpoint(tmp_path / "cut" / CHECKPOINT_NAME)
@@ -111,7 +77,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(
 
     np.testing.assert_array_equal(strip(whole.log), strip(resumed.log))  # NaN == NaN here
     # another seed gives another run
-    other = _fit(pair, tmp_path / "seed1", replace(cfg, seed=1, iterations=4))
+    other = fit_tiny(pair, tmp_path / "seed1", replace(cfg, seed=1, iterations=4))
     assert other.log[0]["loss_g"] != whole.log[0]["loss_g"]
 
 
@@ -137,18 +103,7 @@ def test_torchrun_two_cpu_processes(tmp_path: Path) -> None:
         "fit",
         "--config",
         "paper",
-        "--source",
-        str(DEMO / "source_rig.glb"),
-        "--source-landmarks",
-        str(DEMO / "source_landmarks.json"),
-        "--source-anim",
-        str(SRC_ANIM),
-        "--target",
-        str(DEMO / "target_rig.glb"),
-        "--target-landmarks",
-        str(DEMO / "target_landmarks.json"),
-        "--target-anim",
-        str(TGT_ANIM),
+        *DEMO_FIT_ARGS,
         "--out",
         str(out),
         "--iterations",
