@@ -11,7 +11,7 @@ use std::process::{Command, Output};
 use faceret::{Animation, AnimationData};
 
 mod common;
-use common::{engine_tiny, faceret, failed, ok, repo};
+use common::{bundle_copy, engine_tiny, faceret, failed, ok, repo};
 
 /// A Live Link Face take of `frames` frames on the fixture's A.
 fn take(dir: &Path, frames: usize) -> PathBuf {
@@ -240,12 +240,7 @@ fn a_part_that_names_nothing_lists_what_the_avatar_has() {
 #[test]
 fn a_unit_the_manifest_gets_wrong_is_the_manifests_error() {
     let dir = tempfile::tempdir().unwrap();
-    let bundle = dir.path().join("bundle");
-    std::fs::create_dir_all(&bundle).unwrap();
-    for e in std::fs::read_dir(engine_tiny()).unwrap() {
-        let p = e.unwrap().path();
-        std::fs::copy(&p, bundle.join(p.file_name().unwrap())).unwrap();
-    }
+    let bundle = bundle_copy(dir.path());
     let manifest = bundle.join("faceret.json");
     let mut m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();

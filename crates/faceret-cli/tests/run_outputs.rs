@@ -12,18 +12,7 @@ use faceret::io::gltf_write::write_glb;
 use faceret::AnimationData;
 
 mod common;
-use common::{engine_tiny, faceret, failed, mesh, ok, repo};
-
-/// A copy of the fixture bundle (so a broken guard could not damage the real one).
-fn bundle_copy(dir: &Path) -> PathBuf {
-    let b = dir.join("bundle");
-    std::fs::create_dir_all(&b).unwrap();
-    for e in std::fs::read_dir(engine_tiny()).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), b.join(e.file_name())).unwrap();
-    }
-    b
-}
+use common::{bundle_copy, engine_tiny, faceret, failed, mesh, ok, repo};
 
 /// An OBJ sequence of A's rest shape, `frames` frames; `huge` puts a vertex at 3e38 in one
 /// frame (finite, but the model overflows on it).

@@ -19,6 +19,23 @@ pub fn engine_tiny() -> PathBuf {
     repo().join("tests/fixtures/engine_tiny")
 }
 
+/// Copies the files of the folder `from` into `to` (made if missing).
+pub fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+    }
+}
+
+/// A copy of the fixture bundle in `dir/bundle`, for a test that changes it (or that a broken
+/// guard could damage).
+pub fn bundle_copy(dir: &Path) -> PathBuf {
+    let b = dir.join("bundle");
+    copy_dir(&engine_tiny(), &b);
+    b
+}
+
 /// Runs `faceret ARGS` in the checkout.
 pub fn faceret(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_faceret"))
