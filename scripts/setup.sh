@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Sets up everything faceret needs on a fresh machine: the Python venv with the trainer
-# package, the glTF validator and three.js (npm), Blender as a Python module (bpy, for the
+# package and the Python binding of the faceret library it uses, the glTF validator and three.js (npm), Blender as a Python module (bpy, for the
 # client tests and FBX files), the viewer's system packages (as root), and a release build of
 # the `faceret` CLI. Re-running it is cheap: each step only does what is missing.
 #
@@ -134,6 +134,14 @@ fi
 echo "== installing the faceret_train package (python/) and its dev tools"
 timed "pip install" "$VENV/bin/pip" install --quiet --disable-pip-version-check --no-compile \
     -e "python[dev]"
+
+# The trainer reads files and computes landmarks, pooling tables and face parts with the faceret
+# library itself, through its Python binding (crates/faceret-py: pyo3, built by maturin in
+# release into the workspace's target folder). cargo builds one thing at a time there, so this
+# waits for the CLI's release build when it runs; re-running only repackages (cargo has
+# nothing to do).
+timed "the faceret library's Python binding (crates/faceret-py)" "$VENV/bin/pip" install \
+    --quiet --disable-pip-version-check --no-compile ./crates/faceret-py
 
 # The Rust engine loads ONNX Runtime at run time (ort's load-dynamic): the shared library of the
 # PyPI wheel onnxruntime==1.31.1, copied to .faceret/lib/, where faceret looks for it

@@ -33,6 +33,10 @@ FACERET_BIN="$(cargo metadata --format-version 1 --no-deps \
     | "$VENV/bin/python" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')/debug/faceret"
 [ -x "$FACERET_BIN" ] || step "cargo build (the CLI for pytest)" cargo build --quiet -p faceret-cli
 export FACERET_BIN
+# The trainer runs the faceret library through its Python binding: rebuild it, so pytest tests
+# this checkout's Rust (when nothing changed, cargo has nothing to do and pip repackages).
+step "the Python binding (crates/faceret-py)" "$VENV/bin/pip" install --quiet \
+    --disable-pip-version-check --no-compile ./crates/faceret-py
 ruff_checks() { "$VENV/bin/ruff" check python && "$VENV/bin/ruff" format --check python; }
 step "ruff" ruff_checks
 step "pytest" "$VENV/bin/python" -m pytest -q --durations=15 python/tests

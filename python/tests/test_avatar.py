@@ -70,7 +70,7 @@ def assert_readers_agree(path: Path) -> None:
             entry["first_vertex"],
         )
         np.testing.assert_allclose(src.transform, entry["transform"], rtol=1e-5, atol=1e-6)
-    pick = face_piece(mesh, found)
+    pick = face_piece(mesh)
     assert (None if pick is None else found[pick].name) == rust["default_mesh"]
     assert [(a.name, a.frame_count, a.curve_names) for a in anims] == [
         (a["name"], a["frames"], a["curves"]) for a in rust["animations"]
@@ -124,7 +124,7 @@ def test_select_part_picks_the_mesh_with_the_morph_targets() -> None:
     assert (
         teeth.description == "using mesh 'AvatarTeeth' (26 vertices, 1 morph target) of avatar.glb"
     )
-    with pytest.raises(FaceretError, match="no mesh, node, part or material named 'Face'"):
+    with pytest.raises(FaceretError, match=r'no mesh, node, part or material named \["Face"\]'):
         select_part(mesh, "Face", "avatar.glb")
     # a file with one mesh is used whole
     demo, _ = load_gltf(DEMO / "source_rig.glb")

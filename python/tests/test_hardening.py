@@ -500,3 +500,17 @@ def test_a_unit_the_manifest_gets_wrong_is_the_manifests_error(tmp_path: Path) -
     ):
         resolve_units(None, load_bundle(d))
     assert resolve_units("cm", load_bundle(d)) == ("cm", "--units")
+
+
+def test_without_the_binding_a_command_says_how_to_install_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The readers are the library's: without `faceret_py` in the venv, `faceret-train` says in
+    one line how to install it instead of failing in the first reader with a traceback."""
+    from faceret_train.core import native
+
+    monkeypatch.setattr(native, "_lib", None)
+    code, stderr = run_cli(
+        ["tables", str(DEMO / "a_rest.glb"), "--landmarks", str(DEMO / "a_landmarks.json")]
+    )
+    assert_one_line_error(code, stderr, "faceret_py", "scripts/setup.sh")

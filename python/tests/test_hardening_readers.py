@@ -18,11 +18,13 @@ import pytest
 from test_hardening import run_cli
 
 from faceret_train.bundle.read import check_manifest, load_bundle
+from faceret_train.characters import obj_polygons as io_polygons
+from faceret_train.characters.obj_polygons import parse_obj_polygons
 from faceret_train.core import obj as io_obj
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.jsonfile import MAX_DEPTH, parse_json
 from faceret_train.core.landmarks import LandmarkFile
-from faceret_train.core.obj import parse_obj, parse_obj_polygons
+from faceret_train.core.obj import parse_obj
 from faceret_train.core.paths import REPO_ROOT
 from faceret_train.core.tables import MAX_NEIGHBOURS, NeighborTable, PoolingTables
 
@@ -35,9 +37,9 @@ STRICT = REPO_ROOT / "tests" / "fixtures" / "strict"
 
 def _exact_only(monkeypatch: pytest.MonkeyPatch) -> None:
     """Turn the numpy fast paths off: every line takes the exact path."""
-    monkeypatch.setattr(io_obj, "_vertex_chunk", lambda lines: None)
-    monkeypatch.setattr(io_obj, "_face_chunk", lambda lines: None)
-    monkeypatch.setattr(io_obj, "_long_face", lambda raw: None)
+    monkeypatch.setattr(io_polygons, "_vertex_chunk", lambda lines: None)
+    monkeypatch.setattr(io_polygons, "_face_chunk", lambda lines: None)
+    monkeypatch.setattr(io_polygons, "_long_face", lambda raw: None)
 
 
 def _outcome(text: bytes) -> tuple[Any, ...]:
@@ -99,7 +101,7 @@ def test_fast_paths_read_exactly_what_the_exact_path_reads(
     texts.append(big)
     texts.append(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf" + b" 1 2 3" * 20000 + b"\n")  # a huge face
     fast = [_outcome(t) for t in texts]
-    monkeypatch.setattr(io_obj, "_CHUNK_BYTES", 300)  # many chunk ends, huge-face windows
+    monkeypatch.setattr(io_polygons, "_CHUNK_BYTES", 300)  # many chunk ends, huge-face windows
     small_chunks = [_outcome(t) for t in texts]
     _exact_only(monkeypatch)
     exact = [_outcome(t) for t in texts]
@@ -116,7 +118,7 @@ def test_lines_end_at_newlines_only_as_in_rust() -> None:
     assert mesh.vertex_count == 3 and mesh.triangle_count == 1
     assert [p.name for p in mesh.parts] == ["a\u2028b/"]
     # a vertical tab is no separator for Rust's split_ascii_whitespace
-    with pytest.raises(FaceretError, match=r"vt\.obj:2: bad vertex coordinate"):
+    with pytest.raises(FaceretError, match=r"vt\.obj:2: '1\x0b2' is not a number"):
         parse_obj("v 0 0 0\nv 1\x0b2 0 0\nv 0 1 0\nf 1 2 3\n", "vt.obj")
 
 
@@ -129,7 +131,7 @@ def test_huge_obj_indices_are_line_errors(index: str) -> None:
 
 
 def test_obj_files_that_are_not_files(tmp_path: Path) -> None:
-    with pytest.raises(FaceretError, match="is a folder"):
+    with pytest.raises(FaceretError, match=r"not a regular file \(a folder\)"):
         io_obj.load_obj(tmp_path)
     p = tmp_path / "bin.obj"
     p.write_bytes(bytes(range(256)) * 8)
@@ -322,15 +324,14 @@ def test_wide_takes_are_limited() -> None:
 def test_ties_are_broken_by_hops_then_by_index() -> None:
     """The tie-breaking now runs one landmark at a time (it kept a (vertices × 88) hop table:
     1.1 GB for a million coincident vertices); the rule written out agrees."""
-    from faceret_train.core.tables import adjacency_csr, assign_regions, hop_distances
+    from faceret_train.core.tables import assign_regions
 
     positions = np.zeros((12, 3), np.float32)
     positions[[3, 8]] = [1, 0, 0]
     edges = np.array([[i, i + 1] for i in range(11)], np.int64)
     landmarks = np.array([0, 5, 11, 3, 8], np.int64)
     got = assign_regions(positions, edges, landmarks)
-    indptr, nbrs = adjacency_csr(12, edges)
-    hops = [hop_distances(indptr, nbrs, int(v)) for v in landmarks]
+    hops = [[abs(v - int(lm)) for v in range(12)] for lm in landmarks]  # a chain: |v - l| hops
     for v in range(12):
         tied = [k for k in range(5) if (positions[landmarks[k]] == positions[v]).all()]
         assert got[v] == min(tied, key=lambda k: (hops[k][v], k)), v

@@ -415,7 +415,7 @@ def test_no_triangle_primitive(tmp_path: Path) -> None:
         {
             "primitives": [
                 {"attributes": {"POSITION": pos}, "mode": 0},
-                {"attributes": {"NORMAL": pos}},
+                {"attributes": {"POSITION": pos}, "mode": 1},
             ]
         }
     )
@@ -473,24 +473,24 @@ def mutate(tmp_path: Path, name: str, change: Any) -> Path:
 @pytest.mark.parametrize(
     ("change", "words"),
     [
-        (lambda d: d["accessors"][0].update(count=100), "past the end"),
+        (lambda d: d["accessors"][0].update(count=100), "overrun buffer view"),
         (lambda d: d["accessors"][0].update(componentType=1234), "componentType"),
         (lambda d: d["accessors"][0].update(type="VEC7"), "type"),
-        (lambda d: d["accessors"][0].update(bufferView=42), "bufferViews"),
+        (lambda d: d["accessors"][0].update(bufferView=42), "accessors[0].bufferView"),
         (lambda d: d["accessors"][0].pop("count"), "count"),
-        (lambda d: d["bufferViews"][0].update(byteLength=10**6), "past the end"),
+        (lambda d: d["bufferViews"][0].update(byteLength=10**6), "outside its buffer"),
         (lambda d: d["bufferViews"][1].update(byteStride=1), "byteStride"),
-        (lambda d: d["nodes"][0].update(mesh=7), "meshes"),
-        (lambda d: d["nodes"][0].update(matrix=[1, 2]), "matrix"),
-        (lambda d: d.update(scene=3), "scenes"),
+        (lambda d: d["nodes"][0].update(mesh=7), "nodes[0].mesh"),
+        (lambda d: d["nodes"][0].update(matrix=[1, 2]), "expected an array of length 16"),
+        (lambda d: d.update(scene=3), "scene: Index out of bounds"),
         (lambda d: d.update(nodes=5), "malformed"),
         (lambda d: d["meshes"][0].update(primitives=None), "malformed"),
         (lambda d: d["meshes"][0]["primitives"][0].update(indices=0), "unsigned integer"),
         (lambda d: d["accessors"][1].update(type="VEC3", count=1), "unsigned integer"),
-        (lambda d: d["accessors"][0].update(type="VEC4", count=2), "expected VEC3"),
+        (lambda d: d["accessors"][0].update(type="VEC4", count=2), "expected Vec3"),
         (lambda d: d["accessors"][0].update(count=0), "no elements"),
-        (lambda d: d["accessors"][0].update(count="3"), "count"),
-        (lambda d: d["meshes"][0]["primitives"][0].update(material=3), "materials"),
+        (lambda d: d["accessors"][0].update(count="3"), "expected u64"),
+        (lambda d: d["meshes"][0]["primitives"][0].update(material=3), "primitives[0].material"),
         (lambda d: d["meshes"][0]["primitives"][0].pop("attributes"), "attributes"),
         (lambda d: d.update(extensionsRequired=["KHR_draco_mesh_compression"]), "draco"),
     ],
@@ -512,7 +512,7 @@ def test_index_out_of_range_and_missing_buffer(tmp_path: Path) -> None:
         load_gltf(b.glb(tmp_path / "i.glb"))
     path = b.gltf(tmp_path / "x.gltf")
     (tmp_path / "x data.bin").unlink()
-    with pytest.raises(FaceretError, match=r"x\.gltf: .*cannot read buffer"):
+    with pytest.raises(FaceretError, match=r"x\.gltf: buffer 0: cannot read 'x%20data\.bin'"):
         load_gltf(path)
 
 
@@ -530,7 +530,7 @@ def test_bad_animation_data(tmp_path: Path) -> None:
             "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}],
         }
     )
-    with pytest.raises(FaceretError, match="3 weight values for 2 keys of 1 morph targets"):
+    with pytest.raises(FaceretError, match="3 outputs for 2 keys of 1 morph targets"):
         load_gltf(b.glb(tmp_path / "a.glb"))
     with pytest.raises(FaceretError, match="positive"):
         load_gltf(b.glb(tmp_path / "a.glb"), fps=0.0)

@@ -1,7 +1,7 @@
-"""glTF reading, the bytes behind the document (core/gltf_data.py), on small files built by
-hand: buffer URIs only inside the glTF's folder and only regular files, the decoding budget
-against accessors reused over and over, extensions about looks never blocking geometry, and
-EXT_meshopt_compression views decoding to the plain data."""
+"""glTF reading, the bytes behind the document (the library's `io::gltf::data`, through
+`faceret_py`), on small files built by hand: buffer URIs only inside the glTF's folder and only
+regular files, the decoding budget against accessors reused over and over, extensions about
+looks never blocking geometry, and EXT_meshopt_compression views decoding to the plain data."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faceret_py import GLTF_BUDGET_FLOOR_VALUES, GLTF_BUDGET_VALUES_PER_BYTE
 from test_io_gltf import FLOAT, QUAD_XY, SHORT, TRI, USHORT, Builder, one_triangle
 
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.gltf import load_gltf
-from faceret_train.core.gltf_data import BUDGET_FLOOR_VALUES, BUDGET_VALUES_PER_BYTE
 
 
 def _uri_gltf(folder: Path, name: str, uri: str, length: int) -> Path:
@@ -50,7 +50,7 @@ def test_buffer_uris_must_name_regular_files_inside_the_folder(tmp_path: Path) -
         ("file:///etc/passwd", "only data: URIs and relative paths"),
         ("http://localhost/a.bin", "only data: URIs and relative paths"),
         ("sub", "not a regular file"),
-        ("missing.bin", "cannot read buffer 'missing.bin'"),
+        ("missing.bin", "buffer 0: cannot read 'missing.bin'"),
     ]
     for uri, words in refused:
         with pytest.raises(FaceretError) as err:
@@ -99,7 +99,7 @@ def test_accessors_reused_over_and_over_are_refused(tmp_path: Path) -> None:
         load_gltf(path)
     message = str(err.value)
     assert "amplified.glb" in message and "crafted file" in message
-    limit = BUDGET_FLOOR_VALUES + BUDGET_VALUES_PER_BYTE * size
+    limit = GLTF_BUDGET_FLOOR_VALUES + GLTF_BUDGET_VALUES_PER_BYTE * size
     assert f"past {limit // 1_000_000} million values" in message
     assert f"a file of {size} bytes" in message
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from faceret_train.core.errors import FaceretError
-from faceret_train.core.livelink import load_livelink_csv, parse_livelink_csv, parse_timecode
+from faceret_train.core.livelink import load_livelink_csv, parse_livelink_csv
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
 LIVELINK = SHARED / "data" / "livelinkface"
@@ -51,13 +51,19 @@ def test_inline_csv() -> None:
 
 
 def test_timecode() -> None:
-    assert parse_timecode("00:00:01:30.000") == pytest.approx(1.5)
-    assert parse_timecode("12:24:24:19.960") == pytest.approx(12 * 3600 + 24 * 60 + 24 + 19.96 / 60)
-    assert parse_timecode("00:00:00:07") == pytest.approx(7 / 60)
-    assert parse_timecode("00:00:01;30.0") == pytest.approx(1.5)  # drop-frame separator
+    # HH:MM:SS:FF.fff on a 60-frame base (';' as a drop-frame separator): two rows 30 frames
+    # apart are half a second apart, so the take runs at 2 fps
+    for first, second in (
+        ("00:00:01:30.000", "00:00:02:00.000"),
+        ("12:24:24:19.960", "12:24:24:49.960"),
+        ("00:00:00:07", "00:00:00:37"),
+        ("00:00:01;30.0", "00:00:02;00.0"),
+    ):
+        text = "\n".join([HEADER, row(first, 61, *[0] * 12), row(second, 61, *[0] * 12)])
+        assert parse_livelink_csv(text, "t.csv").fps == 2.0, first
     for bad in ("00:00:01", "aa:00:00:00.0", "00:00:00:-1", "-1:00:00:00", "00:00:00:1_0"):
-        with pytest.raises(ValueError):
-            parse_timecode(bad)
+        with pytest.raises(FaceretError, match=r"^t\.csv:2: "):
+            parse_livelink_csv("\n".join([HEADER, row(bad, 61, *[0] * 12)]), "t.csv")
 
 
 def test_fps_rule() -> None:
@@ -84,19 +90,26 @@ def test_fps_across_midnight_and_single_frame() -> None:
 @pytest.mark.parametrize(
     ("text", "line", "words"),
     [
-        ("", 1, "empty"),
         ("a,b,c\n1,2,3\n", 1, "Timecode"),
         ("Timecode,BlendShapeCount," + ",".join(ROTATIONS) + "\n", 1, "no blendshape columns"),
         (HEADER + "\n" + row("00:00:00:00.0", 61, 0.1, 0.2) + "\n", 2, "fields"),
-        (HEADER + "\nxx:00:00:00.0,61," + ",".join(["0"] * 12) + "\n", 2, "bad Timecode"),
+        (
+            HEADER + "\nxx:00:00:00.0,61," + ",".join(["0"] * 12) + "\n",
+            2,
+            "timecode 'xx:00:00:00.0' is not HH:MM:SS:FF.fff",
+        ),
         (HEADER + "\n00:00:00:00.0,many," + ",".join(["0"] * 12) + "\n", 2, "BlendShapeCount"),
         (
             HEADER + "\n" + row("00:00:00:00.0", 61, *[0.0] * 12) + "\n"
             "00:00:00:01.0,61,0.1,zero," + ",".join(["0"] * 10) + "\n",
             3,
-            "bad JawOpen value 'zero'",
+            "JawOpen value 'zero' is not a finite number",
         ),
-        (HEADER + "\n00:00:00:00.0,61,0.1,nan," + ",".join(["0"] * 10) + "\n", 2, "NaN"),
+        (
+            HEADER + "\n00:00:00:00.0,61,0.1,nan," + ",".join(["0"] * 10) + "\n",
+            2,
+            "'nan' is not a finite",
+        ),
         (HEADER + "\n00:00:00:00.0,61,0.1,0,1e39," + ",".join(["0"] * 9) + "\n", 2, "TongueOut"),
         (HEADER + "\n00:00:00:00.0\n", 2, "fields"),
     ],
@@ -106,6 +119,11 @@ def test_bad_input_names_file_and_line(text: str, line: int, words: str) -> None
         parse_livelink_csv(text, "bad.csv")
     assert str(err.value).startswith(f"bad.csv:{line}: ")
     assert words in str(err.value)
+
+
+def test_empty_file() -> None:
+    with pytest.raises(FaceretError, match=r"^bad\.csv: the file is empty$"):
+        parse_livelink_csv("", "bad.csv")
 
 
 def test_only_tracking_losses() -> None:

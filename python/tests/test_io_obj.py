@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from faceret_train.characters.obj_polygons import load_obj_polygons
 from faceret_train.core.errors import FaceretError
 from faceret_train.core.mesh import Mesh, Part
-from faceret_train.core.obj import load_obj, load_obj_polygons, parse_obj, write_obj
+from faceret_train.core.obj import load_obj, parse_obj, write_obj
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
 ICT_OBJ = SHARED / "data" / "ict-facekit" / "obj"
@@ -125,19 +126,19 @@ def test_polygons_keep_quads(tmp_path: Path) -> None:
     ("text", "line", "words"),
     [
         ("v 0 0 0\nv 1 0\n", 2, "coordinates"),
-        ("v 0 0 0\nv 1 x 0\n", 2, "bad vertex coordinate"),
-        ("v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n", 2, "NaN"),
-        ("v 0 0 0\nv 1 0 inf\nv 0 1 0\nf 1 2 3\n", 2, "NaN or infinite"),
-        ("v 0 0 0\nv 1 0 1e39\nv 0 1 0\nf 1 2 3\n", 2, "32-bit"),
-        (SQUARE + "f 1 2\n", 5, "face with 2 vertices"),
-        (SQUARE + "f 1 2 3\nf 1 2 5\n", 6, "past the last vertex"),
-        (SQUARE + "f 0 1 2\n", 5, "index 0"),
+        ("v 0 0 0\nv 1 x 0\n", 2, "is not a number"),
+        ("v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n", 2, "is not finite"),
+        ("v 0 0 0\nv 1 0 inf\nv 0 1 0\nf 1 2 3\n", 2, "'inf' is not finite"),
+        ("v 0 0 0\nv 1 0 1e39\nv 0 1 0\nf 1 2 3\n", 2, "'1e39' is not finite"),
+        (SQUARE + "f 1 2\n", 5, "a face needs at least 3 vertices, this one has 2"),
+        (SQUARE + "f 1 2 3\nf 1 2 5\n", 6, "face refers to vertex 5 but the file has 4 vertices"),
+        (SQUARE + "f 0 1 2\n", 5, "OBJ indices start at 1, not 0"),
         (SQUARE + "f -5 1 2\n", 5, "before the first vertex"),
-        (SQUARE + "f 1 a 2\n", 5, "bad face vertex"),
-        (SQUARE + "f /1 2 3\n", 5, "bad face vertex"),
-        (SQUARE + "f 1.5 2 3\n", 5, "bad face vertex"),
-        (SQUARE + "f 1_0 2 3\n", 5, "bad face vertex"),
-        ("v 0 0 0\nv 1_0 0 0\nv 0 1 0\nf 1 2 3\n", 2, "bad vertex coordinate '1_0'"),
+        (SQUARE + "f 1 a 2\n", 5, "does not start with an integer index"),
+        (SQUARE + "f /1 2 3\n", 5, "does not start with an integer index"),
+        (SQUARE + "f 1.5 2 3\n", 5, "does not start with an integer index"),
+        (SQUARE + "f 1_0 2 3\n", 5, "does not start with an integer index"),
+        ("v 0 0 0\nv 1_0 0 0\nv 0 1 0\nf 1 2 3\n", 2, "'1_0' is not a number"),
     ],
 )
 def test_bad_input_names_file_and_line(text: str, line: int, words: str) -> None:
@@ -150,7 +151,7 @@ def test_bad_input_names_file_and_line(text: str, line: int, words: str) -> None
 def test_truncated_file(tmp_path: Path) -> None:
     path = tmp_path / "cut.obj"
     path.write_text(SQUARE + "f 1 2 3\nf 1 2")  # cut off mid-face
-    with pytest.raises(FaceretError, match=r"cut\.obj:6: face with 2 vertices"):
+    with pytest.raises(FaceretError, match=r"cut\.obj:6: a face needs at least 3 vertices"):
         load_obj(path)
 
 

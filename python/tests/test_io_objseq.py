@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from faceret_train.core.errors import FaceretError
-from faceret_train.core.objseq import load_obj_sequence, natural_key
+from faceret_train.core.objseq import load_obj_sequence
 
 FACES = "f 1 2 3\nf 1 3 4\n"
 
@@ -33,25 +33,16 @@ def test_natural_order(tmp_path: Path) -> None:
     assert anim.weights is None
 
 
-def test_natural_key() -> None:
-    names = ["frame_10.obj", "frame_2.obj", "frame_1.obj", "a.obj", "frame_02.obj"]
-    # the Rust reader's order: numbers by value, ties by plain string order
-    assert sorted(names, key=natural_key) == [
-        "a.obj",
-        "frame_1.obj",
-        "frame_02.obj",
-        "frame_2.obj",
-        "frame_10.obj",
-    ]
-    assert sorted(["b", "B", "a2", "a10b", "a10"], key=natural_key) == [
-        "B",
-        "a2",
-        "a10",
-        "a10b",
-        "b",
-    ]
-    big = ["x100000000000000000000000", "x99999999999999999999999"]
-    assert sorted(big, key=natural_key) == big[::-1]
+def test_natural_order_of_names(tmp_path: Path) -> None:
+    # the engine's order: numbers by value, ties by plain string order (each frame's z is its
+    # rank in the expected order)
+    expected = ["B", "a2", "a10", "a10b", "b", "frame_1", "frame_02", "frame_2", "frame_10"]
+    expected += ["x99999999999999999999999", "x100000000000000000000000"]
+    for rank, name in enumerate(expected):
+        frame(tmp_path / f"{name}.obj", float(rank))
+    _, anim = load_obj_sequence(tmp_path)
+    assert anim.shapes is not None
+    np.testing.assert_array_equal(anim.shapes[:, 0, 2], np.arange(len(expected)))
 
 
 def test_vertex_count_mismatch(tmp_path: Path) -> None:
@@ -66,17 +57,23 @@ def test_vertex_count_mismatch(tmp_path: Path) -> None:
 def test_triangle_mismatch(tmp_path: Path) -> None:
     frame(tmp_path / "f1.obj", 0.0)
     frame(tmp_path / "f2.obj", 1.0, faces="f 1 2 4\nf 2 3 4\n")
-    with pytest.raises(FaceretError, match=r"f2\.obj: frame's triangles \(2\) differ"):
+    with pytest.raises(
+        FaceretError,
+        match=r"f2\.obj: has different triangles \(2\) from the first frame .*f1\.obj \(2\)",
+    ):
         load_obj_sequence(tmp_path)
     frame(tmp_path / "f2.obj", 1.0, faces="f 1 2 3\n")
-    with pytest.raises(FaceretError, match=r"f2\.obj: .*\(1\) differ from f1\.obj's \(2\)"):
+    with pytest.raises(
+        FaceretError,
+        match=r"f2\.obj: has different triangles \(1\) from the first frame .*f1\.obj \(2\)",
+    ):
         load_obj_sequence(tmp_path)
 
 
 def test_bad_frame_and_empty_folder(tmp_path: Path) -> None:
     with pytest.raises(FaceretError, match="no .obj files"):
         load_obj_sequence(tmp_path)
-    with pytest.raises(FaceretError, match="cannot list"):
+    with pytest.raises(FaceretError, match=r"missing: No such file or directory"):
         load_obj_sequence(tmp_path / "missing")
     frame(tmp_path / "f1.obj", 0.0)
     (tmp_path / "f2.obj").write_text("v 0 0 0\nv 1 0\n")

@@ -71,7 +71,7 @@ def test_unknown_part_lists_available() -> None:
     with pytest.raises(FaceretError) as err:
         select_parts(tiny(), ["M_Face", "m_eye"])  # exact, case-sensitive
     msg = str(err.value)
-    assert "'M_Face'" in msg
+    assert '"M_Face"' in msg
     for label in ("'body/skin'", "'M_Skin'", "'eye/skin'", "'M_Eye'"):
         assert label in msg
     with pytest.raises(FaceretError, match="no mesh, node, part or material"):

@@ -182,7 +182,7 @@ def test_part_selection() -> None:
     assert select_part(mesh, "Face#0").mesh.triangle_count == t - 10
     assert select_part(mesh, "skin").mesh.triangle_count == t - 10
     with pytest.raises(
-        FaceretError, match="no mesh, node, part or material named 'Head'.*'Face#0'"
+        FaceretError, match=r'no mesh, node, part or material named \["Head"\].*\'Face#0\''
     ):
         select_part(mesh, "Head")
 
@@ -225,7 +225,7 @@ def test_cli_refuses_to_overwrite_its_input(tmp_path: Path) -> None:
     r = run_cli("landmarks", str(mesh), "-o", str(tmp_path / "l.json"), "--picture", str(mesh))
     assert r.returncode == 1 and "would overwrite the input" in r.stderr
     r = run_cli("landmarks", str(mesh), "-o", str(tmp_path / "l.json"), "--part", "Nope")
-    assert r.returncode == 1 and "part or material named 'Nope'" in r.stderr
+    assert r.returncode == 1 and 'part or material named ["Nope"]' in r.stderr
     assert "Traceback" not in r.stderr
 
 

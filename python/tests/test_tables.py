@@ -13,7 +13,7 @@ from faceret_train.core.errors import FaceretError
 from faceret_train.core.landmarks import EXTRA_COUNT, LandmarkFile, derive_extra
 from faceret_train.core.mesh import Mesh
 from faceret_train.core.paths import VECTORS_DIR
-from faceret_train.core.tables import UNREACHABLE, PoolingTables, adjacency_csr, hop_distances
+from faceret_train.core.tables import PoolingTables
 from faceret_train.core.vectors import (
     VECTORS,
     bumpy_grid,
@@ -77,22 +77,6 @@ def test_coincident_landmarks_split_by_hops() -> None:
     edges = np.array([[0, 1], [1, 2], [3, 4], [4, 5]])
     t = PoolingTables.compute(pos, edges, np.array([1, 4]))
     assert t.assignment.tolist() == [0, 0, 0, 1, 1, 1]
-    indptr, nbrs = adjacency_csr(6, edges)
-    assert hop_distances(indptr, nbrs, 0).tolist() == [0, 1, 2] + [UNREACHABLE] * 3
-
-
-def test_hop_distances_match_a_plain_bfs() -> None:
-    m = bumpy_grid(12)
-    indptr, nbrs = adjacency_csr(m.vertex_count, m.edges())
-    got = hop_distances(indptr, nbrs, 17)
-    expected = [-1] * m.vertex_count
-    expected[17], queue = 0, [17]
-    for u in queue:
-        for w in nbrs[indptr[u] : indptr[u + 1]].tolist():
-            if expected[w] < 0:
-                expected[w] = expected[u] + 1
-                queue.append(w)
-    assert got.tolist() == expected
 
 
 def test_repeated_landmark_vertices_are_an_error() -> None:

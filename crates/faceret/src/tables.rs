@@ -14,7 +14,8 @@
 //!   D̃^-1/2 (A + I) D̃^-1/2 of Kipf & Welling, w_ij = 1 / sqrt((deg_i + 1)(deg_j + 1)),
 //!   computed in f64 and rounded to f32.
 //!
-//! `python/faceret_train/core/tables.py` computes the same, bit for bit (tests/vectors/).
+//! The trainer calls this code through the binding `faceret_py`
+//! (`python/faceret_train/core/tables.py`); `tests/vectors/` keeps the tables of fixed meshes.
 
 use serde::{Deserialize, Serialize};
 

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from ..core.atomic import write_bytes_atomic
 from ..core.errors import FaceretError, file_error
 from ..core.files import read_regular
-from ..core.obj import load_obj_polygons
+from .obj_polygons import load_obj_polygons
 
 FACE_VERTICES = 9409
 NARROW_FACE_VERTICES = 6706

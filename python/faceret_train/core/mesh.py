@@ -1,4 +1,5 @@
-"""The in-memory mesh and animation every loader produces (mirrors crates/faceret/src/mesh.rs)."""
+"""The in-memory mesh and animation every loader produces: crates/faceret/src/mesh.rs's, as numpy
+arrays (`native.mesh_from_dict` fills them from the library's)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""Sub-meshes: a face region cut out of a full character mesh, and the way back
-(mirrors crates/faceret/src/io/region.rs).
+"""Sub-meshes: a face region cut out of a full character mesh, and the way back. The pieces
+and regions are the faceret library's (`faceret::io::region` through `faceret_py`), so `fit`
+cuts a character out of a file exactly as `faceret run` finds it again.
 
 A `Region` holds the sub-mesh (vertices in ascending full-mesh order, so relative order and
 landmark order are kept) and `to_full`, the full-mesh index of each region vertex.
@@ -7,6 +8,9 @@ landmark order are kept) and `to_full`, the full-mesh index of each region verte
 `pieces` lists a file's meshes as its user sees them (glTF meshes, OBJ objects/groups);
 `select_part` is what the commands that work on one character mesh (`fit`, `landmarks`) call
 to get it: the part named on the command line, or the mesh that carries the morph targets.
+It stays here, with `PartChoice` and `vertex_components`: they are the trainer's own (what
+`fit` says it picked, landmark indices between a file and its part, the anchored method's
+floating pieces), built on the library's pieces and regions.
 """
 
 from __future__ import annotations
@@ -14,12 +18,14 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import FaceretError
-from .mesh import Mesh, Part
+from .mesh import Mesh
+from .native import library, mesh_arg, mesh_from_dict, translated
 
 
 @dataclass
@@ -66,91 +72,71 @@ class Region:
         return np.asarray(full_positions, np.float32)[..., self.to_full, :]
 
 
-def _triangle_parts(mesh: Mesh) -> NDArray[np.int64]:
-    """Part index of each triangle (-1 where no part covers it)."""
-    owner = np.full(mesh.triangle_count, -1, np.int64)
-    for j, part in enumerate(mesh.parts):
-        owner[part.first_triangle : part.first_triangle + part.triangle_count] = j
-    return owner
+def _region(found: tuple[dict[str, Any], NDArray[np.int64]]) -> Region:
+    mesh, to_full = found
+    return Region(mesh=mesh_from_dict(mesh), to_full=to_full)
 
 
-def subset_triangles(mesh: Mesh, keep: NDArray[np.bool_], context: str) -> Region:
-    """The region made of the triangles where `keep` is true, with the vertices they use."""
-    if not keep.any():
-        raise FaceretError(f"{context}: the mesh has no triangles")
-    tris = mesh.triangles[keep]
-    to_full = np.unique(tris).astype(np.int64)
-    remap = np.full(mesh.vertex_count, -1, np.int64)
-    remap[to_full] = np.arange(to_full.size)
-    owner = _triangle_parts(mesh)[keep]
-    parts: list[Part] = []
-    for j, part in enumerate(mesh.parts):
-        rows = np.flatnonzero(owner == j)
-        if rows.size:
-            parts.append(Part(part.name, part.material, int(rows[0]), int(rows.size)))
-    if len(mesh.morph_names):
-        deltas = mesh.morph_deltas[:, to_full]
-    else:
-        deltas = np.zeros((0, to_full.size, 3), np.float32)
-    sub = Mesh(
-        positions=mesh.positions[to_full],
-        triangles=remap[tris],
-        parts=parts,
-        morph_names=list(mesh.morph_names),
-        morph_deltas=deltas,
-    )
-    sub.validate(context)
-    return Region(mesh=sub, to_full=to_full)
-
-
-def part_matches(part: Part, names: list[str]) -> bool:
-    """Whether one of `names` equals the part's name, its object or group component (of an OBJ
-    `object/group` name; a name without `/` is all object), its material, or for a glTF
-    primitive its mesh's name (`mesh{i}` for an unnamed one) or its node's name. Exact match."""
-    obj, _, group = part.name.partition("/")
-    mesh = part.gltf.mesh_label if part.gltf else None
-    node = part.gltf.node_name if part.gltf else None
-    return any(
-        n == part.name
-        or (n != "" and n in (obj, group))
-        or n == part.material
-        or n == mesh
-        or (node is not None and n == node)
-        for n in names
-    )
-
-
-def available_names(mesh: Mesh) -> list[str]:
-    """glTF mesh and node names, then part names and materials, each once, in file order."""
-    out: list[str] = []
-    if any(p.gltf for p in mesh.parts):
-        for piece in pieces(mesh):
-            for n in (piece.name, piece.node):
-                if n is not None and n not in out:
-                    out.append(n)
-    for part in mesh.parts:
-        for n in (part.name, part.material):
-            if n is not None and n not in out:
-                out.append(n)
-    return out
-
-
+@translated
 def select_parts(mesh: Mesh, names: str | Iterable[str]) -> Region:
-    """The triangles of every part matching one of `names` (see `part_matches`) and the
-    vertices they use. Fails, listing the mesh's part names and materials, when none matches."""
+    """The triangles of every part one of `names` matches (its name, the object or group of an
+    OBJ `object/group` name, its material, a glTF primitive's mesh or node name; exactly) and
+    the vertices they use. Fails, listing what the file has, when none matches."""
     wanted = [names] if isinstance(names, str) else list(names)
-    keep = np.zeros(mesh.triangle_count, bool)
-    for part in mesh.parts:
-        if part_matches(part, wanted):
-            keep[part.first_triangle : part.first_triangle + part.triangle_count] = True
-    if not keep.any():
-        have = available_names(mesh)
-        listed = ", ".join(repr(n) for n in have) if have else "(the mesh has no parts)"
+    return _region(library().select_parts(mesh_arg(mesh), wanted))
+
+
+@translated
+def matching_parts(mesh: Mesh, names: Sequence[str]) -> list[int]:
+    """The indices of the parts `select_parts` takes for `names`."""
+    return list(library().matching_parts(mesh_arg(mesh), list(names)))
+
+
+@translated
+def select_component(mesh: Mesh, vertex: int | None = None) -> Region:
+    """The connected component containing `vertex`, or the one with the most vertices
+    (ties: the one with the smallest vertex index)."""
+    if vertex is not None and not 0 <= vertex < 2**32:
         raise FaceretError(
-            f"face region: no mesh, node, part or material named "
-            f"{', '.join(repr(n) for n in wanted)}; the file has {listed}"
+            f"face region: vertex {vertex} is past the last vertex ({mesh.vertex_count} vertices)"
         )
-    return subset_triangles(mesh, keep, "face region")
+    return _region(library().select_component(mesh_arg(mesh), vertex))
+
+
+@dataclass
+class Piece:
+    """One mesh of a file as its user sees it: a glTF mesh as one node instances it (all its
+    primitives), or an OBJ object/group (all its material runs). `Piece` of region.rs, with
+    how many of its morph targets move it."""
+
+    name: str  # glTF: the mesh's name (`mesh{i}` without one); OBJ: the `object/group` name
+    node: str | None  # glTF: the instancing node's name, if it has one
+    parts: list[int] = field(default_factory=list)  # indices into Mesh.parts
+    vertices: int = 0  # glTF: the primitives' vertex counts summed; OBJ: the vertices used
+    triangles: int = 0
+    morph_targets: list[int] = field(default_factory=list)  # glTF: the mesh's own, in order
+    moving_targets: int = 0  # of `morph_targets`, those that move one of its vertices
+
+
+@translated
+def pieces(mesh: Mesh) -> list[Piece]:
+    """The pieces of a mesh in file order (see `Piece`)."""
+    return [Piece(**p) for p in library().pieces(mesh_arg(mesh))]
+
+
+@translated
+def face_piece(mesh: Mesh) -> int | None:
+    """The piece a face most likely is: the one whose vertices the most morph targets move
+    (then the most vertices, then the first). None when the file has a single piece or none
+    that a morph target moves: the whole mesh is meant."""
+    found: int | None = library().face_piece(mesh_arg(mesh))
+    return found
+
+
+@translated
+def select_piece(mesh: Mesh, piece: Piece) -> Region:
+    """The region of one piece."""
+    return _region(library().select_piece(mesh_arg(mesh), piece.name, list(piece.parts)))
 
 
 def vertex_components(mesh: Mesh) -> NDArray[np.int64]:
@@ -174,103 +160,6 @@ def vertex_components(mesh: Mesh) -> NDArray[np.int64]:
             if np.array_equal(nxt, parent):
                 break
             parent = nxt
-
-
-def select_component(mesh: Mesh, vertex: int | None = None) -> Region:
-    """The connected component containing `vertex`, or the one with the most vertices
-    (ties: the one with the smallest vertex index)."""
-    labels = vertex_components(mesh)
-    if vertex is None:
-        used = np.zeros(mesh.vertex_count, bool)
-        used[mesh.triangles.ravel()] = True
-        counts = np.bincount(labels[used], minlength=mesh.vertex_count)
-        label = int(np.argmax(counts))
-    else:
-        if not 0 <= vertex < mesh.vertex_count:
-            raise FaceretError(
-                f"face region: vertex {vertex} is past the last vertex "
-                f"({mesh.vertex_count} vertices)"
-            )
-        if not (mesh.triangles == vertex).any():
-            raise FaceretError(f"face region: vertex {vertex} belongs to no triangle")
-        label = int(labels[vertex])
-    keep = labels[mesh.triangles[:, 0]] == label
-    return subset_triangles(mesh, keep, "face region")
-
-
-@dataclass
-class Piece:
-    """One mesh of a file as its user sees it: a glTF mesh as one node instances it (all its
-    primitives), or an OBJ object/group (all its material runs). Mirrors `Piece` in region.rs."""
-
-    name: str  # glTF: the mesh's name (`mesh{i}` without one); OBJ: the `object/group` name
-    node: str | None  # glTF: the instancing node's name, if it has one
-    parts: list[int] = field(default_factory=list)  # indices into Mesh.parts
-    vertices: int = 0  # glTF: the primitives' vertex counts summed; OBJ: the vertices used
-    triangles: int = 0
-    morph_targets: list[int] = field(default_factory=list)  # glTF: the mesh's own, in order
-
-
-def pieces(mesh: Mesh) -> list[Piece]:
-    """The pieces of a mesh in file order (see `Piece`)."""
-    out: list[Piece] = []
-    index: dict[tuple[object, ...], int] = {}
-    for p, part in enumerate(mesh.parts):
-        src = part.gltf
-        key: tuple[object, ...] = ("gltf", src.node, src.mesh) if src else ("obj", part.name)
-        if key not in index:
-            index[key] = len(out)
-            out.append(
-                Piece(
-                    name=src.mesh_label if src else part.name,
-                    node=src.node_name if src else None,
-                )
-            )
-        piece = out[index[key]]
-        piece.parts.append(p)
-        piece.triangles += part.triangle_count
-        if src:
-            piece.vertices += src.vertex_count
-            piece.morph_targets += [t for t in src.targets if t not in piece.morph_targets]
-    for piece in out:
-        if piece.vertices == 0:
-            piece.vertices = int(_used_vertices(mesh, piece.parts).size)
-    return out
-
-
-def _part_triangles(mesh: Mesh, parts: list[int]) -> NDArray[np.bool_]:
-    keep = np.zeros(mesh.triangle_count, bool)
-    for p in parts:
-        part = mesh.parts[p]
-        keep[part.first_triangle : part.first_triangle + part.triangle_count] = True
-    return keep
-
-
-def _used_vertices(mesh: Mesh, parts: list[int]) -> NDArray[np.int64]:
-    return np.unique(mesh.triangles[_part_triangles(mesh, parts)]).astype(np.int64)
-
-
-def moving_targets(mesh: Mesh, piece: Piece) -> int:
-    """How many of the piece's morph targets move at least one of its vertices."""
-    if not piece.morph_targets:
-        return 0
-    used = _used_vertices(mesh, piece.parts)
-    deltas = mesh.morph_deltas[piece.morph_targets][:, used]
-    return int((deltas != 0).any(axis=(1, 2)).sum())
-
-
-def face_piece(mesh: Mesh, found: list[Piece]) -> int | None:
-    """The piece a face most likely is: the one whose vertices the most morph targets move
-    (then the most vertices, then the first). None when the file has a single piece or none
-    that a morph target moves: the whole mesh is meant. As `face_piece` in region.rs."""
-    if len(found) < 2:
-        return None
-    best: tuple[int, tuple[int, int]] | None = None
-    for i, piece in enumerate(found):
-        score = (moving_targets(mesh, piece), piece.vertices)
-        if score[0] > 0 and (best is None or score > best[1]):
-            best = (i, score)
-    return None if best is None else best[0]
 
 
 @dataclass
@@ -341,13 +230,13 @@ def select_part(
     if names:
         wanted = [names] if isinstance(names, str) else list(names)
         region = select_parts(mesh, wanted)
-        chosen = [p for p in range(len(mesh.parts)) if part_matches(mesh.parts[p], wanted)]
+        chosen = matching_parts(mesh, wanted)
         sub = _restrict_targets(region.mesh, mesh, chosen)
         kind = "mesh" if all(w in {p.name for p in found} for w in wanted) else "part"
         label = f"{kind} " + ", ".join(repr(w) for w in wanted)
         counts = _counts(sub.vertex_count, len(sub.morph_names))
         return PartChoice(sub, f"using {label} ({counts}) of {name}", region, label)
-    pick = face_piece(mesh, found)
+    pick = face_piece(mesh)
     if pick is None:
         counts = _counts(mesh.vertex_count, len(mesh.morph_names))
         if len(found) == 1:
@@ -361,7 +250,7 @@ def select_part(
     sub = _restrict_targets(region.mesh, mesh, piece.parts)
     label = f"mesh '{piece.name}'"
     others = [
-        f"'{p.name}' ({_counts(p.vertices, moving_targets(mesh, p))})"
+        f"'{p.name}' ({_counts(p.vertices, p.moving_targets)})"
         for i, p in enumerate(found)
         if i != pick
     ]
@@ -373,24 +262,16 @@ def select_part(
     return PartChoice(sub, description, region, label)
 
 
-def select_piece(mesh: Mesh, piece: Piece) -> Region:
-    """The region of one piece."""
-    return subset_triangles(mesh, _part_triangles(mesh, piece.parts), f"mesh '{piece.name}'")
-
-
 __all__ = [
     "PartChoice",
     "Piece",
     "Region",
-    "available_names",
     "face_piece",
-    "moving_targets",
-    "part_matches",
+    "matching_parts",
     "pieces",
     "select_component",
     "select_part",
     "select_parts",
     "select_piece",
-    "subset_triangles",
     "vertex_components",
 ]

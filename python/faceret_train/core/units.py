@@ -6,6 +6,8 @@ The face is: the distance from the brow middle (between ibug 21 and 22) to the c
 is 8–14 cm on people and stays within 3–40 cm on stylised characters, so that length read in
 the file's units says which unit it is (< 1: metres; 1–60: centimetres; more: millimetres).
 A bundle stores the unit its fit used (`faceret.json` "units"); `--units` overrides both.
+The size and the rule are the library's (`faceret::output::units`, through `faceret_py`), so
+`fit` and `faceret run` read the same unit off a face.
 """
 
 from __future__ import annotations
@@ -14,26 +16,25 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FaceretError
+from .native import library, points_arg, translated
 
 MM_PER_UNIT = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
-BROW_LEFT, BROW_RIGHT, CHIN = 21, 22, 8
 
 
+@translated
 def face_height(positions: NDArray[np.floating], landmarks: NDArray[np.integer]) -> float:
     """Brow middle to chin, in the mesh's units (landmarks: the 68 ibug or all 88)."""
-    p = np.asarray(positions, np.float64)[np.asarray(landmarks, np.int64)[:68]]
-    return float(np.linalg.norm(0.5 * (p[BROW_LEFT] + p[BROW_RIGHT]) - p[CHIN]))
+    height: float = library().face_height(
+        points_arg(positions), [int(i) for i in np.ravel(landmarks)]
+    )
+    return height
 
 
+@translated
 def units_from_size(height: float) -> str:
     """The unit in which a face `height` units tall is a plausible face."""
-    if not np.isfinite(height) or height <= 0:
-        raise FaceretError(f"face size: the brow-to-chin distance is {height}, not a length")
-    if height < 1.0:
-        return "m"
-    if height <= 60.0:
-        return "cm"
-    return "mm"
+    unit: str = library().units_from_height(float(height))
+    return unit
 
 
 def infer_units(positions: NDArray[np.floating], landmarks: NDArray[np.integer]) -> str:

@@ -13,7 +13,8 @@ use crate::mesh::{Mesh, Part};
 
 /// The most parts an OBJ file may have. Each costs a few hundred bytes here and more in
 /// whatever lists them (`faceret inspect`): 400,000 `g` lines (7 MB) took 1.4 GB. Real files
-/// have tens. `python/faceret_train/core/obj.py` has the same limit.
+/// have tens. The trainer reads OBJ files with this reader too (`faceret_py`); the ICT-FaceKit
+/// import's polygon reader (`python/faceret_train/characters/obj_polygons.py`) keeps the limit.
 pub const MAX_PARTS: usize = 10_000;
 
 /// Reads and parses an OBJ file. Bytes that are not UTF-8 (Latin-1 comments are common) are

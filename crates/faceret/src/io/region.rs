@@ -66,9 +66,7 @@ impl Region {
 /// node's name; with the vertices they use. Fails, listing what the mesh has, when nothing
 /// matches.
 pub fn select_parts(mesh: &Mesh, names: &[String]) -> Result<Region> {
-    let chosen: Vec<usize> = (0..mesh.parts.len())
-        .filter(|&p| part_matches(&mesh.parts[p], names))
-        .collect();
+    let chosen = matching_parts(mesh, names);
     select_part_list(mesh, &chosen).ok_or_else(|| {
         Error::invalid(
             "face region",
@@ -104,6 +102,13 @@ fn select_part_list(mesh: &Mesh, chosen: &[usize]) -> Option<Result<Region>> {
         }
     }
     Some(build_region(mesh, &keep_vertex, &keep_triangle))
+}
+
+/// The indices of the parts that one of `names` matches, as [`select_parts`] matches them.
+pub fn matching_parts(mesh: &Mesh, names: &[String]) -> Vec<usize> {
+    (0..mesh.parts.len())
+        .filter(|&p| part_matches(&mesh.parts[p], names))
+        .collect()
 }
 
 fn part_matches(part: &Part, names: &[String]) -> bool {

@@ -1,5 +1,5 @@
 //! The one resolver of the URIs a glTF file gives its buffers and images, used by the reader
-//! ([`crate::io::gltf`], through `gltf_data`) and by `--into`'s writer
+//! ([`crate::io::gltf`], through `data`) and by `--into`'s writer
 //! ([`crate::output::into`]), so what one reads the other copies.
 //!
 //! A glTF is a small JSON document that points at data, so a crafted one can point anywhere:
