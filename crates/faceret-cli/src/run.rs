@@ -10,33 +10,21 @@
 //! take's vertices in memory (the exact form's limit bounds it). The input, a `--curves` rig
 //! and `--target-rig` may be whole avatars: the mesh that is the bundle's character is picked
 //! as `faceret-train fit` picks it ([`faceret::workflow::part`]), and B's rig is a
-//! [`faceret::workflow::target::TargetRig`]. This module only orchestrates: the forms live in
-//! the library.
-
-mod frames;
-mod outputs;
-mod passes;
-mod report;
-mod source;
-mod write;
+//! [`faceret::workflow::target::TargetRig`].
+//!
+//! The run itself is the library's ([`faceret::workflow::plan::RunPlan`]): this module parses
+//! the arguments into [`RunOptions`], builds the plan, executes it and prints — the notes as
+//! they come, a progress bar per pass over the take, the report's lines and the total time.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
 use clap::Args;
-use faceret::bundle::Character;
-use faceret::output::units::{character_units, parse_units, Units};
-use faceret::output::{curves, exact};
-use faceret::workflow::part::Wanted;
-use faceret::workflow::target::{TargetRig, TargetSpec};
-use faceret::{Backend, Direction, RetargetOptions, Retargeter};
-
-use outputs::{guard_outputs, plan, Form, Plan};
-use passes::{retarget, Results};
-use report::{file_size, fit_lines};
-use source::load_source;
-use write::{write_glb_output, GlbAnimation};
+use faceret::workflow::options::{Form, RunOptions};
+use faceret::workflow::plan::{RunEvents, RunPlan};
+use faceret::Backend;
+use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Args)]
 pub struct RunArgs {
@@ -145,301 +133,84 @@ pub fn resolve_model(model: Option<&Path>) -> Result<PathBuf> {
 
 pub fn run(args: &RunArgs) -> Result<()> {
     let started = Instant::now();
-    let batch = check_arguments(args)?;
-    let given_units = args.units.as_deref().map(parse_units).transpose()?;
-    let (mut engine, model) = open_engine(args, batch)?;
-    let source = read_source(args, &engine, &model)?;
-    let target = engine.target().clone();
-    let units = target_units(&engine, given_units, args.reverse, &target)?;
-    let rig = open_target(args, &target)?;
-    if let TargetRig::File {
-        note: Some(note), ..
-    } = &rig
-    {
-        crate::emit(&format!("note: --target-rig: {note}\n"))?;
-    }
-    let rig_targets = rig.targets();
-    let plan = plan(args, &rig, &rig_targets)?;
-    let (n, vo) = (source.count, engine.target_vertex_count());
-    if plan.form == Form::Exact {
-        exact::check_limits(n, vo, source.fps).map_err(|e| exact_limit_error(args, e))?;
-    }
-    guard_outputs(args, &model, &engine, &rig, &plan, n)?;
-    let mut results = retarget(
-        args,
-        &mut engine,
-        &source,
-        batch,
-        &target.rest,
-        &rig_targets,
-        &plan,
-    )?;
-    let mut lines = run_lines(args, &engine, &model, &source, &target, &results);
-    lines.extend(fit_lines(args, &rig, &results, &units));
-    let outputs = Written {
-        rig: &rig,
-        plan: &plan,
-        source: &source,
-        target: &target,
-    };
-    lines.extend(write_outputs(args, &outputs, &mut results)?);
+    let options = run_options(args);
+    // The numbers are checked before the bundle is looked for: a typo costs nothing.
+    options.check()?;
+    let model = resolve_model(args.model.as_deref())?;
+    let mut terminal = Terminal { bar: None };
+    let plan = RunPlan::open(options, &model, &mut terminal)?;
+    let report = plan.execute(&mut terminal)?;
+    let mut lines = report.lines;
     lines.push(format!("total {:.2} s", started.elapsed().as_secs_f64()));
     crate::emit(&(lines.join("\n") + "\n"))
 }
 
-/// B's rig (`--into`, `--target-rig`, `--part`), with what was noted on the way printed.
-fn open_target(args: &RunArgs, target: &Character) -> Result<TargetRig> {
-    let spec = TargetSpec {
-        into: args.into.as_deref(),
-        target_rig: args.target_rig.as_deref(),
-        part: args.part.as_deref(),
-    };
-    let mut notes = Vec::new();
-    let rig = TargetRig::open(target, &spec, &mut notes);
-    for note in notes {
-        crate::emit(&format!("note: {note}\n"))?;
-    }
-    Ok(rig?)
-}
-
-/// The take, as frames of the bundle's input character (picked out of the file), with its
-/// notes and curve bindings printed.
-fn read_source(args: &RunArgs, engine: &Retargeter, model: &Path) -> Result<source::Source> {
-    let expected = engine.source_vertex_count();
-    let c = engine.source();
-    let bundle_file = format!("'{}', {}", c.name, c.rest_path.display());
-    let wanted = Wanted {
-        what: if args.reverse {
-            "target character"
-        } else {
-            "source character"
-        },
-        rest: &c.rest.positions,
-        bundle_file: &bundle_file,
-        option: "--source-part",
-    };
-    let source = load_source(args, &wanted)?;
-    if source.vertex_count != expected {
-        bail!(
-            "{}: {} vertices, but the bundle {} expects {expected}",
-            args.input.display(),
-            source.vertex_count,
-            model.display()
-        );
-    }
-    announce_source(args, &source)?;
-    Ok(source)
-}
-
-/// The output character's length unit: `--units`, the manifest's, or read off the face.
-fn target_units(
-    engine: &Retargeter,
-    given: Option<f64>,
-    reverse: bool,
-    target: &Character,
-) -> Result<Units> {
-    character_units(
-        given,
-        &engine.bundle().manifest,
-        if reverse { "a" } else { "b" },
-        &target.rest.positions,
-        &target.landmarks,
-    )
-    .map_err(|e| match e {
-        // a unit the manifest gives is the manifest's problem: name the file
-        faceret::Error::Invalid { context, message } if context == "bundle manifest" => {
-            let manifest = engine.bundle().dir.join(faceret::bundle::MANIFEST);
-            anyhow::anyhow!("{}: {message}", manifest.display())
-        }
-        other => other.into(),
-    })
-}
-
-/// What was retargeted with what, and how fast.
-fn run_lines(
-    args: &RunArgs,
-    engine: &Retargeter,
-    model: &Path,
-    source: &source::Source,
-    target: &Character,
-    results: &Results,
-) -> Vec<String> {
-    let (n, vo) = (source.count, engine.target_vertex_count());
-    vec![
-        format!(
-            "retargeted {n} frames at {} fps ({:.2} s) of {} ({} vertices) onto '{}' ({vo} \
-             vertices) with {}",
-            source.fps,
-            (n.saturating_sub(1)) as f32 / source.fps,
-            args.input.display(),
-            engine.source_vertex_count(),
-            target.name,
-            model.display()
-        ),
-        format!(
-            "inference: {:.3} ms per frame ({}), {} pass{} over the take",
-            1e3 * results.infer_secs / (n * results.passes.max(1)) as f64,
-            engine.describe(),
-            results.passes,
-            if results.passes == 1 { "" } else { "es" }
-        ),
-    ]
-}
-
-/// What the outputs are written from.
-struct Written<'a> {
-    rig: &'a TargetRig,
-    plan: &'a Plan,
-    source: &'a source::Source,
-    target: &'a Character,
-}
-
-/// Writes the GLB and the curves (the OBJ frames were written while retargeting); returns a
-/// line for each output.
-fn write_outputs(args: &RunArgs, w: &Written, results: &mut Results) -> Result<Vec<String>> {
-    let (n, plan) = (w.source.count, w.plan);
-    let mut lines = Vec::new();
-    if plan.write_glb {
-        let animation = GlbAnimation {
-            name: &animation_name(&w.source.name),
-            fps: w.source.fps,
-            frames: n,
-            rest: &w.target.rest,
-        };
-        lines.push(write_glb_output(
-            w.rig,
-            plan.form,
-            results,
-            &animation,
-            &plan.glb_path,
-        )?);
-        lines.push(format!(
-            "wrote {} ({})",
-            plan.glb_path.display(),
-            file_size(&plan.glb_path)
-        ));
-    }
-    if let Some(csv) = &args.curves_out {
-        let fit = results.fit.as_ref().context("the rig fit is missing")?;
-        curves::write_livelink_csv(csv, &fit.target_names, &fit.weights, w.source.fps)?;
-        let arkit = fit
-            .target_names
-            .iter()
-            .filter(|t| curves::arkit_name(t).is_some())
-            .count();
-        lines.push(format!(
-            "wrote {} ({n} frames; {arkit} of {} targets under ARKit names)",
-            csv.display(),
-            fit.target_names.len()
-        ));
-    }
-    if let Some(dir) = &args.obj_seq {
-        lines.push(format!("wrote {n} OBJ frames to {}", dir.display()));
-    }
-    Ok(lines)
-}
-
-/// The exact form's limit counts the frames as sampled: a glTF take is sampled at `--fps` (30
-/// by default), not at the rate it was keyed at, which the error must say.
-fn exact_limit_error(args: &RunArgs, e: faceret::Error) -> anyhow::Error {
-    let sampled = args.curves.is_none()
-        && args.fps.is_none()
-        && args
-            .input
-            .extension()
-            .and_then(|x| x.to_str())
-            .is_some_and(|x| x.eq_ignore_ascii_case("glb") || x.eq_ignore_ascii_case("gltf"));
-    if !sampled {
-        return e.into();
-    }
-    anyhow::anyhow!(
-        "{e} ({}: a glTF animation is sampled at {} fps unless --fps gives its own rate; a \
-         take keyed at 24 fps has a fifth fewer frames with --fps 24)",
-        args.input.display(),
-        faceret::io::DEFAULT_FPS
-    )
-}
-
-/// Checks the numeric arguments; returns the batch size.
-fn check_arguments(args: &RunArgs) -> Result<usize> {
-    let batch = args.batch.unwrap_or(match args.backend {
-        Backend::Native | Backend::Auto => 8,
-        _ => 64,
-    });
-    if !(1..=faceret::retarget::MAX_BATCH).contains(&batch) {
-        bail!(
-            "--batch {batch}: frames per inference call must be 1 to {}",
-            faceret::retarget::MAX_BATCH
-        );
-    }
-    if let Some(threads) = args.threads {
-        if !(1..=faceret::retarget::MAX_THREADS).contains(&threads) {
-            bail!(
-                "--threads {threads}: inference threads must be 1 to {}",
-                faceret::retarget::MAX_THREADS
-            );
-        }
-    }
-    if args.components == 0 {
-        bail!("--components must be at least 1");
-    }
-    if !(args.smooth.is_finite() && args.smooth >= 0.0) {
-        bail!("--smooth must be a number ≥ 0, not {}", args.smooth);
-    }
-    Ok(batch)
-}
-
-fn open_engine(args: &RunArgs, batch: usize) -> Result<(Retargeter, PathBuf)> {
-    let model = resolve_model(args.model.as_deref())?;
-    let threads = args.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-            .min(faceret::retarget::MAX_THREADS)
-    });
-    let options = RetargetOptions {
-        backend: args.backend,
-        threads,
-        direction: if args.reverse {
-            Direction::BToA
-        } else {
-            Direction::AToB
-        },
-        max_batch: batch,
-    };
-    let engine = Retargeter::load(&model, options)
-        .with_context(|| format!("cannot load the model bundle {}", model.display()))?;
-    Ok((engine, model))
-}
-
-/// Prints the source's notes and how its curves bound (with --curves, or when some did not);
-/// `--strict` refuses unbound curves.
-fn announce_source(args: &RunArgs, source: &source::Source) -> Result<()> {
-    let mut early: Vec<String> = source.notes.iter().map(|n| format!("note: {n}")).collect();
-    if let Some(report) = &source.binding {
-        if args.curves.is_some() || !report.unbound.is_empty() {
-            early.extend(report.lines());
-        }
-        if args.strict && !report.unbound.is_empty() {
-            crate::emit(&(early.join("\n") + "\n"))?;
-            bail!(
-                "--strict: {} curve(s) drive no morph target of {}: {}",
-                report.unbound.len(),
-                args.input.display(),
-                report.unbound.join(", ")
-            );
-        }
-    }
-    if early.is_empty() {
-        return Ok(());
-    }
-    crate::emit(&(early.join("\n") + "\n"))
-}
-
-fn animation_name(source: &str) -> String {
-    if source.is_empty() {
-        "retargeted".to_string()
+/// The library's options from the command line (the bundle is resolved apart).
+fn run_options(args: &RunArgs) -> RunOptions {
+    let form = if args.rig {
+        Some(Form::Rig)
+    } else if args.compact {
+        Some(Form::Compact)
+    } else if args.exact {
+        Some(Form::Exact)
     } else {
-        format!("{source}_retargeted")
+        None
+    };
+    RunOptions {
+        input: args.input.clone(),
+        source_part: args.source_part.clone(),
+        output: args.output.clone(),
+        obj_seq: args.obj_seq.clone(),
+        curves: args.curves.clone(),
+        strict: args.strict,
+        form,
+        components: args.components,
+        smooth: args.smooth,
+        target_rig: args.target_rig.clone(),
+        curves_out: args.curves_out.clone(),
+        into: args.into.clone(),
+        part: args.part.clone(),
+        units: args.units.clone(),
+        backend: args.backend,
+        fps: args.fps,
+        animation: args.animation.clone(),
+        reverse: args.reverse,
+        threads: args.threads,
+        batch: args.batch,
+    }
+}
+
+/// The run's events on the terminal: notes on stdout as they come, a progress bar on stderr
+/// per pass (indicatif draws it only on a terminal).
+struct Terminal {
+    bar: Option<ProgressBar>,
+}
+
+impl RunEvents for Terminal {
+    fn say(&mut self, text: &str) -> faceret::Result<()> {
+        crate::emit(text).map_err(|e| faceret::Error::request(e.to_string()))
+    }
+
+    fn pass_started(&mut self, what: &str, frames: usize) {
+        let bar = ProgressBar::new(frames as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames ({per_sec}, {eta})")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar.set_message(what.to_string());
+        self.bar = Some(bar);
+    }
+
+    fn pass_progress(&mut self, done: usize) {
+        if let Some(bar) = &self.bar {
+            bar.set_position(done as u64);
+        }
+    }
+
+    fn pass_finished(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
     }
 }

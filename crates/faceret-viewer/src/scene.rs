@@ -8,6 +8,8 @@ use std::sync::Arc;
 use anyhow::{bail, Context as _};
 use faceret::landmarks::LandmarkFile;
 use faceret::tables::PoolingTables;
+use faceret::workflow::part::Wanted;
+use faceret::workflow::source::{read_character, SourceSpec};
 use faceret::{Animation, Mesh, RigSampler};
 
 use crate::live::LiveFeed;
@@ -73,12 +75,7 @@ pub struct LiveSide {
 impl Track {
     /// Loads a mesh or animation file; its first animation plays (none: the mesh stands still).
     pub fn load(path: &Path) -> anyhow::Result<Track> {
-        if path.is_dir() && path.join(faceret::bundle::MANIFEST).is_file() {
-            bail!(
-                "{}: this is a model bundle; open it as a bundle (--model)",
-                path.display()
-            );
-        }
+        refuse_bundle(path)?;
         // faceret's errors name the file and the problem (and their cause): keep them flat.
         let scene = faceret::io::load_scene(path, faceret::io::DEFAULT_FPS).map_err(flat)?;
         let Some(mesh) = scene.mesh else {
@@ -88,17 +85,30 @@ impl Track {
                 path.display()
             );
         };
-        let label = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| path.display().to_string());
         Track::new(
             Some(path.to_path_buf()),
-            label,
+            file_label(path),
             mesh,
             scene.animations.into_iter().next(),
         )
         .with_context(|| format!("cannot play {}", path.display()))
+    }
+
+    /// Loads the bundle's character `wanted` out of a file as `faceret run` picks it
+    /// ([`read_character`]): the whole file when it is the character, else its mesh that is
+    /// (one mesh of a whole avatar); its first animation plays. Returns what was picked, for
+    /// the user.
+    pub fn load_character(path: &Path, wanted: &Wanted) -> anyhow::Result<(Track, Vec<String>)> {
+        refuse_bundle(path)?;
+        let take = read_character(&SourceSpec::new(path), wanted).map_err(flat)?;
+        let track = Track::new(
+            Some(path.to_path_buf()),
+            file_label(path),
+            take.mesh,
+            take.animation,
+        )
+        .with_context(|| format!("cannot play {}", path.display()))?;
+        Ok((track, take.notes))
     }
 
     /// A track from a mesh and an animation (checked against each other).
@@ -225,6 +235,24 @@ impl Landmarks {
             regions: Ok(tables.assignment.clone()),
         }
     }
+}
+
+/// A bundle folder is opened as a bundle, not as a mesh.
+fn refuse_bundle(path: &Path) -> anyhow::Result<()> {
+    if path.is_dir() && path.join(faceret::bundle::MANIFEST).is_file() {
+        bail!(
+            "{}: this is a model bundle; open it as a bundle (--model)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// A file's name, for labels.
+pub fn file_label(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string())
 }
 
 /// A library error as one line (its message already names the file and the cause).

@@ -6,8 +6,8 @@
 //! cannot run ([`Error::BackendUnavailable`], [`Error::OrtNotFound`], [`Error::OrtDylibPath`]),
 //! a model a backend does not run ([`Error::UnsupportedModel`]), a backend failing
 //! ([`Error::Runtime`]) — so that nobody has to match an error's text. The rest
-//! ([`Error::Parse`], [`Error::Format`], [`Error::Invalid`]) are problems to show, not to
-//! branch on: their message is the point.
+//! ([`Error::Parse`], [`Error::Format`], [`Error::Invalid`], [`Error::Request`]) are problems
+//! to show, not to branch on: their message is the point.
 
 use std::path::{Path, PathBuf};
 
@@ -100,6 +100,11 @@ pub enum Error {
         model: PathBuf,
         message: String,
     },
+    /// A run asked for what cannot be done as asked — an option out of range, an output over
+    /// one of its inputs, a form the target cannot take ([`crate::workflow::plan`]): the
+    /// message says which option, as the user gave it.
+    #[error("{message}")]
+    Request { message: String },
     /// An error with what the caller was doing around it (`retargeting frames 0..64`). The
     /// library never wraps its own errors this way; applications may ([`Error::context`]),
     /// and match [`Error::root`].
@@ -152,6 +157,12 @@ impl Error {
             got,
             character: character.into(),
             expected,
+        }
+    }
+
+    pub fn request(message: impl Into<String>) -> Self {
+        Error::Request {
+            message: message.into(),
         }
     }
 
@@ -287,6 +298,9 @@ impl Clone for Error {
             } => Error::Runtime {
                 backend: *backend,
                 model: model.clone(),
+                message: message.clone(),
+            },
+            Error::Request { message } => Error::Request {
                 message: message.clone(),
             },
             Error::Context { context, error } => Error::Context {

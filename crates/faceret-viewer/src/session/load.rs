@@ -1,17 +1,23 @@
 //! Loading: files opened by role (a source, a retargeted output, the ground truth, a bundle
 //! with its engine), landmarks found beside them or set, and the live stream.
+//!
+//! With a bundle loaded, a file is opened as `faceret run` opens it: the bundle's character is
+//! picked out of it by the library's run workflow ([`faceret::workflow::source`]), so a whole
+//! avatar shows as its face mesh, the one a run would retarget (or, on the right, the one
+//! `--target-rig` would pick). A bundle opened after a file picks the character out of it then.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{anyhow, bail, Context as _};
 use faceret::bundle::Bundle;
+use faceret::workflow::source::BundleCharacter;
 use faceret::Mesh;
 
 use super::{EngineProblem, RightKind, Session};
 use crate::engine::EngineTarget;
 use crate::live::LiveFeed;
-use crate::scene::{sibling_landmarks, FileRole, Landmarks, LiveSide, Track};
+use crate::scene::{file_label, sibling_landmarks, FileRole, Landmarks, LiveSide, Track};
 
 impl Session {
     pub fn new(mm_per_unit: f32, no_engine: bool) -> Session {
@@ -71,12 +77,13 @@ impl Session {
     pub fn open(&mut self, path: &Path, role: FileRole) -> anyhow::Result<String> {
         match role {
             FileRole::Source => {
-                let track = Track::load(path)?;
+                let (track, notes) = self.load_track(path, false)?;
                 let summary = format!(
-                    "source: {} ({} vertices, {} frames)",
+                    "source: {} ({} vertices, {} frames){}",
                     track.label,
                     track.vertex_count(),
-                    track.frame_count()
+                    track.frame_count(),
+                    said(&notes)
                 );
                 self.touch(path);
                 self.source = Some(track);
@@ -89,13 +96,14 @@ impl Session {
                 Ok(summary)
             }
             FileRole::Retargeted | FileRole::GroundTruth => {
-                let track = Track::load(path)?;
+                let (track, notes) = self.load_track(path, true)?;
                 let summary = format!(
-                    "{}: {} ({} vertices, {} frames)",
+                    "{}: {} ({} vertices, {} frames){}",
                     role.label(),
                     track.label,
                     track.vertex_count(),
-                    track.frame_count()
+                    track.frame_count(),
+                    said(&notes)
                 );
                 self.touch(path);
                 if role == FileRole::Retargeted {
@@ -180,11 +188,12 @@ impl Session {
             }
         }
         self.bundle = Some(bundle);
+        let picked = self.pick_characters();
         self.source_landmarks = None;
         self.target_landmarks = None;
         self.refresh_landmarks();
         self.check_engine_source();
-        Ok(match (&self.engine, &self.engine_error) {
+        let opened = match (&self.engine, &self.engine_error) {
             (Some(e), None) => format!("bundle {}: engine {}", dir.display(), e.describe()),
             (_, problem) => format!(
                 "bundle {} (engine not running: {})",
@@ -193,7 +202,70 @@ impl Session {
                     .as_ref()
                     .map_or_else(|| "?".to_string(), ToString::to_string)
             ),
-        })
+        };
+        Ok(opened + &said(&picked))
+    }
+
+    /// The track of a file on one side (`right`: B's side). With a bundle, the bundle's
+    /// character picked out of it as `faceret run` picks it; a file without the character
+    /// (or without a bundle) opens whole, as it is — the viewer shows any mesh, and the
+    /// engine says why it cannot run one that is not A.
+    fn load_track(&self, path: &Path, right: bool) -> anyhow::Result<(Track, Vec<String>)> {
+        let Some(bundle) = &self.bundle else {
+            return Ok((Track::load(path)?, Vec::new()));
+        };
+        let sought = if right {
+            BundleCharacter::target(&bundle.b)
+        } else {
+            BundleCharacter::source(&bundle.a, false)
+        };
+        match Track::load_character(path, &sought.wanted()) {
+            Ok(found) => Ok(found),
+            Err(_) => Ok((Track::load(path)?, Vec::new())),
+        }
+    }
+
+    /// Files opened before the bundle that are not its characters whole (a whole avatar),
+    /// opened again as the character in them; returns what was picked.
+    fn pick_characters(&mut self) -> Vec<String> {
+        let Some((a, b)) = self
+            .bundle
+            .as_ref()
+            .map(|x| (x.a.vertex_count(), x.b.vertex_count()))
+        else {
+            return Vec::new();
+        };
+        let mut notes = Vec::new();
+        let source = self.source.take();
+        self.source = self.picked(source, a, false, &mut notes);
+        let target = self.target_file.take();
+        self.target_file = self.picked(target, b, true, &mut notes);
+        let gt = self.gt.take();
+        self.gt = self.picked(gt, b, true, &mut notes);
+        notes
+    }
+
+    /// `track` again as the character of `count` vertices in its file, when it is not that
+    /// already and the file holds it; else as it is.
+    fn picked(
+        &mut self,
+        track: Option<Track>,
+        count: usize,
+        right: bool,
+        notes: &mut Vec<String>,
+    ) -> Option<Track> {
+        let track = track?;
+        let Some(path) = track.path.clone().filter(|_| track.vertex_count() != count) else {
+            return Some(track);
+        };
+        match self.load_track(&path, right) {
+            Ok((again, said)) if again.vertex_count() == count => {
+                notes.extend(said);
+                self.version += 1;
+                Some(again)
+            }
+            _ => Some(track),
+        }
     }
 
     /// The engine can only run a source with the bundle's source vertex count.
@@ -275,10 +347,9 @@ impl Session {
     }
 }
 
-fn file_label(path: &Path) -> String {
-    path.file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| path.display().to_string())
+/// Notes after a summary: `; using 'Head' (...) of avatar.glb`.
+fn said(notes: &[String]) -> String {
+    notes.iter().map(|n| format!("; {n}")).collect()
 }
 
 fn find_landmarks(track: &Track) -> Option<Landmarks> {

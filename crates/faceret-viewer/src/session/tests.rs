@@ -365,3 +365,98 @@ fn a_live_session_plays_the_feed_as_it_grows() {
     s.compute_left(99, false, &plain, &mut left);
     assert_eq!(left.positions[0][1], a.positions[0][1] + 2.0);
 }
+
+fn engine_tiny() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/engine_tiny")
+}
+
+/// A whole avatar holding A of `bundle` as one object among others: an OBJ with A's rest mesh
+/// as `Head` and a box as `Box` (so the file has more vertices than A).
+fn avatar_of_a(bundle: &Bundle, dir: &Path) -> PathBuf {
+    let a = &bundle.a.rest;
+    let mut text = String::from("o Head\n");
+    for p in &a.positions {
+        text += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+    }
+    for t in &a.triangles {
+        text += &format!("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
+    }
+    text += "o Box\n";
+    let corners = (0..8).map(|i| [i & 1, (i >> 1) & 1, (i >> 2) & 1]);
+    for c in corners {
+        text += &format!("v {} {} {}\n", 5 + c[0], 5 + c[1], 5 + c[2]);
+    }
+    let n = a.vertex_count() + 1;
+    for f in [
+        [0, 1, 3],
+        [0, 3, 2],
+        [4, 6, 7],
+        [4, 7, 5],
+        [0, 4, 5],
+        [0, 5, 1],
+    ] {
+        text += &format!("f {} {} {}\n", n + f[0], n + f[1], n + f[2]);
+    }
+    let path = dir.join("avatar.obj");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A whole avatar as the source opens as the mesh that is the bundle's A, picked by the
+/// library's run workflow exactly as `faceret run` picks its input — whichever of the file and
+/// the bundle is opened first — and the engine runs on it.
+#[test]
+fn a_whole_avatar_source_opens_as_the_character_faceret_run_picks() {
+    use faceret::workflow::source::{read_character, BundleCharacter, SourceSpec};
+    let dir = engine_tiny();
+    let bundle = Bundle::load(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let avatar = avatar_of_a(&bundle, tmp.path());
+    let na = bundle.a.vertex_count();
+    let wanted = BundleCharacter::source(&bundle.a, false);
+    let run_picks = read_character(&SourceSpec::new(&avatar), &wanted.wanted()).unwrap();
+    assert_eq!(run_picks.mesh.vertex_count(), na);
+    // The bundle first, then the avatar.
+    let mut s = Session::new(10.0, false);
+    s.open_bundle(&dir).unwrap();
+    let summary = s.open(&avatar, FileRole::Source).unwrap();
+    let source = s.source.as_ref().unwrap();
+    assert_eq!(source.vertex_count(), na, "{summary}");
+    assert_eq!(source.rig().positions, run_picks.mesh.positions);
+    assert!(summary.contains("Head"), "the pick is said: {summary}");
+    if s.engine.is_some() {
+        assert!(s.engine_error.is_none(), "{:?}", s.engine_error);
+        assert_eq!(s.right(), Some(RightKind::Engine));
+    }
+    // The avatar first (whole: no bundle says which mesh is A), then the bundle.
+    let mut s = Session::new(10.0, true);
+    s.open(&avatar, FileRole::Source).unwrap();
+    assert_eq!(s.source.as_ref().unwrap().vertex_count(), na + 8);
+    let opened = s.open_bundle(&dir).unwrap();
+    let source = s.source.as_ref().unwrap();
+    assert_eq!(source.vertex_count(), na, "{opened}");
+    assert_eq!(source.rig().positions, run_picks.mesh.positions);
+    assert!(opened.contains("Head"), "{opened}");
+    assert!(
+        s.landmarks_for(false).is_some(),
+        "the bundle's landmarks fit A"
+    );
+}
+
+/// A whole avatar on the right (its face is the bundle's B, in metres, tilted, with teeth,
+/// eyes and a body) opens as B's mesh, as `--target-rig` picks it.
+#[test]
+fn a_whole_avatar_on_the_right_opens_as_the_bundles_target() {
+    let dir = engine_tiny();
+    let avatar = dir.join("../avatar_tiny/avatar.glb");
+    let mut s = Session::new(10.0, true);
+    s.open_bundle(&dir).unwrap();
+    let nb = s.bundle.as_ref().unwrap().b.vertex_count();
+    let summary = s.open(&avatar, FileRole::GroundTruth).unwrap();
+    assert_eq!(s.gt.as_ref().unwrap().vertex_count(), nb, "{summary}");
+    assert_eq!(s.right(), Some(RightKind::GroundTruth));
+    assert!(
+        s.landmarks_for(true).is_some(),
+        "the bundle's landmarks fit B"
+    );
+}

@@ -1,42 +1,55 @@
-//! The passes over the take: the first writes the OBJ frames, solves the rig and keeps the
+//! The passes of a run over the take: the first writes the OBJ frames, solves the rig and keeps the
 //! exact form's frames; the compact form then makes its own.
 
-use anyhow::{Context, Result};
-use faceret::output::compact::{compact, Compact};
-use faceret::output::rig::{RigFit, RigOptions, RigSolver};
-use faceret::output::{obj, FrameSource};
-use faceret::{Mesh, MorphTarget, Retargeter};
-
 use super::frames::EngineFrames;
-use super::outputs::{Form, Plan};
+use super::options::{Form, RunOptions};
+use super::plan::{Outputs, RunEvents};
 use super::source::Source;
-use super::RunArgs;
+use crate::error::{Error, Result};
+use crate::mesh::{Mesh, MorphTarget};
+use crate::output::compact::{compact, Compact};
+use crate::output::rig::{RigFit, RigOptions, RigSolver};
+use crate::output::{obj, FrameSource};
+use crate::retarget::Retargeter;
 
 /// What the passes over the take produced.
-pub(super) struct Results {
-    pub(super) fit: Option<RigFit>,
-    pub(super) compacted: Option<Compact>,
+pub struct Results {
+    pub fit: Option<RigFit>,
+    pub compacted: Option<Compact>,
     /// The exact form's frames.
-    pub(super) kept: Vec<[f32; 3]>,
-    pub(super) passes: usize,
-    pub(super) infer_secs: f64,
+    pub kept: Vec<[f32; 3]>,
+    pub passes: usize,
+    pub infer_secs: f64,
+}
+
+/// What the passes read: the engine and the take, B's rest mesh and rig targets.
+pub struct Take<'a> {
+    pub engine: &'a mut Retargeter,
+    pub source: &'a Source,
+    pub batch: usize,
+    pub rest: &'a Mesh,
+    pub rig_targets: &'a [MorphTarget],
 }
 
 /// Streams the take through the engine: the first pass writes the OBJ frames, solves the rig
 /// and keeps the exact form's frames; the compact form then makes its own passes.
-pub(super) fn retarget(
-    args: &RunArgs,
-    engine: &mut Retargeter,
-    source: &Source,
-    batch: usize,
-    rest: &Mesh,
-    rig_targets: &[MorphTarget],
-    plan: &Plan,
+pub fn retarget(
+    options: &RunOptions,
+    take: Take,
+    plan: &Outputs,
+    events: &mut dyn RunEvents,
 ) -> Result<Results> {
+    let Take {
+        engine,
+        source,
+        batch,
+        rest,
+        rig_targets,
+    } = take;
     let (n, vo) = (source.count, engine.target_vertex_count());
     let mut solver = if plan.needs_rig {
         let options = RigOptions {
-            smooth: args.smooth,
+            smooth: options.smooth,
         };
         Some(RigSolver::new(&rest.positions, rig_targets, options)?)
     } else {
@@ -45,16 +58,20 @@ pub(super) fn retarget(
     let keep_exact = plan.form == Form::Exact && plan.write_glb;
     let mut kept: Vec<[f32; 3]> = Vec::new();
     if keep_exact {
-        kept.try_reserve_exact(n * vo)
-            .with_context(|| format!("{n} frames of {vo} vertices do not fit in memory"))?;
+        kept.try_reserve_exact(n * vo).map_err(|e| {
+            Error::invalid(
+                format!("{n} frames of {vo} vertices do not fit in memory"),
+                e.to_string(),
+            )
+        })?;
     }
     let compacting = plan.form == Form::Compact && plan.write_glb;
-    let mut frames = EngineFrames::new(engine, source, batch);
+    let mut frames = EngineFrames::new(engine, source, batch, events);
     frames.cache_if_small = compacting;
     let mut obj_text = String::new();
-    if args.obj_seq.is_some() || plan.needs_rig || keep_exact || !plan.write_glb {
+    if options.obj_seq.is_some() || plan.needs_rig || keep_exact || !plan.write_glb {
         frames.pass("retargeting", &mut |f, p| {
-            if let Some(dir) = &args.obj_seq {
+            if let Some(dir) = &options.obj_seq {
                 obj::write_frame(dir, &rest.triangles, p, f, &mut obj_text)?;
             }
             if let Some(s) = solver.as_mut() {
@@ -72,7 +89,7 @@ pub(super) fn retarget(
             triangles: rest.triangles.clone(),
             ..Mesh::default()
         };
-        Some(compact(&mut frames, &shape, args.components.min(n))?)
+        Some(compact(&mut frames, &shape, options.components.min(n))?)
     } else {
         None
     };

@@ -1,15 +1,16 @@
-//! The retargeted frames of `faceret run` as a [`FrameSource`]: the source take streamed
+//! The retargeted frames of a run as a [`FrameSource`]: the source take streamed
 //! through the engine in batches, replayed for every pass a form needs. A take whose
 //! retargeted frames fit in [`CACHE_BYTES`] is kept in memory after the first pass (when the
 //! form makes several); a longer one is retargeted again, so memory stays flat for any length.
+//! How far a pass has got goes to the caller's [`RunEvents`]: the library draws nothing.
 
 use std::time::Instant;
 
-use faceret::output::{FrameSource, FrameVisitor};
-use faceret::{Error, Retargeter};
-use indicatif::{ProgressBar, ProgressStyle};
-
+use super::plan::RunEvents;
 use super::source::Source;
+use crate::error::{Error, Result};
+use crate::output::{FrameSource, FrameVisitor};
+use crate::retarget::Retargeter;
 
 /// The most retargeted frames kept for later passes, in bytes.
 pub const CACHE_BYTES: usize = 256 << 20;
@@ -23,10 +24,16 @@ pub struct EngineFrames<'a> {
     cache: Option<Vec<[f32; 3]>>,
     pub passes: usize,
     pub infer_secs: f64,
+    events: &'a mut dyn RunEvents,
 }
 
 impl<'a> EngineFrames<'a> {
-    pub fn new(engine: &'a mut Retargeter, source: &'a Source, batch: usize) -> Self {
+    pub fn new(
+        engine: &'a mut Retargeter,
+        source: &'a Source,
+        batch: usize,
+        events: &'a mut dyn RunEvents,
+    ) -> Self {
         EngineFrames {
             engine,
             source,
@@ -35,18 +42,8 @@ impl<'a> EngineFrames<'a> {
             cache: None,
             passes: 0,
             infer_secs: 0.0,
+            events,
         }
-    }
-
-    fn bar(&self, what: &str) -> ProgressBar {
-        let bar = ProgressBar::new(self.source.count as u64);
-        bar.set_style(
-            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames ({per_sec}, {eta})")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        bar.set_message(what.to_string());
-        bar
     }
 }
 
@@ -59,7 +56,7 @@ impl FrameSource for EngineFrames<'_> {
         self.engine.target_vertex_count()
     }
 
-    fn pass(&mut self, what: &str, visit: &mut FrameVisitor) -> faceret::Result<()> {
+    fn pass(&mut self, what: &str, visit: &mut FrameVisitor) -> Result<()> {
         let (vi, vo) = (self.engine.source_vertex_count(), self.vertex_count());
         let n = self.source.count;
         if let Some(cache) = &self.cache {
@@ -76,7 +73,7 @@ impl FrameSource for EngineFrames<'_> {
         if keep {
             kept.reserve_exact(n * vo);
         }
-        let bar = self.bar(what);
+        self.events.pass_started(what, n);
         let chunk = self.batch;
         let mut input = Vec::with_capacity(chunk * vi);
         let mut output = vec![[0.0f32; 3]; chunk * vo];
@@ -104,9 +101,9 @@ impl FrameSource for EngineFrames<'_> {
                 kept.extend_from_slice(&output[..m * vo]);
             }
             f += m;
-            bar.set_position(f as u64);
+            self.events.pass_progress(f);
         }
-        bar.finish_and_clear();
+        self.events.pass_finished();
         if keep {
             self.cache = Some(kept);
         }
@@ -117,7 +114,7 @@ impl FrameSource for EngineFrames<'_> {
 
 /// A finite input that the model turns into a non-finite output is the model's failure: say so
 /// before anything of it is written.
-fn check_finite(frame: usize, positions: &[[f32; 3]]) -> faceret::Result<()> {
+fn check_finite(frame: usize, positions: &[[f32; 3]]) -> Result<()> {
     match positions
         .iter()
         .position(|p| !p.iter().all(|c| c.is_finite()))

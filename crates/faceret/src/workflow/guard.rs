@@ -1,77 +1,25 @@
-//! What a run writes and where: the form (the flags, else B's rig when it has morph targets,
-//! else the compact form), the GLB's path, and the guard that refuses any output over what the
-//! run reads (the bundle, the input, curves, rigs, the avatar and its files, the program and
-//! its ONNX Runtime) or over another output.
+//! The guard of a run's outputs: it refuses any output over what the run reads (the bundle,
+//! the input, curves, rigs, the avatar and its files, the program and its ONNX Runtime) or
+//! over another output, before anything is retargeted — so a typo never costs an input.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
-use faceret::output::guard::OutputGuard;
-use faceret::output::obj;
-use faceret::workflow::target::TargetRig;
-use faceret::{MorphTarget, Retargeter};
-
-use super::RunArgs;
-
-/// The output forms of the GLB.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Form {
-    Rig,
-    Compact,
-    Exact,
-}
-
-/// What the run writes.
-pub(super) struct Plan {
-    pub(super) form: Form,
-    /// The rig weights are solved (the rig form, or --curves-out).
-    pub(super) needs_rig: bool,
-    pub(super) write_glb: bool,
-    pub(super) glb_path: PathBuf,
-}
-
-/// The form (flags, else B's rig when it has targets, else compact) and the outputs.
-pub(super) fn plan(args: &RunArgs, rig: &TargetRig, rig_targets: &[MorphTarget]) -> Result<Plan> {
-    let form = if args.rig {
-        Form::Rig
-    } else if args.compact {
-        Form::Compact
-    } else if args.exact {
-        Form::Exact
-    } else if rig_targets.is_empty() {
-        Form::Compact
-    } else {
-        Form::Rig
-    };
-    let needs_rig = form == Form::Rig || args.curves_out.is_some();
-    if needs_rig && rig_targets.is_empty() {
-        bail!(
-            "{} has no morph targets to solve weights for; use --compact or --exact (or give \
-             B's rig with --target-rig)",
-            rig.describe()
-        );
-    }
-    let write_glb = args.output.is_some() || (args.obj_seq.is_none() && args.curves_out.is_none());
-    let glb_path = args.output.clone().unwrap_or_else(|| match &args.into {
-        Some(avatar) => sibling(avatar, "_animated.glb"),
-        None => sibling(&args.input, "_retargeted.glb"),
-    });
-    Ok(Plan {
-        form,
-        needs_rig,
-        write_glb,
-        glb_path,
-    })
-}
+use super::options::RunOptions;
+use super::plan::Outputs;
+use super::target::TargetRig;
+use crate::error::{Error, Result};
+use crate::output::guard::OutputGuard;
+use crate::output::obj;
+use crate::retarget::Retargeter;
 
 /// Refuses outputs over anything this run reads (bundle files, input frames, curves, rigs,
 /// the avatar and its files), over each other, or over anything but a regular file.
-pub(super) fn guard_outputs(
-    args: &RunArgs,
+pub fn guard_outputs(
+    options: &RunOptions,
     model: &Path,
     engine: &Retargeter,
     rig: &TargetRig,
-    plan: &Plan,
+    plan: &Outputs,
     frames: usize,
 ) -> Result<()> {
     let mut guard = OutputGuard::new();
@@ -83,15 +31,18 @@ pub(super) fn guard_outputs(
             guard.input(path, format!("the bundle's {name}"));
         }
     }
-    if args.input.is_dir() {
-        guard.folder(&args.input, "the input frame");
+    if options.input.is_dir() {
+        guard.folder(&options.input, "the input frame");
     } else {
-        guard.input(&args.input, format!("the input {}", args.input.display()));
+        guard.input(
+            &options.input,
+            format!("the input {}", options.input.display()),
+        );
     }
     for (path, what) in [
-        (&args.curves, "curves"),
-        (&args.target_rig, "target rig"),
-        (&args.into, "avatar"),
+        (&options.curves, "curves"),
+        (&options.target_rig, "target rig"),
+        (&options.into, "avatar"),
     ] {
         if let Some(p) = path {
             guard.input(p, format!("the {what} {}", p.display()));
@@ -108,29 +59,27 @@ pub(super) fn guard_outputs(
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("gltf"));
         if gltf {
-            bail!(
+            return Err(Error::request(format!(
                 "{}: faceret writes binary glTF; give the output a .glb name",
                 plan.glb_path.display()
-            );
+            )));
         }
         guard.output(&plan.glb_path, "output GLB")?;
     }
-    if let Some(csv) = &args.curves_out {
+    if let Some(csv) = &options.curves_out {
         guard.output(csv, "--curves-out CSV")?;
     }
-    if let Some(dir) = &args.obj_seq {
-        let canonical = faceret::output::guard::canonical;
-        if guard.is_input(dir) || canonical(dir) == canonical(&args.input) {
-            bail!(
+    if let Some(dir) = &options.obj_seq {
+        let canonical = crate::output::guard::canonical;
+        if guard.is_input(dir) || canonical(dir) == canonical(&options.input) {
+            return Err(Error::request(format!(
                 "the OBJ output folder {} is the input; choose another --obj-seq",
                 dir.display()
-            );
+            )));
         }
         for f in 0..frames {
             guard.output(&obj::frame_file(dir, f), "OBJ frame")?;
         }
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create the folder {}", dir.display()))?;
     }
     Ok(())
 }
@@ -141,8 +90,8 @@ fn guard_program(guard: &mut OutputGuard) {
     if let Ok(exe) = std::env::current_exe() {
         guard.input(&exe, format!("the running program {}", exe.display()));
     }
-    let named = faceret::locate::env_path("ORT_DYLIB_PATH").filter(|p| p.is_file());
-    for lib in faceret::runtime::loaded_ort_library()
+    let named = crate::locate::env_path("ORT_DYLIB_PATH").filter(|p| p.is_file());
+    for lib in crate::runtime::loaded_ort_library()
         .into_iter()
         .chain(named)
     {
@@ -151,7 +100,7 @@ fn guard_program(guard: &mut OutputGuard) {
 }
 
 /// `dir/STEM{suffix}` beside `path` (a folder: beside it).
-fn sibling(path: &Path, suffix: &str) -> PathBuf {
+pub fn sibling(path: &Path, suffix: &str) -> PathBuf {
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())

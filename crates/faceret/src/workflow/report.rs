@@ -3,27 +3,20 @@
 
 use std::path::Path;
 
-use faceret::output::stats::ErrorStats;
-use faceret::output::units::Units;
-use faceret::workflow::target::TargetRig;
-
 use super::passes::Results;
-use super::RunArgs;
+use super::target::TargetRig;
+use crate::output::stats::ErrorStats;
+use crate::output::units::Units;
 
 /// The rig fit's and the compact form's errors, in mm.
-pub(super) fn fit_lines(
-    args: &RunArgs,
-    rig: &TargetRig,
-    results: &Results,
-    units: &Units,
-) -> Vec<String> {
+pub fn fit_lines(smooth: f64, rig: &TargetRig, results: &Results, units: &Units) -> Vec<String> {
     let mut lines = Vec::new();
     if let Some(fit) = &results.fit {
         lines.push(format!(
             "rig fit to {}, weights in [0, 1]{}; residual {}",
             rig.describe(),
-            if args.smooth > 0.0 {
-                format!(", smoothing {}", args.smooth)
+            if smooth > 0.0 {
+                format!(", smoothing {smooth}")
             } else {
                 String::new()
             },
@@ -72,7 +65,7 @@ fn significant(x: f64) -> String {
     format!("{x:.digits$}")
 }
 
-pub(super) fn file_size(path: &Path) -> String {
+pub fn file_size(path: &Path) -> String {
     match std::fs::metadata(path) {
         Ok(m) if m.len() >= 1 << 20 => format!("{:.1} MB", m.len() as f64 / 1e6),
         Ok(m) => format!("{:.1} kB", m.len() as f64 / 1e3),

@@ -1,28 +1,28 @@
-//! The GLB in its form: B's rig weights, the compact form or the exact form on B's mesh (or
+//! The GLB of a run in its form: B's rig weights, the compact form or the exact form on B's mesh (or
 //! `--target-rig`'s, in its file's space), or any of them into `--into`'s avatar.
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
-use faceret::io::gltf_write::{
+use super::options::Form;
+use super::passes::Results;
+use super::target::TargetRig;
+use crate::animation::{Animation, AnimationData};
+use crate::error::{Error, Result};
+use crate::io::gltf_write::{
     normal_offsets, vertex_normals, write_glb, write_glb_with, TargetNormals,
 };
-use faceret::output::into::{write_into, Avatar, FaceMesh, IntoAnimation, IntoForm, IntoReport};
-use faceret::workflow::target::TargetRig;
-use faceret::{Animation, AnimationData, Mesh, MorphTarget};
-
-use super::outputs::Form;
-use super::passes::Results;
+use crate::mesh::{Mesh, MorphTarget};
+use crate::output::into::{write_into, Avatar, FaceMesh, IntoAnimation, IntoForm, IntoReport};
 
 /// Writes the GLB in its form (B's mesh, or into the avatar); returns a line saying what.
-pub(super) fn write_glb_output(
+pub fn write_glb_output(
     rig: &TargetRig,
     form: Form,
     results: &mut Results,
     animation: &GlbAnimation,
     path: &Path,
 ) -> Result<String> {
-    let cannot = || format!("cannot write {}", path.display());
+    let cannot = |e: Error| e.context(format!("cannot write {}", path.display()));
     let weights_animation = |names: Vec<String>, values: Vec<f32>| Animation {
         name: animation.name.to_string(),
         fps: animation.fps,
@@ -48,9 +48,9 @@ pub(super) fn write_glb_output(
             ))
         }
         (_, Form::Rig) => {
-            let fit = results.fit.as_ref().context("the rig fit is missing")?;
+            let fit = results.fit.as_ref().ok_or_else(|| missing("the rig fit"))?;
             let anim = weights_animation(fit.target_names.clone(), fit.weights.clone());
-            write_glb(path, &rig.written_mesh(animation.rest), &[anim]).with_context(cannot)?;
+            write_glb(path, &rig.written_mesh(animation.rest), &[anim]).map_err(cannot)?;
             Ok(format!(
                 "rig: {} morph targets, one weight each per frame",
                 fit.target_names.len()
@@ -60,7 +60,7 @@ pub(super) fn write_glb_output(
             let c = results
                 .compacted
                 .as_ref()
-                .context("the compact form is missing")?;
+                .ok_or_else(|| missing("the compact form"))?;
             let mut mesh = c.mesh(&rig.written_mesh(animation.rest));
             let mut normal_offsets = c.normal_offsets.clone();
             if let Some(s) = rig.placement() {
@@ -74,7 +74,7 @@ pub(super) fn write_glb_output(
             let names = c.targets.iter().map(|t| t.name.clone()).collect();
             let anim = weights_animation(names, c.weights.clone());
             let normals = TargetNormals::Given(&normal_offsets);
-            write_glb_with(path, &mesh, &[anim], normals).with_context(cannot)?;
+            write_glb_with(path, &mesh, &[anim], normals).map_err(cannot)?;
             Ok(format!("compact: {} morph targets", c.targets.len()))
         }
         (_, Form::Exact) => {
@@ -92,7 +92,7 @@ pub(super) fn write_glb_output(
                     positions,
                 },
             };
-            write_glb(path, &rest, &[anim]).with_context(cannot)?;
+            write_glb(path, &rest, &[anim]).map_err(cannot)?;
             Ok(format!(
                 "exact: one morph target per frame ({})",
                 animation.frames
@@ -102,11 +102,11 @@ pub(super) fn write_glb_output(
 }
 
 /// What the GLB's animation is.
-pub(super) struct GlbAnimation<'a> {
-    pub(super) name: &'a str,
-    pub(super) fps: f32,
-    pub(super) frames: usize,
-    pub(super) rest: &'a Mesh,
+pub struct GlbAnimation<'a> {
+    pub name: &'a str,
+    pub fps: f32,
+    pub frames: usize,
+    pub rest: &'a Mesh,
 }
 
 /// The GLB forms into the avatar.
@@ -128,10 +128,10 @@ fn write_avatar(
     let exact_weights;
     let into_form = match form {
         Form::Rig => IntoForm::Rig {
-            weights: &fit.context("the rig fit is missing")?.weights,
+            weights: &fit.ok_or_else(|| missing("the rig fit"))?.weights,
         },
         Form::Compact => {
-            let c = compacted.context("the compact form is missing")?;
+            let c = compacted.ok_or_else(|| missing("the compact form"))?;
             IntoForm::Targets {
                 targets: &c.targets,
                 normal_offsets: &c.normal_offsets,
@@ -179,5 +179,12 @@ fn write_avatar(
         frames: animation.frames,
         form: into_form,
     };
-    write_into(avatar, face, &anim, out).with_context(|| format!("cannot write {}", out.display()))
+    write_into(avatar, face, &anim, out)
+        .map_err(|e| e.context(format!("cannot write {}", out.display())))
+}
+
+/// A result the plan makes for its form is not there: a bug of the plan, said as an error
+/// rather than a panic.
+pub fn missing(what: &str) -> Error {
+    Error::request(format!("{what} is missing"))
 }
