@@ -21,8 +21,9 @@ use std::time::Instant;
 
 use anyhow::Result;
 use clap::Args;
+use faceret::workflow::events::RunEvents;
 use faceret::workflow::options::{Form, RunOptions};
-use faceret::workflow::plan::{RunEvents, RunPlan};
+use faceret::workflow::plan::RunPlan;
 use faceret::Backend;
 use indicatif::{ProgressBar, ProgressStyle};
 

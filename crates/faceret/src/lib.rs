@@ -8,7 +8,8 @@
 //! and [`locate`] at the bottom, then [`mesh`] / [`animation`] / [`names`], [`io`],
 //! [`landmarks`] / [`tables`], [`bundle`], [`runtime`], [`retarget`]; [`output`] stands on
 //! `io` and the meshes alone; [`live`] (a face-tracking stream retargeted in real time) and
-//! [`workflow`] (the meshes of a run picked out of whole files) on top of them.
+//! [`workflow`] (a whole run: the meshes picked out of whole files, the plan built from plain
+//! options, its execution through a [`Retargeter`]) on top of them.
 //! ARCHITECTURE.md draws them; `tests/layers.rs` checks them.
 
 pub mod animation;

@@ -44,12 +44,22 @@ const LAYERS: &[(&str, &[&str], &[&str])] = &[
     // The output forms take frames from a `FrameSource`: they never know a bundle or a
     // backend, so they write any producer's frames.
     ("output", &["output"], &["foundation", "model", "io"]),
-    // The meshes of a run picked out of whole files: a part is found by its shape (output's
-    // similarity) against the bundle's characters.
+    // The run workflow: the meshes of a run picked out of whole files (a part is found by its
+    // shape, output's similarity, against the bundle's characters), and the run plan, whose
+    // execution streams the take through the retargeter and whose guard keeps outputs off the
+    // ONNX Runtime library the runtime loaded. Nothing below imports it.
     (
         "workflow",
         &["workflow"],
-        &["foundation", "model", "io", "bundle", "output"],
+        &[
+            "foundation",
+            "model",
+            "io",
+            "bundle",
+            "runtime",
+            "retarget",
+            "output",
+        ],
     ),
     // A stream retargeted in real time: the retargeter and the rig fit together.
     (

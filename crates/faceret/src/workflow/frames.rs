@@ -6,7 +6,7 @@
 
 use std::time::Instant;
 
-use super::plan::RunEvents;
+use super::events::RunEvents;
 use super::source::Source;
 use crate::error::{Error, Result};
 use crate::output::{FrameSource, FrameVisitor};

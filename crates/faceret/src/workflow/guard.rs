@@ -2,10 +2,10 @@
 //! the input, curves, rigs, the avatar and its files, the program and its ONNX Runtime) or
 //! over another output, before anything is retargeted — so a typo never costs an input.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use super::options::RunOptions;
-use super::plan::Outputs;
+use super::outputs::Outputs;
 use super::target::TargetRig;
 use crate::error::{Error, Result};
 use crate::output::guard::OutputGuard;
@@ -96,36 +96,5 @@ fn guard_program(guard: &mut OutputGuard) {
         .chain(named)
     {
         guard.input(&lib, format!("the ONNX Runtime library {}", lib.display()));
-    }
-}
-
-/// `dir/STEM{suffix}` beside `path` (a folder: beside it).
-pub fn sibling(path: &Path, suffix: &str) -> PathBuf {
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "animation".into());
-    let dir = path.parent().unwrap_or(Path::new("."));
-    dir.join(format!("{stem}{suffix}"))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn default_outputs_sit_next_to_their_files() {
-        assert_eq!(
-            sibling(Path::new("shots/take1.glb"), "_retargeted.glb"),
-            PathBuf::from("shots/take1_retargeted.glb")
-        );
-        assert_eq!(
-            sibling(Path::new("frames"), "_retargeted.glb"),
-            PathBuf::from("frames_retargeted.glb")
-        );
-        assert_eq!(
-            sibling(Path::new("me/avatar.glb"), "_animated.glb"),
-            PathBuf::from("me/avatar_animated.glb")
-        );
     }
 }

@@ -8,16 +8,19 @@
 //! - [`target`]: B's rig a take is solved against and written on (the bundle's, a rig file's
 //!   mesh, or an avatar's face);
 //! - [`options`] and [`plan`]: a run as plain options, the plan built from them and the
-//!   loaded bundle (source, rig or avatar, form, outputs and their [`guard`]), and its
+//!   loaded bundle (source, rig or avatar, form and [`outputs`] and their [`guard`]), and its
 //!   execution — the passes of the take through the engine ([`passes`], [`frames`]) and the
-//!   writing of the outputs ([`write`], [`report`]).
+//!   writing of the outputs ([`write`], [`report`]), with what it says on the way going to the
+//!   caller's [`events::RunEvents`].
 //!
 //! `faceret run` parses its arguments into [`options::RunOptions`], builds a [`plan::RunPlan`]
 //! and prints what it reports; the viewer opens a source through [`source`], as a run picks it.
 
+pub mod events;
 pub mod frames;
 pub mod guard;
 pub mod options;
+pub mod outputs;
 pub mod part;
 pub mod passes;
 pub mod plan;

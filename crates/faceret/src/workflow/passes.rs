@@ -1,9 +1,10 @@
 //! The passes of a run over the take: the first writes the OBJ frames, solves the rig and keeps the
 //! exact form's frames; the compact form then makes its own.
 
+use super::events::RunEvents;
 use super::frames::EngineFrames;
 use super::options::{Form, RunOptions};
-use super::plan::{Outputs, RunEvents};
+use super::outputs::Outputs;
 use super::source::Source;
 use crate::error::{Error, Result};
 use crate::mesh::{Mesh, MorphTarget};

@@ -11,8 +11,10 @@
 
 use std::path::{Path, PathBuf};
 
-use super::guard::{guard_outputs, sibling};
+use super::events::RunEvents;
+use super::guard::guard_outputs;
 use super::options::{Checked, Form, RunOptions};
+use super::outputs::{plan_outputs, Outputs};
 use super::passes::{retarget, Results, Take};
 use super::report::{file_size, fit_lines};
 use super::source::{load_source, BundleCharacter, Source, SourceSpec};
@@ -24,43 +26,6 @@ use crate::mesh::MorphTarget;
 use crate::output::units::{character_units, Units};
 use crate::output::{curves, exact};
 use crate::retarget::{Direction, RetargetOptions, Retargeter};
-
-/// What a run says while it works, to whoever runs it: lines to show now (notes, how curves
-/// bound), and the progress of each pass over the take. `faceret run` prints them and draws
-/// a progress bar; a test or another front end may keep or drop them.
-pub trait RunEvents {
-    /// Text to show the user now (whole lines, each ending in a newline). An error stops the
-    /// run with it.
-    fn say(&mut self, text: &str) -> Result<()>;
-    /// A pass over the take's `frames` frames begins (`what`: "retargeting", ...).
-    fn pass_started(&mut self, what: &str, frames: usize);
-    /// `done` frames of the pass are through.
-    fn pass_progress(&mut self, done: usize);
-    /// The pass is over.
-    fn pass_finished(&mut self);
-}
-
-/// Events nobody listens to.
-pub struct Quiet;
-
-impl RunEvents for Quiet {
-    fn say(&mut self, _text: &str) -> Result<()> {
-        Ok(())
-    }
-    fn pass_started(&mut self, _what: &str, _frames: usize) {}
-    fn pass_progress(&mut self, _done: usize) {}
-    fn pass_finished(&mut self) {}
-}
-
-/// What the run writes.
-#[derive(Debug, Clone)]
-pub struct Outputs {
-    pub form: Form,
-    /// The rig weights are solved (the rig form, or --curves-out).
-    pub needs_rig: bool,
-    pub write_glb: bool,
-    pub glb_path: PathBuf,
-}
 
 /// A run, checked and ready: the engine, the take, B's rig, the form and the outputs.
 pub struct RunPlan {
@@ -382,42 +347,6 @@ fn open_target(
         events.say(&format!("note: {note}\n"))?;
     }
     rig
-}
-
-/// The form (asked, else B's rig when it has targets, else compact) and the outputs.
-fn plan_outputs(
-    options: &RunOptions,
-    rig: &TargetRig,
-    rig_targets: &[MorphTarget],
-) -> Result<Outputs> {
-    let form = match options.form {
-        Some(form) => form,
-        None if rig_targets.is_empty() => Form::Compact,
-        None => Form::Rig,
-    };
-    let needs_rig = form == Form::Rig || options.curves_out.is_some();
-    if needs_rig && rig_targets.is_empty() {
-        return Err(Error::request(format!(
-            "{} has no morph targets to solve weights for; use --compact or --exact (or give \
-             B's rig with --target-rig)",
-            rig.describe()
-        )));
-    }
-    let write_glb =
-        options.output.is_some() || (options.obj_seq.is_none() && options.curves_out.is_none());
-    let glb_path = options
-        .output
-        .clone()
-        .unwrap_or_else(|| match &options.into {
-            Some(avatar) => sibling(avatar, "_animated.glb"),
-            None => sibling(&options.input, "_retargeted.glb"),
-        });
-    Ok(Outputs {
-        form,
-        needs_rig,
-        write_glb,
-        glb_path,
-    })
 }
 
 /// The exact form's limit counts the frames as sampled: a glTF take is sampled at `--fps` (30
