@@ -122,6 +122,14 @@ impl RunOptions {
                 self.smooth
             )));
         }
+        // The command line refuses the pair itself; a library caller learns it here rather
+        // than seeing one of the two silently win.
+        if self.into.is_some() && self.target_rig.is_some() {
+            return Err(Error::request(
+                "--into writes on the avatar's face mesh and --target-rig on a rig file: give \
+                 one of them",
+            ));
+        }
         let units = self.units.as_deref().map(parse_units).transpose()?;
         Ok(Checked { batch, units })
     }
