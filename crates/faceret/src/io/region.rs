@@ -106,9 +106,8 @@ fn select_part_list(mesh: &Mesh, chosen: &[usize]) -> Option<Result<Region>> {
 
 /// The indices of the parts that one of `names` matches, as [`select_parts`] matches them.
 pub fn matching_parts(mesh: &Mesh, names: &[String]) -> Vec<usize> {
-    (0..mesh.parts.len())
-        .filter(|&p| part_matches(&mesh.parts[p], names))
-        .collect()
+    let matches = |p: &usize| part_matches(&mesh.parts[*p], names);
+    (0..mesh.parts.len()).filter(matches).collect()
 }
 
 fn part_matches(part: &Part, names: &[String]) -> bool {
