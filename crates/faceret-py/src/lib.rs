@@ -175,6 +175,22 @@ fn neighbors_to_py<'py>(
     ))
 }
 
+/// Positions, unique (low, high) edges and landmark vertices: what the tables are made from.
+type Graph = (Vec<[f32; 3]>, Vec<(u32, u32)>, Vec<u32>);
+
+/// A rest mesh's positions, edges and landmarks for the tables, each checked as it converts.
+fn graph_from_py(
+    positions: &PyReadonlyArray2<'_, f32>,
+    edges: &PyReadonlyArray2<'_, i64>,
+    landmarks: &[i64],
+) -> PyResult<Graph> {
+    Ok((
+        points_from_py(positions, "pooling tables")?,
+        edges_from_py(edges, "pooling tables: edge")?,
+        indices_from_py(landmarks, "pooling tables: landmark")?,
+    ))
+}
+
 /// The pooling tables of a rest mesh (`positions`, unique (low, high) `edges`) and its
 /// landmarks, as a dict of arrays named as `faceret_train.core.tables.PoolingTables`' fields.
 #[pyfunction]
@@ -184,9 +200,7 @@ fn pooling_tables<'py>(
     edges: PyReadonlyArray2<'py, i64>,
     landmarks: Vec<i64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let positions = points_from_py(&positions, "pooling tables")?;
-    let edges = edges_from_py(&edges, "pooling tables: edge")?;
-    let landmarks = indices_from_py(&landmarks, "pooling tables: landmark")?;
+    let (positions, edges, landmarks) = graph_from_py(&positions, &edges, &landmarks)?;
     let t = PoolingTables::compute(&positions, &edges, &landmarks).map_err(error)?;
     let d = PyDict::new(py);
     d.set_item("landmarks", indices_to_py(py, &t.landmarks))?;
@@ -230,9 +244,7 @@ fn assign_regions<'py>(
     edges: PyReadonlyArray2<'py, i64>,
     landmarks: Vec<i64>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let positions = points_from_py(&positions, "pooling tables")?;
-    let edges = edges_from_py(&edges, "pooling tables: edge")?;
-    let landmarks = indices_from_py(&landmarks, "pooling tables: landmark")?;
+    let (positions, edges, landmarks) = graph_from_py(&positions, &edges, &landmarks)?;
     if let Some(&bad) = landmarks.iter().find(|&&l| l as usize >= positions.len()) {
         return Err(FaceretError::new_err(format!(
             "pooling tables: landmark vertex {bad} is past the mesh ({} vertices)",
