@@ -47,14 +47,6 @@ fn error(e: faceret::Error) -> PyErr {
     FaceretError::new_err(e.to_string())
 }
 
-/// A file's mesh (or None) and animations: `.obj`, `.gltf`/`.glb`, `.fbx`, `.csv`, or a
-/// folder of `.obj` frames; glTF animations sampled at `fps`.
-#[pyfunction]
-fn load_scene<'py>(py: Python<'py>, path: PathBuf, fps: f32) -> PyResult<SceneDicts<'py>> {
-    let scene = faceret::io::load_scene(&path, fps).map_err(error)?;
-    scene_to_py(py, scene)
-}
-
 /// A `.gltf`/`.glb` file's mesh and animations (whatever its suffix), animations at `fps`.
 #[pyfunction]
 fn load_gltf<'py>(py: Python<'py>, path: PathBuf, fps: f32) -> PyResult<SceneDicts<'py>> {
@@ -98,6 +90,12 @@ fn parse_obj<'py>(py: Python<'py>, data: &[u8], path: PathBuf) -> PyResult<Bound
 fn load_livelink_csv<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
     let animation = faceret::io::livelink::load_livelink_csv(&path).map_err(error)?;
     animation_to_py(py, &animation)
+}
+
+/// Whether a Live Link Face column is a head or eye rotation rather than a blendshape curve.
+#[pyfunction]
+fn is_rotation(column: &str) -> bool {
+    faceret::io::livelink::is_rotation(column)
 }
 
 /// The animation of Live Link Face CSV bytes (`path` names them in errors and the animation).
@@ -394,13 +392,13 @@ fn bind_curves(curve_names: Vec<String>, rig_names: Vec<String>) -> PyResult<Vec
 #[pymodule]
 fn faceret_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("FaceretError", m.py().get_type::<FaceretError>())?;
-    m.add_function(wrap_pyfunction!(load_scene, m)?)?;
     m.add_function(wrap_pyfunction!(load_gltf, m)?)?;
     m.add_function(wrap_pyfunction!(load_obj, m)?)?;
     m.add_function(wrap_pyfunction!(load_obj_sequence, m)?)?;
     m.add_function(wrap_pyfunction!(parse_obj, m)?)?;
     m.add_function(wrap_pyfunction!(load_livelink_csv, m)?)?;
     m.add_function(wrap_pyfunction!(parse_livelink_csv, m)?)?;
+    m.add_function(wrap_pyfunction!(is_rotation, m)?)?;
     m.add_function(wrap_pyfunction!(extra_rules, m)?)?;
     m.add_function(wrap_pyfunction!(load_landmark_file, m)?)?;
     m.add_function(wrap_pyfunction!(landmarks88, m)?)?;

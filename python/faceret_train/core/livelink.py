@@ -14,16 +14,16 @@ from pathlib import Path
 from .mesh import Animation
 from .native import animation_from_dict, library, limit, translated
 
-# Head and eye rotations are not blendshapes (the library's ROTATION_PREFIXES): for callers
-# that look at a file's header themselves.
-ROTATION_PREFIXES = ("HeadYaw", "HeadPitch", "HeadRoll", "LeftEye", "RightEye")
 # the library's limit: each column costs memory per row and in reports
 MAX_COLUMNS = limit("LIVELINK_MAX_COLUMNS", 10_000)
 
 
+@translated
 def is_rotation(column: str) -> bool:
-    """Whether a header column is a head or eye rotation rather than a blendshape curve."""
-    return column.startswith(ROTATION_PREFIXES)
+    """Whether a header column is a head or eye rotation rather than a blendshape curve (the
+    library's rule, for callers that look at a file's header themselves)."""
+    rotation: bool = library().is_rotation(column)
+    return rotation
 
 
 @translated

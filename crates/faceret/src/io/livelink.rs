@@ -160,7 +160,8 @@ impl Layout {
     }
 }
 
-fn is_rotation(column: &str) -> bool {
+/// Whether a column is a head or eye rotation (`HeadYaw`, `LeftEyePitch`, ...): not a curve.
+pub fn is_rotation(column: &str) -> bool {
     ROTATION_PREFIXES.iter().any(|p| column.starts_with(p))
 }
 
